@@ -27,6 +27,8 @@ pub struct ChunkSlot {
     pub seq: u64,
     /// Start stamp of the chunk, ns.
     pub start_stamp_ns: u64,
+    /// The row executed first.
+    pub first_index: u32,
     /// Stamp of the newest observation frame, ns.
     pub observation_stamp_ns: u64,
     /// x0, normalised.
@@ -53,6 +55,7 @@ impl ChunkSlot {
             episode: 0,
             seq: 0,
             start_stamp_ns: 0,
+            first_index: 0,
             observation_stamp_ns: 0,
             x0: Default::default(),
             a_base: Default::default(),
@@ -193,6 +196,7 @@ fn write_slot(
     w.chunk(&ChunkRecord {
         seq: s.seq,
         start_stamp_ns: s.start_stamp_ns,
+        first_index: s.first_index,
         observation_stamp_ns: s.observation_stamp_ns,
         x0: s.x0.to_vec(),
         a_base: s.a_base.to_vec(),

@@ -11,7 +11,7 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 use shm_types::Action;
 use shm_types::clock::Clock;
-use shm_types::dims::{ACTION_DIM, H_PRED, K_OBS};
+use shm_types::dims::{ACTION_DIM, ACTION_PERIOD_NS, H_EXEC, H_PRED, K_OBS};
 use shm_types::header::Header;
 use shm_types::inference_to_rt::{ActionChunk, WireAction};
 use shm_types::rt_to_inference::ChunkRequest;
@@ -189,6 +189,7 @@ impl Server {
         fill_chunk(&self.sample, &self.x0, self.runner.policy_id(), out)?;
         out.request_seq = req.request_seq;
         out.start_stamp_ns = req.start_stamp_ns;
+        out.first_index = first_executed_row(req.start_stamp_ns, self.obs.stamps_ns[0]);
         out.observation_stamp_ns = self.obs.stamps_ns[K_OBS - 1];
         Ok(())
     }
@@ -204,6 +205,7 @@ impl Server {
         slot.episode = req.episode;
         slot.seq = req.request_seq;
         slot.start_stamp_ns = req.start_stamp_ns;
+        slot.first_index = first_executed_row(req.start_stamp_ns, self.obs.stamps_ns[0]);
         slot.observation_stamp_ns = self.obs.stamps_ns[K_OBS - 1];
         slot.x0 = self.x0;
         slot.a_base = self.sample.actions;
@@ -217,6 +219,16 @@ impl Server {
         slot.proprio = self.obs.proprio;
         rec.submit(slot);
     }
+}
+
+/// The row of a chunk to execute first: the policy's row k is the action at
+/// `oldest_stamp_ns + k · 0.1 s` (the horizon starts at the oldest observation frame), so the
+/// row due at `start_stamp_ns` is the nearest one to `(start − oldest) / 0.1 s`, at least the
+/// newest frame's row K − 1 and at most `H_PRED − H_EXEC` (so H_EXEC rows remain).
+pub fn first_executed_row(start_stamp_ns: u64, oldest_stamp_ns: u64) -> u32 {
+    let ahead = start_stamp_ns.saturating_sub(oldest_stamp_ns);
+    let row = (ahead + ACTION_PERIOD_NS / 2) / ACTION_PERIOD_NS;
+    row.clamp((K_OBS - 1) as u64, (H_PRED - H_EXEC) as u64) as u32
 }
 
 /// Fills a chunk's policy fields (ids, gate, actions, x0) from a sample.

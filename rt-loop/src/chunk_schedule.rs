@@ -2,9 +2,10 @@
 //! target interpolated from its 10 Hz actions by time, when to request the next chunk, and the
 //! blend across the seam between two chunks.
 //!
-//! Action `k` of a chunk is the target at `start + k · 0.1 s`; between two actions the target
-//! moves linearly in position and by slerp in rotation. A chunk runs for `H_EXEC` actions; the
-//! next one starts at `start + H_EXEC · 0.1 s` and is requested at that time minus the
+//! Row `first_index + k` of a chunk is the target at `start + k · 0.1 s` (the rows before
+//! `first_index` lie in the past: the policy's horizon starts at its oldest observation);
+//! between two actions the target moves linearly in position and by slerp in rotation. A chunk
+//! runs for `H_EXEC` actions from `first_index`; the next one starts at `start + H_EXEC · 0.1 s` and is requested at that time minus the
 //! measured inference latency (the largest of the last few) minus a margin. At the switch the
 //! target blends from the old trajectory to the new one over `blend_s` (smoothstep weight),
 //! so a new chunk that disagrees with the old one where they overlap causes no jump. A late
@@ -70,21 +71,30 @@ impl ScheduleConfig {
 pub struct ActiveChunk {
     /// Request sequence it answers.
     pub seq: u64,
-    /// Time of action 0, ns.
+    /// Time row `first` is due, ns.
     pub start_ns: u64,
+    /// The row executed first.
+    pub first: usize,
     /// The actions.
     pub actions: [Action; H_PRED],
 }
 
 impl ActiveChunk {
-    /// End of the time the chunk covers (its last action), ns.
-    pub fn end_ns(&self) -> u64 {
-        self.start_ns + (H_PRED as u64 - 1) * ACTION_PERIOD_NS
+    /// Time row 0 would be due, ns.
+    fn origin_ns(&self) -> u64 {
+        self.start_ns
+            .saturating_sub(self.first as u64 * ACTION_PERIOD_NS)
     }
 
-    /// Index of the action interval at `t_ns` (clamped to the chunk).
+    /// End of the time the chunk covers (its last action), ns.
+    pub fn end_ns(&self) -> u64 {
+        self.origin_ns() + (H_PRED as u64 - 1) * ACTION_PERIOD_NS
+    }
+
+    /// Row of the action interval at `t_ns` (clamped to `first ..= H_PRED − 1`).
     pub fn index_at(&self, t_ns: u64) -> usize {
-        ((t_ns.saturating_sub(self.start_ns) / ACTION_PERIOD_NS) as usize).min(H_PRED - 1)
+        ((t_ns.saturating_sub(self.origin_ns()) / ACTION_PERIOD_NS) as usize)
+            .clamp(self.first, H_PRED - 1)
     }
 
     /// Interpolated target at `t_ns` (held at the ends).
@@ -93,7 +103,7 @@ impl ActiveChunk {
         if k + 1 >= H_PRED {
             return self.actions[H_PRED - 1];
         }
-        let t0 = self.start_ns + k as u64 * ACTION_PERIOD_NS;
+        let t0 = self.origin_ns() + k as u64 * ACTION_PERIOD_NS;
         let s = t_ns.saturating_sub(t0) as f64 / ACTION_PERIOD_NS as f64;
         interpolate_action(&self.actions[k], &self.actions[k + 1], s)
     }
@@ -132,7 +142,8 @@ pub struct Target {
 pub enum ChunkRefusal {
     /// It answers no outstanding request.
     Unexpected,
-    /// It carries non-finite numbers or a degenerate rotation.
+    /// It carries non-finite numbers, a degenerate rotation or a first row past
+    /// `H_PRED − H_EXEC`.
     Invalid,
     /// Its header has another layout version.
     Layout,
@@ -228,7 +239,7 @@ impl ChunkSchedule {
         if chunk.request_seq != seq || chunk.start_stamp_ns != start_ns {
             return refuse(self, ChunkRefusal::Unexpected);
         }
-        if !chunk.is_finite() {
+        if !chunk.is_finite() || chunk.first_index as usize > H_PRED - H_EXEC {
             return refuse(self, ChunkRefusal::Invalid);
         }
         let mut actions = [Action::default(); H_PRED];
@@ -245,6 +256,7 @@ impl ChunkSchedule {
         self.next = Some(ActiveChunk {
             seq,
             start_ns,
+            first: chunk.first_index as usize,
             actions,
         });
         Ok(())
@@ -308,9 +320,10 @@ impl ChunkSchedule {
             None => (self.last_target, Drive::WaitingForFirstChunk),
         };
         if drive == Drive::Chunk && now_ns < self.blend_end_ns {
+            // The previous chunk past its last row holds that row.
             let from = match &self.previous {
-                Some(p) if now_ns <= p.end_ns() => p.at(now_ns),
-                _ => self.blend_from,
+                Some(p) => p.at(now_ns),
+                None => self.blend_from,
             };
             let span = (self.blend_end_ns - self.blend_start_ns).max(1) as f64;
             let w = smoothstep((now_ns - self.blend_start_ns) as f64 / span);

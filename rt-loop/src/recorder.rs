@@ -91,6 +91,7 @@ pub fn chunk_record(c: &ActionChunk) -> ChunkRecord {
     ChunkRecord {
         seq: c.request_seq,
         start_stamp_ns: c.start_stamp_ns,
+        first_index: c.first_index,
         observation_stamp_ns: c.observation_stamp_ns,
         x0: c.x0.to_vec(),
         a_base: c

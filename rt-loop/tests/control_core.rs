@@ -9,7 +9,7 @@ use rt_loop::control_core::{
     Command, ControlCore, CoreConfig, CycleInput, CycleOutput, LoopState, StepSample, StopReason,
 };
 use rt_loop::nudge_packet::NudgeSample;
-use shm_types::dims::{CONTROL_PERIOD_NS, H_EXEC};
+use shm_types::dims::{CONTROL_PERIOD_NS, H_EXEC, H_PRED};
 
 struct Run {
     core: ControlCore,
@@ -125,6 +125,47 @@ fn scripted_chunks_track_the_path_seamlessly() {
     }
     assert_eq!(run.core.schedule().refused, 0);
     assert_eq!(run.core.schedule().re_requests, 0);
+}
+
+#[test]
+fn chunks_run_from_their_first_index() {
+    // A policy's chunk starts at its oldest observation: rows before `first_index` are the
+    // past and are never executed; steps carry the chunk's own row index.
+    let mut run = Run::new(CoreConfig::default(), 150_000_000);
+    run.inference.first_index = 3;
+    for _ in 0..(125 * 6) {
+        run.cycle();
+    }
+    assert_eq!(run.core.state(), LoopState::Running);
+    let positions = run.servo_positions();
+    let mut worst = 0.0f64;
+    for (t, p) in positions.iter().filter(|(t, _)| *t > T0 + 1_500_000_000) {
+        worst = worst.max((p - path(*t).pose.position).norm());
+    }
+    assert!(worst < 1e-3, "tracking error {worst} m");
+    // The past rows are 1 m above the path: none was ever commanded.
+    assert!(positions.iter().all(|(_, p)| (p.z - 0.35).abs() < 1e-6));
+    // With less overlap left after the executed rows, the old chunk holds its last row for
+    // the end of the blend: still no jump (the path moves 0.12 mm per cycle).
+    assert!(
+        max_step(&positions) < 0.3e-3,
+        "largest step {}",
+        max_step(&positions)
+    );
+    let rows: Vec<u32> = run
+        .steps
+        .iter()
+        .filter(|s| s.chunk_seq == 3)
+        .map(|s| s.index_in_chunk)
+        .collect();
+    assert_eq!(rows, (3..3 + H_EXEC as u32).collect::<Vec<_>>());
+    // A first row that leaves fewer than H_EXEC rows is refused.
+    run.inference.first_index = H_PRED - H_EXEC + 1;
+    let before = run.core.schedule().refused;
+    for _ in 0..125 {
+        run.cycle();
+    }
+    assert!(run.core.schedule().refused > before);
 }
 
 #[test]

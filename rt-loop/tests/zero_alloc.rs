@@ -223,7 +223,7 @@ fn process_loop_body_does_not_allocate() {
             while waiting_for_request {
                 if let Ok(Some(r)) = requests.receive() {
                     chunks
-                        .send_copy(chunk_for(r.payload(), nalgebra::Vector3::zeros()))
+                        .send_copy(chunk_for(r.payload(), nalgebra::Vector3::zeros(), 2))
                         .unwrap();
                     waiting_for_request = false;
                 } else {

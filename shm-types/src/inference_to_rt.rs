@@ -48,7 +48,11 @@ impl WireAction {
     }
 }
 
-/// An action chunk: H actions at 10 Hz starting at `start_stamp_ns`.
+/// An action chunk: the policy's H actions at 10 Hz. Row `first_index` is due at
+/// `start_stamp_ns`, row k at `start_stamp_ns + (k − first_index) · 0.1 s`: the policy predicts
+/// from the oldest observation frame on, so the rows before `first_index` lie in the past when
+/// the chunk arrives and are never executed (ManiFlow executes from the newest frame's row
+/// plus the inference latency).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ActionChunk {
@@ -56,7 +60,7 @@ pub struct ActionChunk {
     pub header: Header,
     /// The request this chunk answers.
     pub request_seq: u64,
-    /// Monotonic time of the first action, ns (copied from the request).
+    /// Monotonic time row `first_index` is due, ns (copied from the request).
     pub start_stamp_ns: u64,
     /// Monotonic time of the newest observation used, ns.
     pub observation_stamp_ns: u64,
@@ -72,12 +76,16 @@ pub struct ActionChunk {
     pub gate_alpha: f32,
     /// Inference latency of this chunk, µs.
     pub latency_us: u32,
+    /// The row executed first (at most `H_PRED − H_EXEC`).
+    pub first_index: u32,
+    /// Zero (keeps the actions 8-byte aligned).
+    pub reserved: u32,
     /// The actions, 0.1 s apart.
     pub actions: [WireAction; H_PRED],
     /// The ODE's starting noise x0, in normalised policy space.
     pub x0: [[f32; ACTION_DIM]; H_PRED],
 }
-zero_copy_payload!(ActionChunk, "flowcorrect::ActionChunk::v1");
+zero_copy_payload!(ActionChunk, "flowcorrect::ActionChunk::v2");
 
 impl Default for ActionChunk {
     fn default() -> Self {
@@ -92,6 +100,8 @@ impl Default for ActionChunk {
             gate_open: 0,
             gate_alpha: 0.0,
             latency_us: 0,
+            first_index: 0,
+            reserved: 0,
             actions: [WireAction::default(); H_PRED],
             x0: [[0.0; ACTION_DIM]; H_PRED],
         }
@@ -109,6 +119,6 @@ impl ActionChunk {
 
 const _: () = assert!(core::mem::size_of::<WireAction>() == 56);
 const _: () = assert!(
-    core::mem::size_of::<ActionChunk>() == 24 + 40 + 16 + 56 * H_PRED + 4 * ACTION_DIM * H_PRED
+    core::mem::size_of::<ActionChunk>() == 24 + 40 + 24 + 56 * H_PRED + 4 * ACTION_DIM * H_PRED
 );
 const _: () = assert!(core::mem::align_of::<ActionChunk>() == 8);

@@ -45,6 +45,6 @@ pub struct Telemetry {
     /// Reserved, zero.
     pub reserved: u32,
 }
-zero_copy_payload!(Telemetry, "flowcorrect::Telemetry::v1");
+zero_copy_payload!(Telemetry, "flowcorrect::Telemetry::v2");
 
 const _: () = assert!(core::mem::size_of::<Telemetry>() == 24 + 64 + 40);

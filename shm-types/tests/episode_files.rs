@@ -63,6 +63,7 @@ fn round_trip_keeps_every_record() {
     let chunk = ChunkRecord {
         seq: 3,
         start_stamp_ns: 5,
+        first_index: 0,
         observation_stamp_ns: 4,
         x0: vec![[0.1; 10]; 14],
         a_base: vec![[0.2; 10]; 14],

@@ -35,6 +35,19 @@ fn write_episode(
     chunks: u64,
     corrected_at: impl Fn(u64, usize) -> bool,
 ) {
+    write_episode_from(path, kind, outcome, labels, chunks, 0, corrected_at)
+}
+
+/// As [`write_episode`], each chunk executed from row `first` (rows `first..first + H_EXEC`).
+fn write_episode_from(
+    path: &std::path::Path,
+    kind: EpisodeKind,
+    outcome: Outcome,
+    labels: &[&str],
+    chunks: u64,
+    first: usize,
+    corrected_at: impl Fn(u64, usize) -> bool,
+) {
     let meta = EpisodeMeta {
         task: "pick-place".into(),
         seed: 1,
@@ -67,6 +80,7 @@ fn write_episode(
         w.chunk(&ChunkRecord {
             seq: c,
             start_stamp_ns: start,
+            first_index: first as u32,
             observation_stamp_ns: start - ACTION_PERIOD_NS,
             x0: vec![[0.1 * c as f32; 10]; H_PRED],
             a_base: a_base.clone(),
@@ -76,11 +90,11 @@ fn write_episode(
             adapter_id: 0,
         })
         .unwrap();
-        for (i, base) in a_base.iter().enumerate().take(H_EXEC) {
+        for (i, base) in a_base.iter().enumerate().skip(first).take(H_EXEC) {
             let mask = corrected_at(c, i);
             let a_corr = if mask { corrected(base) } else { *base };
             w.step(&StepRecord {
-                stamp_ns: start + i as u64 * ACTION_PERIOD_NS + 1_000,
+                stamp_ns: start + (i - first) as u64 * ACTION_PERIOD_NS + 1_000,
                 executed: a_corr,
                 a_base: Some(*base),
                 offset: mask.then_some(OFFSET),
@@ -193,6 +207,33 @@ fn joins_steps_and_chunks_into_samples_and_anchors() {
         Default::default()
     );
     std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn rows_before_the_first_executed_one_take_its_correction() {
+    let d = temp("first");
+    // Executed rows 2..12; chunk 0 corrected throughout, chunk 1 only from row 8.
+    write_episode_from(
+        &d.join("a.mcap"),
+        EpisodeKind::CorrectedRollout,
+        Outcome::Success,
+        &[],
+        2,
+        2,
+        |c, i| c == 0 || i >= 8,
+    );
+    let set = load_corrections(&d, &Selection::default()).unwrap();
+    assert!(set.skipped.is_empty(), "{:?}", set.skipped);
+    assert_eq!(set.corrections.len(), 2);
+    let all = &set.corrections[0];
+    assert_eq!(all.mask, vec![true; H_PRED]);
+    for (base, corr) in all.a_base.iter().zip(&all.a_corr) {
+        assert_eq!(*corr, corrected(base));
+    }
+    let late = &set.corrections[1];
+    let expect: Vec<bool> = (0..H_PRED).map(|i| i >= 8).collect();
+    assert_eq!(late.mask, expect);
+    assert_eq!(late.a_corr[..8], late.a_base[..8]);
 }
 
 #[test]

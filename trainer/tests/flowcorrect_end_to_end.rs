@@ -115,6 +115,7 @@ fn write_episode(path: &Path, kind: EpisodeKind, chunks: u64, is_corrected: impl
         w.chunk(&ChunkRecord {
             seq: c,
             start_stamp_ns: start,
+            first_index: 0,
             observation_stamp_ns: start - ACTION_PERIOD_NS,
             x0,
             a_base: a_base.clone(),

@@ -4,14 +4,17 @@
 //! - chunk delivery latency over iceoryx2 vs a Unix-socket pair (one way, half the round trip);
 //! - time from an adapter announcement to the first chunk that uses it, chunks streaming.
 //!
-//! Uses fixture packages of the design brief's starting size (M = 64, D_c = 64, d = 96, a trunk
-//! of 3 cross-attention + MLP blocks).
+//! Chunk latency uses a real policy package and adapter package when given (`--policy`,
+//! `--adapter`), otherwise fixture packages of the design brief's starting size (M = 64,
+//! D_c = 64, d = 96, a trunk of 3 cross-attention + MLP blocks); delivery and swap times always
+//! use the fixture.
 
 use clap::Parser;
 use inference::adapter_check::{probe_observation, probe_x0};
 use inference::fixture::{FixtureSize, adapter_parts, write_policy};
 use inference::loader::{LoadJob, Loader, LoaderConfig, LoaderEvent};
 use inference::package::{AdapterPackage, PolicyPackage};
+use inference::runner::GateMode;
 use inference::server::{Server, draw_x0};
 use inference::status::quantile;
 use inference::{Adapter, PolicyRunner, Sample};
@@ -42,6 +45,12 @@ struct Args {
     /// Intra-op threads per session.
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// Policy package to time (default: a fixture package).
+    #[arg(long)]
+    policy: Option<std::path::PathBuf>,
+    /// Adapter package for `--policy` (default: a fixture adapter when no policy is given).
+    #[arg(long, requires = "policy")]
+    adapter: Option<std::path::PathBuf>,
 }
 
 fn percentiles(mut v: Vec<u32>) -> (u32, u32) {
@@ -49,6 +58,8 @@ fn percentiles(mut v: Vec<u32>) -> (u32, u32) {
     (quantile(&v, 0.5), quantile(&v, 0.99))
 }
 
+/// Chunk latencies, µs. The adapted runner runs with the gate forced open (the merged head on
+/// every step, as where a correction applies; the gate still runs once per chunk).
 fn chunk_latencies(
     runner: &mut PolicyRunner,
     pkg: &PolicyPackage,
@@ -62,7 +73,7 @@ fn chunk_latencies(
     for i in 0..n + 20 {
         draw_x0(&mut rng, &mut x0);
         let t = Instant::now();
-        runner.sample(&obs, &x0, &mut s)?;
+        runner.sample_with(&obs, &x0, GateMode::ForceOpen, &mut s)?;
         if i >= 20 {
             out.push(t.elapsed().as_micros() as u32);
         }
@@ -239,12 +250,28 @@ fn main() -> anyhow::Result<()> {
     let root = std::env::temp_dir().join(format!("fc-inference-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     let fx = write_policy(&root.join("policy"), 1, FixtureSize::default())?;
-    let pkg = PolicyPackage::load(&root.join("policy"))?;
+    let fixture_pkg = PolicyPackage::load(&root.join("policy"))?;
     adapter_parts(&fx, 2, 1, 40.0).write(&root.join("adapter"))?;
-    let apkg = AdapterPackage::load(&root.join("adapter"))?;
-    let d = fx.dims;
+    let (pkg, apkg, what) = match (&args.policy, &args.adapter) {
+        (Some(p), a) => {
+            let pkg = PolicyPackage::load(p)?;
+            let apkg = match a {
+                Some(a) => AdapterPackage::load(a)?,
+                None => {
+                    anyhow::bail!("--policy needs --adapter (an adapter package trained for it)")
+                }
+            };
+            (pkg, apkg, "policy package")
+        }
+        (None, _) => (
+            fixture_pkg.clone(),
+            AdapterPackage::load(&root.join("adapter"))?,
+            "policy fixture",
+        ),
+    };
+    let d = pkg.manifest.dims;
     println!(
-        "policy fixture: M={} T={} D_c={} d={} N={} threads={}",
+        "{what}: M={} T={} D_c={} d={} N={} threads={}",
         d.points_per_frame,
         d.cond_tokens,
         d.cond_dim,
@@ -288,7 +315,7 @@ fn main() -> anyhow::Result<()> {
         i99 as f64 / u99 as f64
     );
 
-    let swaps = swap_times(&root, &pkg, &fx, args.threads, args.swaps)?;
+    let swaps = swap_times(&root, &fixture_pkg, &fx, args.threads, args.swaps)?;
     let (s50, _) = percentiles(swaps.clone());
     println!(
         "adapter announcement -> first chunk using it (validation incl. probe run, chunks every 10 ms): median {:.1} ms  max {:.1} ms over {} swaps",

@@ -32,19 +32,27 @@ pub fn path(t_ns: u64) -> Action {
     Action::new(Pose::new(position, rotation), 1.0)
 }
 
-/// The chunk answering `req`, following `path` plus a constant `bias` (m).
-pub fn chunk_for(req: &ChunkRequest, bias: Vector3<f64>) -> ActionChunk {
+/// The chunk answering `req`, following `path` plus a constant `bias` (m), with row `first`
+/// due at the requested start (as a policy's chunk: its earlier rows lie in the past, and
+/// here they are 1 m off the path, so executing one would show).
+pub fn chunk_for(req: &ChunkRequest, bias: Vector3<f64>, first: usize) -> ActionChunk {
     let mut c = ActionChunk {
         header: Header::new(req.request_seq, req.header.stamp_ns),
         request_seq: req.request_seq,
         start_stamp_ns: req.start_stamp_ns,
         observation_stamp_ns: req.observation_stamp_ns,
         policy_id: 42,
+        first_index: first as u32,
         ..ActionChunk::default()
     };
     for k in 0..H_PRED {
-        let mut a = path(req.start_stamp_ns + k as u64 * ACTION_PERIOD_NS);
+        let due = (req.start_stamp_ns + k as u64 * ACTION_PERIOD_NS)
+            .saturating_sub(first as u64 * ACTION_PERIOD_NS);
+        let mut a = path(due);
         a.pose.position += bias;
+        if k < first {
+            a.pose.position.z += 1.0;
+        }
         c.actions[k] = WireAction::from_action(&a);
         c.x0[k] = [k as f32 * 0.01; 10];
     }
@@ -58,6 +66,8 @@ pub struct ScriptedInference {
     pub alive: bool,
     pub bias_per_chunk: Vector3<f64>,
     pub answered: u64,
+    /// Row of each chunk due at the requested start.
+    pub first_index: usize,
 }
 
 impl ScriptedInference {
@@ -68,6 +78,7 @@ impl ScriptedInference {
             alive: true,
             bias_per_chunk: Vector3::zeros(),
             answered: 0,
+            first_index: 0,
         }
     }
 
@@ -86,7 +97,11 @@ impl ScriptedInference {
                 } else {
                     -1.0
                 };
-                Some(chunk_for(&req, self.bias_per_chunk * sign))
+                Some(chunk_for(
+                    &req,
+                    self.bias_per_chunk * sign,
+                    self.first_index,
+                ))
             }
             _ => None,
         }

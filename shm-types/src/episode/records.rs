@@ -160,8 +160,11 @@ pub struct StepRecord {
 pub struct ChunkRecord {
     /// Chunk (request) sequence.
     pub seq: u64,
-    /// Time its first action was due, ns.
+    /// Time row `first_index` was due, ns (row k: `start + (k − first_index) · 0.1 s`).
     pub start_stamp_ns: u64,
+    /// The row executed first (rows before it were in the past when the chunk arrived).
+    #[serde(default)]
+    pub first_index: u32,
     /// Stamp of the newest observation it was conditioned on, ns.
     #[serde(default)]
     pub observation_stamp_ns: u64,
@@ -192,7 +195,7 @@ pub(crate) fn schema(topic: &str) -> &'static str {
             r#"{"type":"object","title":"flowcorrect.Step","properties":{"stamp_ns":{"type":"integer"},"executed":{"type":"array","items":{"type":"number"}},"a_base":{"type":["array","null"]},"offset":{"type":["array","null"]},"offset_gripper":{"type":["number","null"]},"a_corr":{"type":["array","null"]},"mask":{"type":"boolean"},"chunk_seq":{"type":"integer"},"index_in_chunk":{"type":"integer"},"measured":{"type":["array","null"]}}}"#
         }
         _ => {
-            r#"{"type":"object","title":"flowcorrect.Chunk","properties":{"seq":{"type":"integer"},"start_stamp_ns":{"type":"integer"},"observation_stamp_ns":{"type":"integer"},"x0":{"type":"array"},"a_base":{"type":"array"},"gate_alpha":{"type":"number"},"gate_open":{"type":"boolean"},"policy_id":{"type":"integer"},"adapter_id":{"type":"integer"}}}"#
+            r#"{"type":"object","title":"flowcorrect.Chunk","properties":{"seq":{"type":"integer"},"start_stamp_ns":{"type":"integer"},"first_index":{"type":"integer"},"observation_stamp_ns":{"type":"integer"},"x0":{"type":"array"},"a_base":{"type":"array"},"gate_alpha":{"type":"number"},"gate_open":{"type":"boolean"},"policy_id":{"type":"integer"},"adapter_id":{"type":"integer"}}}"#
         }
     }
 }

@@ -136,6 +136,7 @@ fn write_episode(path: &Path, case: u64, chunks: u64, corrected: bool) -> anyhow
         w.chunk(&ChunkRecord {
             seq: c,
             start_stamp_ns: start,
+            first_index: 0,
             observation_stamp_ns: start - ACTION_PERIOD_NS,
             x0,
             a_base: a_base.clone(),

@@ -8,7 +8,7 @@ use inference::package::AdapterPackage;
 use inference::runner::Adapter;
 use std::path::PathBuf;
 use tools::evaluation::correction::{collect, correct_args, train};
-use tools::evaluation::{CellResult, PolicyChunkSource, evaluate_cell, evaluate_grid};
+use tools::evaluation::{CellResult, GridOptions, PolicyChunkSource, evaluate_cell, evaluate_grid};
 use tools::scene::task::{TaskGeometry, TaskKind, grid_placements};
 use tools::scene::teacher::TeacherConfig;
 
@@ -48,7 +48,14 @@ fn main() -> anyhow::Result<()> {
     let g = TaskGeometry::paper(kind);
     let mut src = PolicyChunkSource::load(&a.policy, None, 1)?;
     let mut quiet = |_: usize, _: &CellResult| {};
-    let base = evaluate_grid(g, a.trials, a.seed, &mut src, &mut quiet)?;
+    let base = evaluate_grid(
+        g,
+        a.trials,
+        a.seed,
+        &mut src,
+        &GridOptions::default(),
+        &mut quiet,
+    )?;
     println!("base policy:\n{}", base.table());
     let cell = a.cell.unwrap_or_else(|| {
         (0..base.cells.len())
@@ -87,12 +94,19 @@ fn main() -> anyhow::Result<()> {
     let pkg = AdapterPackage::load(&adapter_dir)?;
     let adapter = Adapter::new(&pkg, src.runner().dims(), 1)?;
     src.swap_adapter(Some(adapter));
-    let fixed = evaluate_cell(g, place, cell, a.trials, a.seed, &mut src)?;
+    let fixed = evaluate_cell(g, place, cell, a.trials, a.seed, &mut src, None)?;
     println!(
         "cell {cell}: base {}/{} -> adapted {}/{}",
         base.cells[cell].successes, a.trials, fixed.successes, a.trials
     );
-    let after = evaluate_grid(g, a.trials, a.seed, &mut src, &mut quiet)?;
+    let after = evaluate_grid(
+        g,
+        a.trials,
+        a.seed,
+        &mut src,
+        &GridOptions::default(),
+        &mut quiet,
+    )?;
     println!("with the adapter:\n{}", after.table());
     let lost: Vec<usize> = (0..base.cells.len())
         .filter(|&i| base.cells[i].successes > 0 && after.cells[i].successes == 0)

@@ -5,7 +5,9 @@
 use clap::Parser;
 use std::path::PathBuf;
 use tools::evaluation::chunk_source::ChunkSource;
-use tools::evaluation::{CellResult, ExpertChunkSource, PolicyChunkSource, evaluate_grid};
+use tools::evaluation::{
+    CellResult, ExpertChunkSource, GridOptions, PolicyChunkSource, evaluate_grid,
+};
 use tools::scene::expert::Style;
 use tools::scene::task::{TaskGeometry, TaskKind, grid_placements};
 
@@ -27,6 +29,12 @@ struct Args {
     /// Evaluation seed (each cell and trial draws its own from it).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Only these cells (comma-separated indices 0–29, row by row).
+    #[arg(long, value_delimiter = ',')]
+    cells: Vec<usize>,
+    /// Record every trial as an episode file in this folder (see `episode-table`).
+    #[arg(long)]
+    record: Option<PathBuf>,
     /// ONNX Runtime intra-op threads per session.
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -37,6 +45,10 @@ fn main() -> anyhow::Result<()> {
     let kind =
         TaskKind::from_name(&a.task).ok_or_else(|| anyhow::anyhow!("unknown task {:?}", a.task))?;
     let geometry = TaskGeometry::paper(kind);
+    let opts = GridOptions {
+        cells: a.cells.clone(),
+        record: a.record.clone(),
+    };
     let mut progress = |i: usize, c: &CellResult| {
         eprintln!(
             "cell {:2} ({:+.3}, {:+.3}): {}/{}",
@@ -46,7 +58,7 @@ fn main() -> anyhow::Result<()> {
     let result = match &a.policy {
         Some(p) => {
             let mut src = PolicyChunkSource::load(p, a.adapter.as_deref(), a.threads)?;
-            evaluate_grid(geometry, a.trials, a.seed, &mut src, &mut progress)?
+            evaluate_grid(geometry, a.trials, a.seed, &mut src, &opts, &mut progress)?
         }
         None => {
             anyhow::ensure!(a.adapter.is_none(), "--adapter needs --policy");
@@ -55,6 +67,9 @@ fn main() -> anyhow::Result<()> {
             let start = std::time::Instant::now();
             let mut sim = 0.0;
             for (i, p) in grid_placements().into_iter().enumerate() {
+                if !opts.cells.is_empty() && !opts.cells.contains(&i) {
+                    continue;
+                }
                 let mut src = ExpertChunkSource::new(&geometry, &p, &Style::nominal());
                 let c = tools::evaluation::evaluate_cell(
                     geometry,
@@ -63,6 +78,7 @@ fn main() -> anyhow::Result<()> {
                     a.trials,
                     a.seed,
                     &mut src as &mut dyn ChunkSource,
+                    opts.record.as_deref(),
                 )?;
                 sim += c
                     .runs
@@ -92,6 +108,9 @@ fn main() -> anyhow::Result<()> {
         result.trials(),
         100.0 * result.successes() as f64 / result.trials().max(1) as f64
     );
+    for (why, n) in result.failure_reasons() {
+        println!("failed {n:>3}: {why}");
+    }
     println!(
         "wall {:.1} s, simulated {:.1} s, {:.0}x real time",
         result.wall_s,

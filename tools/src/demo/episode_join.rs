@@ -119,6 +119,7 @@ mod tests {
         ChunkRecord {
             seq: 1,
             start_stamp_ns: 0,
+            first_index: 0,
             observation_stamp_ns: 0,
             x0: vec![[0.0; 10]; 14],
             a_base: vec![[0.1; 10]; 14],

@@ -2,10 +2,12 @@
 //! different noise (camera noise and x0 draw from a seed per cell and trial), success per cell.
 
 use super::chunk_source::ChunkSource;
+use super::recording::record_rollout;
 use super::rollout::{RolloutConfig, RolloutResult, run_rollout};
 use crate::scene::task::{Placement, TaskGeometry, grid_placements};
 use crate::sim_world::{WorldConfig, sub_seed};
 use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Rows (along y) and columns (along x) of the grid.
@@ -58,14 +60,46 @@ impl GridResult {
         self.cells.iter().map(|c| c.trials).sum()
     }
 
+    /// How the failed trials failed: each judgement or stop reason with its count, most
+    /// frequent first.
+    pub fn failure_reasons(&self) -> Vec<(String, usize)> {
+        let mut out: Vec<(String, usize)> = Vec::new();
+        for r in self.cells.iter().flat_map(|c| c.runs.iter()) {
+            if r.success() {
+                continue;
+            }
+            let why = match r.stop_reason {
+                Some(stop) => format!("{} (loop stopped: {stop:?})", r.judgement.reason),
+                None => r.judgement.reason.to_string(),
+            };
+            match out.iter_mut().find(|(w, _)| *w == why) {
+                Some((_, n)) => *n += 1,
+                None => out.push((why, 1)),
+            }
+        }
+        out.sort_by_key(|b| std::cmp::Reverse(b.1));
+        out
+    }
+
     /// Simulated seconds per wall second.
     pub fn speed(&self) -> f64 {
         self.simulated_s / self.wall_s.max(1e-9)
     }
 
-    /// The grid as text: one row per y position, successes per cell as `k/n`.
+    /// The grid as text: one row per y position, successes per cell as `k/n` (a part of the
+    /// grid: one line per cell).
     pub fn table(&self) -> String {
         let mut s = String::new();
+        if self.cells.len() != GRID_ROWS * GRID_COLS {
+            for c in &self.cells {
+                let _ = writeln!(
+                    s,
+                    "({:+.3}, {:+.3}) {}/{}",
+                    c.placement.xy.x, c.placement.xy.y, c.successes, c.trials
+                );
+            }
+            return s;
+        }
         let _ = write!(s, "{:>9}", "y \\ x");
         for c in self.cells.iter().take(GRID_COLS) {
             let _ = write!(s, "{:>8.3}", c.placement.xy.x);
@@ -82,7 +116,8 @@ impl GridResult {
     }
 }
 
-/// Runs `trials` rollouts at one placement.
+/// Runs `trials` rollouts at one placement; with `record` each one is written there as an
+/// episode file named after the cell and trial.
 pub fn evaluate_cell(
     geometry: TaskGeometry,
     placement: Placement,
@@ -90,11 +125,20 @@ pub fn evaluate_cell(
     trials: usize,
     seed: u64,
     source: &mut dyn ChunkSource,
+    record: Option<&Path>,
 ) -> anyhow::Result<CellResult> {
     let mut runs = Vec::with_capacity(trials);
     for t in 0..trials {
         let world = trial_world(geometry, placement, trial_seed(seed, cell, t));
-        runs.push(run_rollout(&RolloutConfig::new(world), source, None, None)?);
+        let cfg = RolloutConfig::new(world);
+        let run = match record {
+            Some(dir) => {
+                let path = dir.join(format!("cell{cell:02}-trial{t:02}.mcap"));
+                record_rollout(&cfg, source, None, &path, 0, 0, &[format!("cell={cell}")])?.0
+            }
+            None => run_rollout(&cfg, source, None, None)?,
+        };
+        runs.push(run);
     }
     Ok(CellResult {
         placement,
@@ -104,18 +148,35 @@ pub fn evaluate_cell(
     })
 }
 
-/// Runs the 6 × 5 grid, `trials` per cell; `progress` is told about each finished cell.
+/// What [`evaluate_grid`] runs besides the grid itself.
+#[derive(Clone, Debug, Default)]
+pub struct GridOptions {
+    /// Only these cells (indices into [`grid_placements`]); empty: all 30.
+    pub cells: Vec<usize>,
+    /// Record every trial as an episode file in this folder.
+    pub record: Option<PathBuf>,
+}
+
+/// Runs the 6 × 5 grid (or the cells `opts` names), `trials` per cell; `progress` is told
+/// about each finished cell.
 pub fn evaluate_grid(
     geometry: TaskGeometry,
     trials: usize,
     seed: u64,
     source: &mut dyn ChunkSource,
+    opts: &GridOptions,
     progress: &mut dyn FnMut(usize, &CellResult),
 ) -> anyhow::Result<GridResult> {
     let start = Instant::now();
     let mut cells = Vec::with_capacity(GRID_ROWS * GRID_COLS);
+    if let Some(dir) = &opts.record {
+        std::fs::create_dir_all(dir)?;
+    }
     for (i, p) in grid_placements().into_iter().enumerate() {
-        let c = evaluate_cell(geometry, p, i, trials, seed, source)?;
+        if !opts.cells.is_empty() && !opts.cells.contains(&i) {
+            continue;
+        }
+        let c = evaluate_cell(geometry, p, i, trials, seed, source, opts.record.as_deref())?;
         progress(i, &c);
         cells.push(c);
     }

@@ -7,7 +7,7 @@ use anyhow::Context;
 use inference::observation::ObservationHistory;
 use inference::package::{AdapterPackage, PolicyPackage};
 use inference::runner::{Adapter, ChunkMatrix, Observation, PolicyRunner, Sample};
-use inference::server::{draw_x0, fill_chunk};
+use inference::server::{draw_x0, fill_chunk, first_executed_row};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use shm_types::camera_to_inference::PointCloud;
@@ -110,6 +110,7 @@ impl ChunkSource for PolicyChunkSource {
         fill_chunk(&self.sample, &self.x0, self.runner.policy_id(), out)?;
         out.request_seq = request.request_seq;
         out.start_stamp_ns = request.start_stamp_ns;
+        out.first_index = first_executed_row(request.start_stamp_ns, self.obs.stamps_ns[0]);
         out.observation_stamp_ns = self.obs.stamps_ns[K_OBS - 1];
         out.latency_us = (self.latency_ns / 1000) as u32;
         Ok(())

@@ -41,6 +41,7 @@ fn episode(kind: EpisodeKind, outcome: Outcome, t0: u64, corrected: bool, adapte
         .map(|k| ChunkRecord {
             seq: k,
             start_stamp_ns: t0 + k * 1_000_000_000,
+            first_index: 0,
             observation_stamp_ns: 0,
             x0: vec![[0.0; 10]; 14],
             a_base: vec![[0.0; 10]; 14],

@@ -3,10 +3,11 @@
 //! anchor samples from uncorrected successful rollouts (`a_corr = a_base`, mask 0).
 //!
 //! Join: a step belongs to the chunk whose `seq` equals its `chunk_seq`, at row
-//! `index_in_chunk`; its stamp must lie where that row was due (`start + index · 0.1 s`, within
-//! half a period). Rows past the last executed one (H_exec ≤ row < H) were never run: their
-//! a_corr is a_base with the last executed step's offset b applied (the correction in force
-//! when the chunk was cut off), and their mask repeats that step's mask. The observation
+//! `index_in_chunk`; its stamp must lie where that row was due (`start + (index − first) ·
+//! 0.1 s`, within half a period). Rows past the last executed one were never run: their a_corr
+//! is a_base with the last executed step's offset b applied (the correction in force when the
+//! chunk was cut off), and their mask repeats that step's mask. Rows before the first executed
+//! one (the past when the chunk arrived) likewise take the first executed step's offset. The observation
 //! history is the K newest observations at or before the chunk's observation stamp.
 
 use shm_types::action::Action;
@@ -134,10 +135,13 @@ pub fn join_chunk(
     let mut rows: Vec<Option<&StepRecord>> = vec![None; H_PRED];
     for s in ep.steps.iter().filter(|s| s.chunk_seq == chunk.seq) {
         let i = s.index_in_chunk as usize;
-        if i >= H_PRED {
-            return Err(format!("{tag}: step index {i} outside the chunk"));
+        let first = chunk.first_index as usize;
+        if i >= H_PRED || i < first {
+            return Err(format!(
+                "{tag}: step index {i} outside the executed rows {first}..{H_PRED}"
+            ));
         }
-        let due = chunk.start_stamp_ns + i as u64 * ACTION_PERIOD_NS;
+        let due = chunk.start_stamp_ns + (i - first) as u64 * ACTION_PERIOD_NS;
         if s.stamp_ns.abs_diff(due) > ACTION_PERIOD_NS / 2 {
             return Err(format!(
                 "{tag}: step {i} stamped {} ns, due at {due} ns",
@@ -150,6 +154,10 @@ pub fn join_chunk(
         .iter()
         .rposition(Option::is_some)
         .ok_or_else(|| format!("{tag}: no executed step"))?;
+    let first = rows
+        .iter()
+        .position(Option::is_some)
+        .expect("an executed row exists");
     let mut a_corr = chunk.a_base.clone();
     let mut mask = vec![false; H_PRED];
     if !anchor {
@@ -166,13 +174,16 @@ pub fn join_chunk(
                 }
             }
         }
+        let head = rows[first].expect("first executed row exists");
         let tail = rows[last].expect("last executed row exists");
-        if let (true, Some(b)) = (tail.mask, offset_of(tail)) {
-            for i in last + 1..H_PRED {
-                let a = Action::from_policy(&chunk.a_base[i])
-                    .ok_or_else(|| format!("{tag}: row {i} is not a valid action"))?;
-                a_corr[i] = b.apply(&a).to_policy();
-                mask[i] = true;
+        for (step, range) in [(head, 0..first), (tail, last + 1..H_PRED)] {
+            if let (true, Some(b)) = (step.mask, offset_of(step)) {
+                for i in range {
+                    let a = Action::from_policy(&chunk.a_base[i])
+                        .ok_or_else(|| format!("{tag}: row {i} is not a valid action"))?;
+                    a_corr[i] = b.apply(&a).to_policy();
+                    mask[i] = true;
+                }
             }
         }
     }

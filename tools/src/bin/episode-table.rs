@@ -1,0 +1,83 @@
+//! Prints an episode file as a table at 10 Hz: per executed step its time, executed position
+//! and gripper, the measured TCP position, the correction mask and chunk index; then the meta
+//! (kind, outcome, labels). For looking at what a rollout or a demonstration did.
+
+use clap::Parser;
+use shm_types::episode::Episode;
+use std::io::{BufWriter, ErrorKind, Write};
+use std::path::PathBuf;
+
+/// Print an episode's steps as a table.
+#[derive(Parser)]
+#[command(version, about)]
+struct Args {
+    /// Episode file (MCAP) to read.
+    episode: PathBuf,
+    /// Print every n-th step.
+    #[arg(long, default_value_t = 1)]
+    every: usize,
+}
+
+fn main() -> anyhow::Result<()> {
+    let a = Args::parse();
+    let ep = Episode::read(&a.episode)?;
+    match print(&ep, a.every.max(1)) {
+        // A reader that stops early (`| head`) is not an error.
+        Err(e) if e.kind() == ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
+    }
+}
+
+fn print(ep: &Episode, every: usize) -> std::io::Result<()> {
+    let mut out = BufWriter::new(std::io::stdout().lock());
+    writeln!(
+        out,
+        "{}: {:?}, outcome {:?}, seed {}, labels {:?}",
+        ep.meta.task, ep.meta.kind, ep.meta.outcome, ep.meta.seed, ep.meta.labels
+    )?;
+    writeln!(
+        out,
+        "{} observations, {} steps, {} chunks{}",
+        ep.observations.len(),
+        ep.steps.len(),
+        ep.chunks.len(),
+        if ep.truncated { " (truncated)" } else { "" }
+    )?;
+    let t0 = ep.steps.first().map_or(0, |s| s.stamp_ns);
+    writeln!(
+        out,
+        "{:>7} {:>8} {:>8} {:>8} {:>5} {:>8} {:>8} {:>8} {:>5} {:>5} {:>4}",
+        "t s",
+        "exec x",
+        "exec y",
+        "exec z",
+        "grip",
+        "meas x",
+        "meas y",
+        "meas z",
+        "mgrip",
+        "chunk",
+        "idx"
+    )?;
+    for s in ep.steps.iter().step_by(every) {
+        let e = s.executed;
+        let m = s.measured.unwrap_or([f32::NAN; 10]);
+        writeln!(
+            out,
+            "{:>7.2} {:>8.4} {:>8.4} {:>8.4} {:>5.2} {:>8.4} {:>8.4} {:>8.4} {:>5.2} {:>5} {:>4}{}",
+            (s.stamp_ns.saturating_sub(t0)) as f64 * 1e-9,
+            e[0],
+            e[1],
+            e[2],
+            e[9],
+            m[0],
+            m[1],
+            m[2],
+            m[9],
+            s.chunk_seq,
+            s.index_in_chunk,
+            if s.mask { " corrected" } else { "" }
+        )?;
+    }
+    out.flush()
+}
