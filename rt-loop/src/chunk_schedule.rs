@@ -80,21 +80,21 @@ pub struct ActiveChunk {
 }
 
 impl ActiveChunk {
-    /// Time row 0 would be due, ns.
-    fn origin_ns(&self) -> u64 {
-        self.start_ns
-            .saturating_sub(self.first as u64 * ACTION_PERIOD_NS)
-    }
-
     /// End of the time the chunk covers (its last action), ns.
     pub fn end_ns(&self) -> u64 {
-        self.origin_ns() + (H_PRED as u64 - 1) * ACTION_PERIOD_NS
+        self.start_ns + (H_PRED - 1 - self.first) as u64 * ACTION_PERIOD_NS
+    }
+
+    /// Time row `k` (at least `first`) is due, ns.
+    fn due_ns(&self, k: usize) -> u64 {
+        self.start_ns + (k - self.first) as u64 * ACTION_PERIOD_NS
     }
 
     /// Row of the action interval at `t_ns` (clamped to `first ..= H_PRED − 1`).
     pub fn index_at(&self, t_ns: u64) -> usize {
-        ((t_ns.saturating_sub(self.origin_ns()) / ACTION_PERIOD_NS) as usize)
-            .clamp(self.first, H_PRED - 1)
+        let since_row0 =
+            (t_ns + self.first as u64 * ACTION_PERIOD_NS).saturating_sub(self.start_ns);
+        ((since_row0 / ACTION_PERIOD_NS) as usize).clamp(self.first, H_PRED - 1)
     }
 
     /// Interpolated target at `t_ns` (held at the ends).
@@ -103,7 +103,7 @@ impl ActiveChunk {
         if k + 1 >= H_PRED {
             return self.actions[H_PRED - 1];
         }
-        let t0 = self.origin_ns() + k as u64 * ACTION_PERIOD_NS;
+        let t0 = self.due_ns(k);
         let s = t_ns.saturating_sub(t0) as f64 / ACTION_PERIOD_NS as f64;
         interpolate_action(&self.actions[k], &self.actions[k + 1], s)
     }

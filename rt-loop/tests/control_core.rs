@@ -375,3 +375,23 @@ fn starting_outside_the_box_refuses_to_move() {
     assert_eq!(out.stop_reason, Some(StopReason::OutsideWorkspace));
     assert_eq!(out.command, Command::Idle);
 }
+
+#[test]
+fn rows_are_timed_from_the_start_even_near_clock_zero() {
+    use rt_loop::chunk_schedule::ActiveChunk;
+    use shm_types::Action;
+    use shm_types::dims::ACTION_PERIOD_NS as P;
+    // A simulated clock starts at 0: the start (250 ms) comes before row 0's time would be.
+    let c = ActiveChunk {
+        seq: 1,
+        start_ns: 250_000_000,
+        first: 3,
+        actions: [Action::default(); H_PRED],
+    };
+    assert_eq!(c.index_at(0), 3);
+    assert_eq!(c.index_at(250_000_000), 3);
+    assert_eq!(c.index_at(250_000_000 + P + 1), 4);
+    assert_eq!(c.index_at(250_000_000 + 9 * P), 12);
+    assert_eq!(c.end_ns(), 250_000_000 + (H_PRED as u64 - 4) * P);
+    assert_eq!(c.index_at(c.end_ns() + 5 * P), H_PRED - 1);
+}

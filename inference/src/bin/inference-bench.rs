@@ -58,27 +58,35 @@ fn percentiles(mut v: Vec<u32>) -> (u32, u32) {
     (quantile(&v, 0.5), quantile(&v, 0.99))
 }
 
-/// Chunk latencies, µs. The adapted runner runs with the gate forced open (the merged head on
-/// every step, as where a correction applies; the gate still runs once per chunk).
+/// Chunk latencies, µs, of the base runner and the adapted one, alternating chunk by chunk so
+/// drift on a shared machine hits both alike. The adapted runner runs with the gate forced
+/// open (the merged head on every step, as where a correction applies; the gate runs once per
+/// chunk).
 fn chunk_latencies(
-    runner: &mut PolicyRunner,
+    base: &mut PolicyRunner,
+    adapted: &mut PolicyRunner,
     pkg: &PolicyPackage,
     n: usize,
-) -> anyhow::Result<Vec<u32>> {
+) -> anyhow::Result<(Vec<u32>, Vec<u32>)> {
     let obs = probe_observation(pkg);
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let mut x0 = probe_x0();
     let mut s = Sample::default();
-    let mut out = Vec::with_capacity(n);
+    let (mut lb, mut la) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for i in 0..n + 20 {
         draw_x0(&mut rng, &mut x0);
         let t = Instant::now();
-        runner.sample_with(&obs, &x0, GateMode::ForceOpen, &mut s)?;
+        base.sample_with(&obs, &x0, GateMode::Auto, &mut s)?;
+        let tb = t.elapsed().as_micros() as u32;
+        let t = Instant::now();
+        adapted.sample_with(&obs, &x0, GateMode::ForceOpen, &mut s)?;
+        let ta = t.elapsed().as_micros() as u32;
         if i >= 20 {
-            out.push(t.elapsed().as_micros() as u32);
+            lb.push(tb);
+            la.push(ta);
         }
     }
-    Ok(out)
+    Ok((lb, la))
 }
 
 fn iceoryx2_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
@@ -283,12 +291,7 @@ fn main() -> anyhow::Result<()> {
     let mut base = PolicyRunner::new(&pkg, args.threads)?;
     let mut adapted = PolicyRunner::new(&pkg, args.threads)?;
     adapted.swap_adapter(Some(Adapter::new(&apkg, &d, args.threads)?));
-    // Interleave the two so drift on a shared machine hits both alike.
-    let (mut lb, mut la) = (Vec::new(), Vec::new());
-    for _ in 0..5 {
-        lb.extend(chunk_latencies(&mut base, &pkg, args.chunks / 5)?);
-        la.extend(chunk_latencies(&mut adapted, &pkg, args.chunks / 5)?);
-    }
+    let (lb, la) = chunk_latencies(&mut base, &mut adapted, &pkg, args.chunks)?;
     let (b50, b99) = percentiles(lb);
     let (a50, a99) = percentiles(la);
     println!("chunk latency, base only:        p50 {b50} us  p99 {b99} us");

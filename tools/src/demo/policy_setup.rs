@@ -1,6 +1,7 @@
 //! The base policy the story runs: the one given on the command line, the bundled one
-//! (`data/packages/pick-place/base`), or one trained on the spot from 8 scripted
-//! demonstrations (written to the bundled place, so the next run finds it).
+//! (`policies/pick-place/base`, shipped with the sources), one trained on the spot by an
+//! earlier run (`data/packages/pick-place/base`), or one trained on the spot now from 8
+//! scripted demonstrations (written there, so the next run finds it).
 
 use super::options::DemoOptions;
 use super::stack::RunLayout;
@@ -12,7 +13,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// Where the bundled base policy lives.
-pub const BUNDLED_POLICY: &str = "data/packages/pick-place/base";
+pub const BUNDLED_POLICY: &str = "policies/pick-place/base";
+
+/// Where a policy trained on the spot is written.
+pub const SPOT_POLICY: &str = "data/packages/pick-place/base";
 
 /// Demonstrations a policy trained on the spot learns from.
 pub const SPOT_DEMONSTRATIONS: usize = 8;
@@ -47,6 +51,14 @@ pub fn base_policy(
             .log
             .push(format!("base policy: {} (bundled)", bundled.display()));
         return Ok(Some(bundled));
+    }
+    let spot = PathBuf::from(SPOT_POLICY);
+    if is_package(&spot) {
+        report.log.push(format!(
+            "base policy: {} (trained on the spot by an earlier run)",
+            spot.display()
+        ));
+        return Ok(Some(spot));
     }
     let missing = layout.missing(&["scene-demos", "trainer"]);
     if !missing.is_empty() {
@@ -83,14 +95,14 @@ pub fn base_policy(
     ));
     let t = Instant::now();
     let epochs = opts.short.then_some(40);
-    let id = sup.spawn(&layout.trainer_base(&demos.join(&layout.task), &bundled, epochs))?;
+    let id = sup.spawn(&layout.trainer_base(&demos.join(&layout.task), &spot, epochs))?;
     while sup.wait(id, Duration::from_millis(500)).is_none() {
         if stopped() {
             return Ok(None);
         }
     }
     let exit = sup.exit_of(id).cloned();
-    if !exit.as_ref().is_some_and(|e| e.clean()) || !is_package(&bundled) {
+    if !exit.as_ref().is_some_and(|e| e.clean()) || !is_package(&spot) {
         report.log.push(format!(
             "base policy training failed ({}): {}",
             exit.map(|e| e.describe()).unwrap_or_default(),
@@ -101,7 +113,7 @@ pub fn base_policy(
     report.log.push(format!(
         "base policy trained on the spot in {:.1} s: {}",
         t.elapsed().as_secs_f64(),
-        bundled.display()
+        spot.display()
     ));
-    Ok(Some(bundled))
+    Ok(Some(spot))
 }

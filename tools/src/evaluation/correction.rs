@@ -1,4 +1,4 @@
-//! The FlowCorrect loop in simulation (issue 8's evaluation): at a cell the base policy fails,
+//! The FlowCorrect loop in simulation (the paper's correction experiment): at a cell the base policy fails,
 //! the scripted teacher corrects rollouts through the nudge path; those and anchors
 //! (successful uncorrected rollouts elsewhere on the grid) are recorded; the trainer's
 //! FlowCorrect library trains an adapter package on them; the adapter is then evaluated.
