@@ -43,6 +43,20 @@ fn print(ep: &Episode, every: usize) -> std::io::Result<()> {
         ep.chunks.len(),
         if ep.truncated { " (truncated)" } else { "" }
     )?;
+    if !ep.chunks.is_empty() {
+        let open = ep.chunks.iter().filter(|c| c.gate_open).count();
+        let alphas: Vec<String> = ep
+            .chunks
+            .iter()
+            .map(|c| format!("{:.2}", c.gate_alpha))
+            .collect();
+        writeln!(
+            out,
+            "gate open in {open}/{} chunks; α per chunk: {}",
+            ep.chunks.len(),
+            alphas.join(" ")
+        )?;
+    }
     let t0 = ep.steps.first().map_or(0, |s| s.stamp_ns);
     writeln!(
         out,

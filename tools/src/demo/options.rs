@@ -83,8 +83,9 @@ impl DemoOptions {
     pub fn hard_xy(&self) -> [f64; 2] {
         match &self.hard {
             Some(v) if v.len() == 2 => [v[0], v[1]],
-            // 4 cm outside the workspace's edge away from the box: outside every demonstration.
-            _ => [0.0, -0.84],
+            // The workspace's far edge, between two demonstrations: the bundled policy grasps
+            // there by a near-miss (0/10 on the grid), the scripted teacher's nudges fix it.
+            _ => [0.0375, -0.80],
         }
     }
 
@@ -92,7 +93,8 @@ impl DemoOptions {
     pub fn easy_xy(&self) -> [f64; 2] {
         match &self.easy {
             Some(v) if v.len() == 2 => [v[0], v[1]],
-            _ => [0.0, -0.70], // the workspace's centre
+            // Near two demonstrations: the bundled policy succeeds there 7/10 on the grid.
+            _ => [-0.075, -0.68],
         }
     }
 }

@@ -48,9 +48,14 @@ pub fn announce_adapter(
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("{full} publisher: {e:?}"))?;
-    publisher
+    let delivered = publisher
         .send_copy(cmd)
         .map_err(|e| anyhow::anyhow!("{full}: sending the announcement: {e:?}"))?;
+    if delivered == 0 {
+        eprintln!(
+            "trainer: no inference process listens on {full}; the package stays at {path_str}"
+        );
+    }
     let event = node
         .service_builder(&name)
         .event()
@@ -63,5 +68,13 @@ pub fn announce_adapter(
     notifier
         .notify()
         .map_err(|e| anyhow::anyhow!("{full}: notify: {e:?}"))?;
+    if delivered > 0 {
+        // The sample lives in this publisher's shared memory: it must outlive the
+        // subscriber's receive, which the notification has just woken.
+        std::thread::sleep(ANNOUNCE_LINGER);
+    }
     Ok(())
 }
+
+/// How long the announcing publisher stays after the notification.
+pub const ANNOUNCE_LINGER: std::time::Duration = std::time::Duration::from_millis(1500);

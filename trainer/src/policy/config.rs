@@ -138,7 +138,7 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
-            epochs: 60,
+            epochs: 600,
             batch_size: 64,
             learning_rate: 1e-3,
             beta1: 0.9,
