@@ -66,7 +66,8 @@ impl AdapterCommand {
     /// A command without a package (rollback, unload).
     pub fn simple(action: AdapterAction) -> Self {
         Self {
-            header: Header::default(),
+            // A valid layout version; the sender sets sequence and stamp.
+            header: Header::new(0, 0),
             action: action as u32,
             version: 0,
             sha256: [0; 32],

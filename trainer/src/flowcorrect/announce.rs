@@ -3,6 +3,7 @@
 //! name (so a waiting inference process wakes at once).
 
 use iceoryx2::prelude::*;
+use shm_types::header::Header;
 use shm_types::services::{ADAPTER, scoped};
 use shm_types::trainer_to_inference::AdapterCommand;
 
@@ -25,12 +26,13 @@ pub fn announce_adapter(
         bytes.len()
     );
     sha.copy_from_slice(&bytes);
-    let cmd = AdapterCommand::load(path_str, version, sha).ok_or_else(|| {
+    let mut cmd = AdapterCommand::load(path_str, version, sha).ok_or_else(|| {
         anyhow::anyhow!(
             "{path_str}: path longer than the {} bytes an announcement carries",
             shm_types::dims::PATH_CAPACITY
         )
     })?;
+    cmd.header = Header::new(u64::from(version), shm_types::clock::monotonic_now_ns());
     let full = scoped(prefix, ADAPTER);
     let name: ServiceName = full
         .as_str()
