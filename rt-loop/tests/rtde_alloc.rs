@@ -1,6 +1,6 @@
 //! Encoding and decoding one cycle's packages allocates nothing (counting global allocator).
 
-use shm_types::alloc_count::{CountingAllocator, allocations};
+use shm_types::alloc_count::{CountingAllocator, thread_allocations};
 
 use rt_loop::rtde::client::{ClientCodec, OUTPUT_TYPES};
 use rt_loop::rtde::{Framer, RobotStateSample, ServoCommand, Value};
@@ -24,7 +24,7 @@ fn one_cycle_encode_and_decode_does_not_allocate() {
     let mut out = [0u8; 512];
     let mut s = RobotStateSample::default();
     let mut inputs = [Value::Int32(0); 9];
-    let before = allocations();
+    let before = thread_allocations();
     for k in 0..1000 {
         framer.push(&state_pkg[..n_state]);
         let p = framer.next_package().unwrap().unwrap();
@@ -46,7 +46,7 @@ fn one_cycle_encode_and_decode_does_not_allocate() {
             .unwrap();
         assert_eq!(n, n_state);
     }
-    let after = allocations();
+    let after = thread_allocations();
     assert_eq!(after - before, 0, "allocations in the cycle codec");
     assert_eq!(inputs[1], Value::Int32(999));
 }

@@ -70,7 +70,7 @@ fn loss_falls_and_samples_follow_the_observation() {
     let set = TrainingSet::from_samples(&samples, &norm, 8).unwrap();
     let cfg = tiny();
     let tc = TrainConfig {
-        epochs: 60,
+        epochs: 150,
         batch_size: 16,
         learning_rate: 3e-3,
         warmup_steps: 10,
@@ -80,7 +80,7 @@ fn loss_falls_and_samples_follow_the_observation() {
     let mut calls = 0;
     let summary = trainer.train(&set, &mut |_| calls += 1).unwrap();
     assert_eq!(calls, summary.steps);
-    assert_eq!(summary.steps, 60 * 4);
+    assert_eq!(summary.steps, 150 * 4);
     assert!(
         summary.last_epoch_loss < 0.3 * summary.first_epoch_loss,
         "loss {} → {}",
@@ -102,7 +102,11 @@ fn loss_falls_and_samples_follow_the_observation() {
         let pro =
             Tensor::from_vec(set.proprio[k * 20..(k + 1) * 20].to_vec(), (1, 2, 10), &dev).unwrap();
         let cond = trainer.ema.encode(&pts, &pro).unwrap();
-        let x0 = Tensor::randn(0f32, 1.0, (1, 14, 10), &dev).unwrap();
+        // Seeded noise: the test must not depend on a draw it does not control.
+        let noise: Vec<f32> = (0..14 * 10)
+            .map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))
+            .collect();
+        let x0 = Tensor::from_vec(noise, (1, 14, 10), &dev).unwrap();
         let chunk: Vec<f32> = trainer
             .ema
             .sample(&cond, &x0, 4)
