@@ -182,3 +182,31 @@ fn the_first_executed_row_is_the_one_due_at_the_start() {
         (H_PRED - H_EXEC) as u32
     );
 }
+
+#[test]
+fn the_bundled_policy_package_verifies_and_samples() {
+    // The package the demo ships with: hashes checked on load, shapes against the manifest,
+    // and one chunk from the probe observation lands inside the demonstrations' action range.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/pick-place/base");
+    let pkg = PolicyPackage::load(&dir).unwrap();
+    assert_eq!(pkg.manifest.name, "pick-place");
+    let mut runner = PolicyRunner::new(&pkg, 1).unwrap();
+    let obs = probe_observation(&pkg);
+    let mut s = Sample::default();
+    runner
+        .sample_with(&obs, &probe_x0(), GateMode::Auto, &mut s)
+        .unwrap();
+    let n = &pkg.manifest.normalization;
+    for a in &s.actions {
+        for i in 0..3 {
+            let span = n.action_max[i] - n.action_min[i];
+            assert!(
+                a[i] > n.action_min[i] - span && a[i] < n.action_max[i] + span,
+                "position {i}: {} outside [{}, {}] by more than its span",
+                a[i],
+                n.action_min[i],
+                n.action_max[i]
+            );
+        }
+    }
+}
