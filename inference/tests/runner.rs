@@ -198,14 +198,16 @@ fn the_bundled_policy_package_verifies_and_samples() {
         .unwrap();
     let n = &pkg.manifest.normalization;
     for a in &s.actions {
-        for i in 0..3 {
-            let span = n.action_max[i] - n.action_min[i];
+        for (i, (v, (lo, hi))) in a
+            .iter()
+            .zip(n.action_min.iter().zip(&n.action_max))
+            .take(3)
+            .enumerate()
+        {
+            let span = hi - lo;
             assert!(
-                a[i] > n.action_min[i] - span && a[i] < n.action_max[i] + span,
-                "position {i}: {} outside [{}, {}] by more than its span",
-                a[i],
-                n.action_min[i],
-                n.action_max[i]
+                *v > lo - span && *v < hi + span,
+                "position {i}: {v} outside [{lo}, {hi}] by more than its span"
             );
         }
     }
