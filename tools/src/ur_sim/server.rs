@@ -253,6 +253,10 @@ fn tick(s: Arc<Shared>) {
         let cycle = core.sim.cycles();
         let mut dead = Vec::new();
         let msgs: Vec<_> = std::iter::from_fn(|| core.sim.pop_log()).collect();
+        for m in msgs.iter().filter(|m| m.level <= MESSAGE_ERROR) {
+            // Errors (protective stops, script failures) also go to the simulator's own log.
+            eprintln!("ur-sim: {}", m.text);
+        }
         for (id, c) in core.conns.iter_mut() {
             if !c.session.output_due(cycle) {
                 continue;
