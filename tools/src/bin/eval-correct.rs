@@ -28,10 +28,10 @@ struct Args {
     #[arg(long)]
     cell: Option<usize>,
     /// Corrected rollouts to record.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 20)]
     corrections: usize,
     /// Anchor rollouts to record.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 15)]
     anchors: usize,
     /// Evaluation seed.
     #[arg(long, default_value_t = 1)]
