@@ -39,6 +39,7 @@ const DEADLINE: Duration = Duration::from_millis(100);
 
 struct Stack {
     root: PathBuf,
+    prefix: String,
     stderr: PathBuf,
     child: ChildGuard,
     peer: Peer,
@@ -93,6 +94,7 @@ impl Stack {
         let peer = Peer::open(&prefix).unwrap();
         Self {
             root,
+            prefix,
             stderr,
             child,
             peer,
@@ -346,6 +348,7 @@ fn adapters_swap_while_chunks_stream_and_corrupt_ones_are_rejected() {
     let mut late = Vec::new();
     let mut k = 0u64;
     let mut next_tick = Instant::now();
+    let mut announcer = None;
     while phase < 6 {
         assert!(k < 600, "script stuck in phase {phase}: {}", stack.log());
         std::thread::sleep(next_tick.saturating_duration_since(Instant::now()));
@@ -383,8 +386,14 @@ fn adapters_swap_while_chunks_stream_and_corrupt_ones_are_rejected() {
             }
         };
         match phase {
+            // The first adapter arrives as `trainer correct --announce` sends it (its own
+            // short-lived publisher, on a thread: it lingers until inference has read it).
             0 if k == 4 => {
-                switch(a_id, Some(load_cmd(&a_dir, 1, &a_sha)), &mut expected);
+                switch(a_id, None, &mut expected);
+                let (prefix, dir, sha) = (stack.prefix.clone(), a_dir.clone(), a_sha.clone());
+                announcer = Some(std::thread::spawn(move || {
+                    trainer::flowcorrect::announce::announce_adapter(&prefix, &dir, 1, &sha)
+                }));
                 phase = 1;
             }
             // One announcement per tick: the adapter subscriber keeps the newest two commands
@@ -434,6 +443,11 @@ fn adapters_swap_while_chunks_stream_and_corrupt_ones_are_rejected() {
             _ => {}
         }
     }
+    announcer
+        .expect("the first adapter was announced")
+        .join()
+        .unwrap()
+        .expect("the trainer's announcement");
     let log = stack.log();
     assert!(
         late.is_empty(),
