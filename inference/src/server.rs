@@ -95,6 +95,18 @@ impl Server {
         &self.runner
     }
 
+    /// The runner, mutable (its encoder conditions training samples).
+    pub fn runner_mut(&mut self) -> &mut PolicyRunner {
+        &mut self.runner
+    }
+
+    /// Starts afresh, as for a new episode: empty observation history, x0 generator reseeded
+    /// with `seed`.
+    pub fn reset(&mut self, seed: u64) {
+        self.history = ObservationHistory::new();
+        self.rng = StdRng::seed_from_u64(seed);
+    }
+
     /// Statistics so far.
     pub fn stats(&self) -> &Stats {
         &self.stats
@@ -170,7 +182,7 @@ impl Server {
                 self.seq += 1;
                 out.header = Header::new(self.seq, t1);
                 self.stats.served(us, self.sample.gate_open);
-                self.record(req);
+                self.record(req, out.first_index);
             }
             Err(_) => self.stats.failed(),
         }
@@ -194,7 +206,7 @@ impl Server {
         Ok(())
     }
 
-    fn record(&mut self, req: &ChunkRequest) {
+    fn record(&mut self, req: &ChunkRequest, first_index: u32) {
         if req.episode == 0 {
             return;
         }
@@ -205,7 +217,7 @@ impl Server {
         slot.episode = req.episode;
         slot.seq = req.request_seq;
         slot.start_stamp_ns = req.start_stamp_ns;
-        slot.first_index = first_executed_row(req.start_stamp_ns, self.obs.stamps_ns[0]);
+        slot.first_index = first_index;
         slot.observation_stamp_ns = self.obs.stamps_ns[K_OBS - 1];
         slot.x0 = self.x0;
         slot.a_base = self.sample.actions;

@@ -67,7 +67,7 @@ fn main() -> anyhow::Result<()> {
             let start = std::time::Instant::now();
             let mut sim = 0.0;
             for (i, p) in grid_placements().into_iter().enumerate() {
-                if !opts.cells.is_empty() && !opts.cells.contains(&i) {
+                if !opts.includes(i) {
                     continue;
                 }
                 let mut src = ExpertChunkSource::new(&geometry, &p, &Style::nominal());

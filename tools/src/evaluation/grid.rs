@@ -157,6 +157,13 @@ pub struct GridOptions {
     pub record: Option<PathBuf>,
 }
 
+impl GridOptions {
+    /// Whether cell `i` is to be run.
+    pub fn includes(&self, i: usize) -> bool {
+        self.cells.is_empty() || self.cells.contains(&i)
+    }
+}
+
 /// Runs the 6 × 5 grid (or the cells `opts` names), `trials` per cell; `progress` is told
 /// about each finished cell.
 pub fn evaluate_grid(
@@ -173,7 +180,7 @@ pub fn evaluate_grid(
         std::fs::create_dir_all(dir)?;
     }
     for (i, p) in grid_placements().into_iter().enumerate() {
-        if !opts.cells.is_empty() && !opts.cells.contains(&i) {
+        if !opts.includes(i) {
             continue;
         }
         let c = evaluate_cell(geometry, p, i, trials, seed, source, opts.record.as_deref())?;

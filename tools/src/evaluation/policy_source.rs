@@ -1,17 +1,14 @@
-//! The policy as a chunk source: [`inference::runner::PolicyRunner`] (base package, optionally
-//! an adapter package) over the inference process's own observation history, with x0 drawn
-//! per chunk from a seeded generator, exactly as the inference server answers a request.
+//! The policy as a chunk source: the inference process's own serving core
+//! ([`inference::server::Server`]: observation history, x0 from a seeded generator, the ODE,
+//! the first executed row) over a policy package and optionally an adapter package.
 
 use super::chunk_source::ChunkSource;
 use anyhow::Context;
-use inference::observation::ObservationHistory;
 use inference::package::{AdapterPackage, PolicyPackage};
-use inference::runner::{Adapter, ChunkMatrix, Observation, PolicyRunner, Sample};
-use inference::server::{draw_x0, fill_chunk, first_executed_row};
-use rand::SeedableRng;
-use rand::rngs::StdRng;
+use inference::runner::{Adapter, PolicyRunner};
+use inference::server::Server;
 use shm_types::camera_to_inference::PointCloud;
-use shm_types::dims::{ACTION_DIM, H_PRED, K_OBS};
+use shm_types::clock::MonotonicClock;
 use shm_types::inference_to_rt::ActionChunk;
 use shm_types::rt_to_inference::{ChunkRequest, RobotState};
 use std::path::Path;
@@ -20,28 +17,17 @@ use std::path::Path;
 /// steps in well under this).
 pub const DEFAULT_POLICY_LATENCY_NS: u64 = 40_000_000;
 
-/// The policy runner as a chunk source.
+/// The inference process's serving core as a chunk source.
 pub struct PolicyChunkSource {
-    runner: PolicyRunner,
-    history: Box<ObservationHistory>,
-    obs: Observation,
-    sample: Sample,
-    x0: ChunkMatrix,
-    rng: StdRng,
+    server: Box<Server>,
     latency_ns: u64,
 }
 
 impl PolicyChunkSource {
     /// A source over a loaded runner.
     pub fn new(runner: PolicyRunner) -> Self {
-        let m = runner.dims().points_per_frame;
         Self {
-            runner,
-            history: Box::new(ObservationHistory::new()),
-            obs: Observation::zeros(m),
-            sample: Sample::default(),
-            x0: [[0.0; ACTION_DIM]; H_PRED],
-            rng: StdRng::seed_from_u64(0),
+            server: Box::new(Server::new(runner, 0)),
             latency_ns: DEFAULT_POLICY_LATENCY_NS,
         }
     }
@@ -70,48 +56,37 @@ impl PolicyChunkSource {
 
     /// The runner (ids, dims, adapter).
     pub fn runner(&self) -> &PolicyRunner {
-        &self.runner
+        self.server.runner()
     }
 
     /// The runner, mutable (its encoder conditions training samples).
     pub fn runner_mut(&mut self) -> &mut PolicyRunner {
-        &mut self.runner
+        self.server.runner_mut()
     }
 
     /// Swaps the adapter (None: the base policy alone); returns the previous one.
     pub fn swap_adapter(&mut self, adapter: Option<Adapter>) -> Option<Adapter> {
-        self.runner.swap_adapter(adapter)
+        self.server.runner_mut().swap_adapter(adapter)
     }
 }
 
 impl ChunkSource for PolicyChunkSource {
     fn reset(&mut self, seed: u64) {
-        *self.history = ObservationHistory::new();
-        self.rng = StdRng::seed_from_u64(seed);
+        self.server.reset(seed);
     }
 
     fn push_state(&mut self, state: &RobotState) {
-        self.history.push_state(state);
+        self.server.history_mut().push_state(state);
     }
 
     fn push_cloud(&mut self, cloud: &PointCloud) {
-        self.history.push_cloud(cloud);
+        self.server.history_mut().push_cloud(cloud);
     }
 
     fn answer(&mut self, request: &ChunkRequest, out: &mut ActionChunk) -> anyhow::Result<()> {
-        let stamp = if request.observation_stamp_ns == 0 {
-            u64::MAX
-        } else {
-            request.observation_stamp_ns
-        };
-        self.history.build(stamp, &mut self.obs)?;
-        draw_x0(&mut self.rng, &mut self.x0);
-        self.runner.sample(&self.obs, &self.x0, &mut self.sample)?;
-        fill_chunk(&self.sample, &self.x0, self.runner.policy_id(), out)?;
-        out.request_seq = request.request_seq;
-        out.start_stamp_ns = request.start_stamp_ns;
-        out.first_index = first_executed_row(request.start_stamp_ns, self.obs.stamps_ns[0]);
-        out.observation_stamp_ns = self.obs.stamps_ns[K_OBS - 1];
+        // Exactly as the inference process answers (observation, x0, ODE, first row); only
+        // the latency is the simulated one.
+        self.server.handle_request(request, &MonotonicClock, out)?;
         out.latency_us = (self.latency_ns / 1000) as u32;
         Ok(())
     }

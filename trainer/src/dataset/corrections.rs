@@ -7,7 +7,8 @@
 //! 0.1 s`, within half a period). Rows past the last executed one were never run: their a_corr
 //! is a_base with the last executed step's offset b applied (the correction in force when the
 //! chunk was cut off), and their mask repeats that step's mask. Rows before the first executed
-//! one (the past when the chunk arrived) likewise take the first executed step's offset. The observation
+//! one (the past when the chunk arrived) likewise take the first executed step's offset. The
+//! observation
 //! history is the K newest observations at or before the chunk's observation stamp.
 
 use shm_types::action::Action;
@@ -133,15 +134,15 @@ pub fn join_chunk(
     let observations = history(ep, chunk)
         .ok_or_else(|| format!("{tag}: fewer than {K_OBS} observations before it"))?;
     let mut rows: Vec<Option<&StepRecord>> = vec![None; H_PRED];
+    let first_index = chunk.first_index as usize;
     for s in ep.steps.iter().filter(|s| s.chunk_seq == chunk.seq) {
         let i = s.index_in_chunk as usize;
-        let first = chunk.first_index as usize;
-        if i >= H_PRED || i < first {
+        if i >= H_PRED || i < first_index {
             return Err(format!(
-                "{tag}: step index {i} outside the executed rows {first}..{H_PRED}"
+                "{tag}: step index {i} outside the executed rows {first_index}..{H_PRED}"
             ));
         }
-        let due = chunk.start_stamp_ns + (i - first) as u64 * ACTION_PERIOD_NS;
+        let due = chunk.start_stamp_ns + (i - first_index) as u64 * ACTION_PERIOD_NS;
         if s.stamp_ns.abs_diff(due) > ACTION_PERIOD_NS / 2 {
             return Err(format!(
                 "{tag}: step {i} stamped {} ns, due at {due} ns",
