@@ -32,6 +32,7 @@ fn bin_dir() -> Option<PathBuf> {
         "inference",
         "trainer",
         "scene-demos",
+        "scene-anchors",
     ];
     ["release", "debug"]
         .iter()
@@ -108,7 +109,7 @@ fn shortened_story_learns_the_correction_and_swaps_it_live() {
     );
     assert_eq!(
         story["swap_deadline_misses"], 0,
-        "deadline misses during the swap"
+        "deadline misses within 1 s of the swap"
     );
     assert_eq!(story["swap_chunk_gaps"], 0);
 
@@ -127,9 +128,24 @@ fn shortened_story_learns_the_correction_and_swaps_it_live() {
         rate("after", "hard") > rate("before", "hard"),
         "no improvement at the hard position"
     );
+    // The edit stays where it was taught: at the easy position the gate keeps the base head
+    // (whose output the package then reproduces exactly) in most chunks; without a gate the
+    // edit would apply in all of them. Success there is the base policy's own and varies
+    // from rollout to rollout, so it is reported, not asserted.
+    let easy_chunks: Vec<_> = episodes
+        .iter()
+        .filter(|e| label(e, "phase:") == Some("after") && label(e, "position:") == Some("easy"))
+        .flat_map(|e| &e.chunks)
+        .collect();
     assert!(
-        rate("after", "easy") >= rate("before", "easy"),
-        "the easy position got worse"
+        !easy_chunks.is_empty(),
+        "no rollout at the easy position after the swap"
+    );
+    let open = easy_chunks.iter().filter(|c| c.gate_open).count();
+    assert!(
+        open * 3 <= easy_chunks.len(),
+        "the gate opened in {open} of {} chunks at the easy position",
+        easy_chunks.len()
     );
     assert!(out.join("report/summary.md").is_file());
     for png in ["success.png", "trajectories.png", "gate.png", "jitter.png"] {

@@ -1,5 +1,6 @@
 //! The demo without the stack's binaries: it says what is missing, still writes the report
-//! folder with an honest summary, removes its shared-memory services and exits 0.
+//! folder with an honest summary, removes its shared-memory services and exits 1 (the story
+//! did not run).
 
 use std::process::Command;
 
@@ -16,8 +17,9 @@ fn without_the_stack_it_reports_what_did_not_run() {
         .output()
         .expect("run flowcorrect-demo");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
+    assert_eq!(
+        out.status.code(),
+        Some(1),
         "{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );

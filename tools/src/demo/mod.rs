@@ -139,6 +139,9 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
     if opts.robot.is_none() {
         needed.insert(0, "ur-sim");
     }
+    if opts.anchor_rollouts() > 0 {
+        needed.push("scene-anchors");
+    }
     let missing_rollouts = layout.missing(&needed);
     if !missing_rollouts.is_empty() {
         outcome.report.log.push(format!(
@@ -176,10 +179,10 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
                 rt_config: rt_config.clone(),
                 rollouts: opts.rollouts_per_position(),
                 corrected: opts.corrected_rollouts(),
+                anchors: opts.anchor_rollouts(),
                 hard: opts.hard_xy(),
                 easy: opts.easy_xy(),
                 episode_s: opts.episode_s,
-                short: opts.short,
                 seed: opts.seed,
                 live_line: !opts.plain && !keyboard,
                 scripted_teacher: !keyboard,
@@ -231,6 +234,7 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
         "complete": outcome.complete,
         "adapter_swapped": outcome.adapter_swapped,
         "swap_deadline_misses": outcome.swap_deadline_misses,
+        "swap_rollout_deadline_misses": outcome.swap_rollout_deadline_misses,
         "swap_chunk_gaps": outcome.swap_chunk_gaps,
         "interrupted": stop.load(Ordering::Relaxed),
         "episodes": outcome.report.episodes.iter().map(|e| serde_json::json!({
@@ -263,5 +267,10 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
         },
         t_all.elapsed().as_secs_f64()
     );
-    Ok(ExitCode::SUCCESS)
+    // A story that did not run to its end is no success, even with its report written.
+    Ok(if outcome.complete {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }

@@ -41,12 +41,12 @@ pub struct DemoOptions {
     /// Folder holding the built binaries (default: the folder of this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
-    /// The shortened story (for the integration test): one rollout per phase and position,
-    /// two corrected rollouts, fewer training epochs.
+    /// The shortened story (for the integration test): five corrected rollouts instead of
+    /// eight, 10 anchors instead of 15.
     #[arg(long)]
     pub short: bool,
     /// Longest rollout, s.
-    #[arg(long, default_value_t = 25.0)]
+    #[arg(long, default_value_t = 20.0)]
     pub episode_s: f64,
     /// Corrected rollouts at the hard position.
     #[arg(long)]
@@ -54,11 +54,16 @@ pub struct DemoOptions {
     /// Rollouts per position before and after the adapter.
     #[arg(long)]
     pub rollouts: Option<usize>,
+    /// Anchor rollouts (successful, uncorrected) of the base policy to record across the grid
+    /// in simulation before the story, for the trainer (default 15, 10 with `--short`, 0 with
+    /// `--robot`: simulated point clouds are no anchors for a real camera).
+    #[arg(long)]
+    pub anchors: Option<usize>,
     /// Object position where the base policy fails (x y, m, robot base frame).
-    #[arg(long, num_args = 2, value_names = ["X", "Y"])]
+    #[arg(long, num_args = 2, value_names = ["X", "Y"], allow_negative_numbers = true)]
     pub hard: Option<Vec<f64>>,
     /// Object position where the base policy already succeeds (x y, m).
-    #[arg(long, num_args = 2, value_names = ["X", "Y"])]
+    #[arg(long, num_args = 2, value_names = ["X", "Y"], allow_negative_numbers = true)]
     pub easy: Option<Vec<f64>>,
     /// Seed of the scene, the teacher and inference's noise.
     #[arg(long, default_value_t = 1)]
@@ -71,12 +76,22 @@ pub struct DemoOptions {
 impl DemoOptions {
     /// Corrected rollouts to run.
     pub fn corrected_rollouts(&self) -> usize {
-        self.corrected.unwrap_or(if self.short { 2 } else { 3 })
+        self.corrected.unwrap_or(if self.short { 5 } else { 8 })
+    }
+
+    /// Anchor rollouts to record.
+    pub fn anchor_rollouts(&self) -> usize {
+        self.anchors
+            .unwrap_or(match (self.robot.is_some(), self.short) {
+                (true, _) => 0,
+                (false, true) => 10,
+                (false, false) => 15,
+            })
     }
 
     /// Rollouts per position before and after.
     pub fn rollouts_per_position(&self) -> usize {
-        self.rollouts.unwrap_or(if self.short { 1 } else { 2 })
+        self.rollouts.unwrap_or(2)
     }
 
     /// The hard position.

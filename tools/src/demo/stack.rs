@@ -22,7 +22,14 @@ pub struct RunLayout {
 }
 
 /// Binaries the whole story needs.
-pub const STACK_BINARIES: [&str; 5] = ["ur-sim", "rt-loop", "inference", "trainer", "scene-demos"];
+pub const STACK_BINARIES: [&str; 6] = [
+    "ur-sim",
+    "rt-loop",
+    "inference",
+    "trainer",
+    "scene-demos",
+    "scene-anchors",
+];
 
 impl RunLayout {
     /// Path of a binary.
@@ -140,7 +147,7 @@ impl RunLayout {
     }
 
     /// The trainer: an adapter from the run's episodes, announced to inference.
-    pub fn trainer_correct(&self, policy: &Path, out: &Path, short: bool) -> ProcessSpec {
+    pub fn trainer_correct(&self, policy: &Path, out: &Path) -> ProcessSpec {
         let mut spec = ProcessSpec::new(
             "trainer-correct",
             self.bin("trainer"),
@@ -159,11 +166,38 @@ impl RunLayout {
                 &self.prefix,
             ],
         );
-        if short {
-            spec.args
-                .extend(["--epochs", "80", "--gate-epochs", "120"].map(String::from));
-        }
+        spec.background = true;
         spec
+    }
+
+    /// Anchor rollouts of `policy` (simulated clock) across the grid, away from `hard`.
+    pub fn scene_anchors(
+        &self,
+        policy: &Path,
+        count: usize,
+        hard: [f64; 2],
+        seed: u64,
+        out: &Path,
+    ) -> ProcessSpec {
+        ProcessSpec::new(
+            "scene-anchors",
+            self.bin("scene-anchors"),
+            &[
+                "--policy",
+                &policy.display().to_string(),
+                "--task",
+                &self.task,
+                "--count",
+                &count.to_string(),
+                "--exclude-near",
+                &hard[0].to_string(),
+                &hard[1].to_string(),
+                "--seed",
+                &seed.to_string(),
+                "--out",
+                &out.display().to_string(),
+            ],
+        )
     }
 
     /// Expert demonstrations for training a base policy on the spot.

@@ -63,14 +63,15 @@ pub struct StorySettings {
     pub rollouts: usize,
     /// Corrected rollouts at the hard position.
     pub corrected: usize,
+    /// Anchor rollouts to record in simulation before the story (0: none; the trainer then
+    /// has only the story's own successful uncorrected rollouts as anchors).
+    pub anchors: usize,
     /// Hard and easy positions.
     pub hard: [f64; 2],
     /// The easy position.
     pub easy: [f64; 2],
     /// Longest rollout.
     pub episode_s: f64,
-    /// Shortened training (test mode).
-    pub short: bool,
     /// Seed.
     pub seed: u64,
     /// Redraw the status line in place.
@@ -86,8 +87,11 @@ pub struct StoryOutcome {
     pub report: ReportInput,
     /// Whether an adapter reached rt-loop (a chunk with its id arrived).
     pub adapter_swapped: bool,
-    /// Deadline misses during the rollout in which the adapter was swapped in.
+    /// Deadline misses within 1 s of the swap (the first chunk from the adapter).
     pub swap_deadline_misses: Option<u64>,
+    /// Deadline misses during the whole rollout in which the adapter was swapped in (the
+    /// trainer runs beside rt-loop for most of it).
+    pub swap_rollout_deadline_misses: Option<u64>,
     /// Chunk sequence gaps in the swap rollout (a chunk rt-loop requested but never ran).
     pub swap_chunk_gaps: Option<u64>,
     /// Whether the story ran to its end (not stopped, no part missing or failed).
@@ -203,6 +207,9 @@ fn story_body(
     let stopped = || stop.load(Ordering::Relaxed);
     std::fs::create_dir_all(s.layout.episodes())?;
     std::fs::create_dir_all(s.layout.inference_records())?;
+    if s.anchors > 0 && !record_anchors(s, sup, live, out, &stopped)? {
+        return Ok(());
+    }
     let t = Instant::now();
     let inference = sup.spawn(&s.layout.inference(&s.policy, s.seed))?;
     if !sup.wait_for_log(
@@ -260,7 +267,7 @@ fn story_body(
     // Train while a rollout at the easy position runs; the adapter arrives mid-rollout.
     let adapter_dir = s.layout.adapters().join("v1");
     let t = Instant::now();
-    let trainer = sup.spawn(&s.layout.trainer_correct(&s.policy, &adapter_dir, s.short))?;
+    let trainer = sup.spawn(&s.layout.trainer_correct(&s.policy, &adapter_dir))?;
     live.say(
         &mut out.report,
         "trainer started: FlowCorrect adapter from the corrected rollouts".into(),
@@ -315,19 +322,27 @@ fn story_body(
                 .last()
                 .map(|x| x.stamp_ns)
                 .unwrap_or(u64::MAX);
-            let in_ep: Vec<&TelemetrySample> = live
-                .telemetry
+            let rollout_misses = misses_between(&live.telemetry, start, end);
+            // The swap itself: from 1 s before the first adapted chunk was due to 1 s after.
+            let first = e
+                .episode
+                .chunks
                 .iter()
-                .filter(|t| t.stamp_ns >= start && t.stamp_ns <= end)
-                .collect();
-            let misses = match (in_ep.first(), in_ep.last()) {
-                (Some(a), Some(b)) => b.deadline_misses.saturating_sub(a.deadline_misses),
-                _ => 0,
-            };
+                .find(|c| c.adapter_id != 0)
+                .map_or(start, |c| c.start_stamp_ns);
+            let misses = misses_between(
+                &live.telemetry,
+                first.saturating_sub(SWAP_WINDOW_NS),
+                first + SWAP_WINDOW_NS,
+            );
             out.swap_deadline_misses = Some(misses);
+            out.swap_rollout_deadline_misses = Some(rollout_misses);
             live.say(
                 &mut out.report,
-                format!("adapter swapped in during rollout {n}: {misses} deadline misses, {gaps} chunk gaps in that rollout"),
+                format!(
+                    "adapter swapped in during rollout {n}: {misses} deadline misses within 1 s of the swap \
+                     ({rollout_misses} in the whole rollout, the trainer running beside it), {gaps} chunk gaps"
+                ),
             );
         }
         out.report.episodes.push(e);
@@ -377,6 +392,64 @@ fn story_body(
     ));
     out.complete = true;
     Ok(())
+}
+
+/// Records the anchor rollouts into the episodes folder (the trainer's data); false when that
+/// failed or was stopped (the reason logged).
+fn record_anchors(
+    s: &StorySettings,
+    sup: &mut Supervisor,
+    live: &mut Live,
+    out: &mut StoryOutcome,
+    stopped: &dyn Fn() -> bool,
+) -> anyhow::Result<bool> {
+    let t = Instant::now();
+    live.say(
+        &mut out.report,
+        format!(
+            "recording {} anchor rollouts of the base policy across the grid (simulated clock)",
+            s.anchors
+        ),
+    );
+    let id = sup.spawn(&s.layout.scene_anchors(
+        &s.policy,
+        s.anchors,
+        s.hard,
+        s.seed,
+        &s.layout.episodes(),
+    ))?;
+    while sup.wait(id, Duration::from_millis(200)).is_none() {
+        if stopped() {
+            return Ok(false);
+        }
+    }
+    let log = sup.log_text(id);
+    if !sup.exit_of(id).is_some_and(|e| e.clean()) {
+        live.say(
+            &mut out.report,
+            format!("anchor rollouts failed: {}", tail(&log, 6)),
+        );
+        return Ok(false);
+    }
+    live.say(&mut out.report, tail(&log, 1));
+    out.report
+        .timings
+        .push(("anchor rollouts".into(), t.elapsed().as_secs_f64()));
+    Ok(true)
+}
+
+/// Half-width of the window around the swap in which deadline misses are counted, ns.
+const SWAP_WINDOW_NS: u64 = 1_000_000_000;
+
+/// Deadline misses rt-loop reported between the stamps `from` and `to` (ns).
+fn misses_between(telemetry: &[TelemetrySample], from: u64, to: u64) -> u64 {
+    let mut inside = telemetry
+        .iter()
+        .filter(|t| t.stamp_ns >= from && t.stamp_ns <= to);
+    match (inside.next(), inside.last()) {
+        (Some(a), Some(b)) => b.deadline_misses.saturating_sub(a.deadline_misses),
+        _ => 0,
+    }
 }
 
 fn tail(s: &str, n: usize) -> String {

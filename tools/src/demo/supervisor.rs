@@ -31,6 +31,9 @@ pub struct ProcessSpec {
     /// SCHED_FIFO priority to start it with (the simulator stands in for a real-time
     /// controller); ignored where the demo may not raise priorities.
     pub realtime_priority: Option<i32>,
+    /// Background work (training while the robot runs): started under SCHED_IDLE, so it only
+    /// gets CPU time that rt-loop, inference and the simulator leave.
+    pub background: bool,
 }
 
 impl ProcessSpec {
@@ -43,6 +46,7 @@ impl ProcessSpec {
             env: Vec::new(),
             interactive: false,
             realtime_priority: None,
+            background: false,
         }
     }
 
@@ -175,8 +179,9 @@ impl Supervisor {
             cmd.env(k, v);
         }
         let priority = spec.realtime_priority;
+        let background = spec.background;
         // SAFETY: the closure runs in the forked child before exec and calls only prctl(2) and
-        // sched_setscheduler(2), which are async-signal-safe; it reads a copied integer and
+        // sched_setscheduler(2), which are async-signal-safe; it reads copied scalars and
         // touches no other memory of the parent.
         unsafe {
             cmd.pre_exec(move || {
@@ -187,6 +192,11 @@ impl Supervisor {
                     let param = libc::sched_param { sched_priority: p };
                     // Best effort: without the privilege the child runs at normal priority.
                     libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
+                }
+                if background {
+                    let param = libc::sched_param { sched_priority: 0 };
+                    // Best effort as well: SCHED_IDLE needs no privilege on Linux.
+                    libc::sched_setscheduler(0, libc::SCHED_IDLE, &param);
                 }
                 Ok(())
             });

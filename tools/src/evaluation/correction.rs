@@ -107,12 +107,31 @@ pub fn collect(
         )?;
         out.corrected.push(r);
     }
+    out.anchors = collect_anchors(geometry, &[cell], anchors, seed, source, dir)?;
+    Ok(out)
+}
+
+/// Records up to `count` successful uncorrected rollouts of `source`'s policy (anchors) at
+/// the grid cells other than `exclude`, in grid order, one try per cell and round for three
+/// rounds, into `dir` as `anchor-<cell>-<round>.mcap` (failed tries are not kept). Seeds are
+/// disjoint from the evaluation's trial seeds.
+pub fn collect_anchors(
+    geometry: TaskGeometry,
+    exclude: &[usize],
+    count: usize,
+    seed: u64,
+    source: &mut PolicyChunkSource,
+    dir: &Path,
+) -> anyhow::Result<Vec<(RolloutResult, PathBuf)>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let id = source.runner().policy_id();
+    let mut out = Vec::new();
     'rounds: for round in 0..3 {
-        for (i, p) in cells.iter().enumerate() {
-            if out.anchors.len() >= anchors {
+        for (i, p) in grid_placements().iter().enumerate() {
+            if out.len() >= count {
                 break 'rounds;
             }
-            if i == cell {
+            if exclude.contains(&i) {
                 continue;
             }
             let w = trial_world(geometry, *p, trial_seed(seed, i, 600 + round));
@@ -121,7 +140,7 @@ pub fn collect(
             let (r, file) =
                 record_rollout(&RolloutConfig::new(w), source, None, &path, id, 0, &labels)?;
             if r.success() {
-                out.anchors.push((r, file));
+                out.push((r, file));
             } else {
                 std::fs::remove_file(&file)
                     .with_context(|| format!("removing {}", file.display()))?;

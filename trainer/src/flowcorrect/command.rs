@@ -44,6 +44,11 @@ pub struct CorrectArgs {
     /// At most this many anchor samples.
     #[arg(long)]
     pub max_anchors: Option<usize>,
+    /// Stage 1 loss weight of each anchor sample relative to a correction sample (default:
+    /// balanced, so that all anchors together weigh as much as all corrections, at most 1
+    /// each).
+    #[arg(long)]
+    pub anchor_weight: Option<f64>,
     /// LoRA rank.
     #[arg(long, default_value_t = 4)]
     pub rank: usize,
@@ -108,14 +113,23 @@ impl CorrectArgs {
         CorrectCommandLine::parse_from(argv).args
     }
 
-    /// The training settings these options ask for.
-    pub fn config(&self, ode_steps: usize) -> FlowCorrectConfig {
+    /// The training settings these options ask for, for `corrections` correction and
+    /// `anchors` anchor samples.
+    pub fn config(
+        &self,
+        ode_steps: usize,
+        corrections: usize,
+        anchors: usize,
+    ) -> FlowCorrectConfig {
         let mut fe = FlowEditConfig {
             rank: self.rank,
             scale: self.scale,
             epochs: self.epochs,
             ode_steps,
             seed: self.seed,
+            anchor_weight: self
+                .anchor_weight
+                .unwrap_or_else(|| balanced_anchor_weight(corrections, anchors)),
             ..FlowEditConfig::default()
         };
         fe.adam.lr = self.lr;
@@ -142,6 +156,16 @@ impl CorrectArgs {
             episodes: self.episode.clone(),
             max_anchors: self.max_anchors,
         }
+    }
+}
+
+/// The anchor weight under which all anchor samples together weigh as much as all correction
+/// samples (1 when anchors are fewer: an anchor never outweighs a correction).
+pub fn balanced_anchor_weight(corrections: usize, anchors: usize) -> f64 {
+    if anchors == 0 {
+        1.0
+    } else {
+        (corrections as f64 / anchors as f64).min(1.0)
     }
 }
 
@@ -227,7 +251,11 @@ pub fn run_correct(
     } else {
         (None, 1)
     };
-    let cfg = args.config(base.package.manifest.ode_steps);
+    let cfg = args.config(
+        base.package.manifest.ode_steps,
+        set.corrections.len(),
+        set.anchors.len(),
+    );
     let mut trunk = base.trunk(args.threads)?;
     let bar = ProgressBar::new(
         (cfg.flow_edit.epochs + if cfg.use_gate { cfg.gate.epochs } else { 0 }) as u64,
@@ -278,6 +306,7 @@ pub fn run_correct(
             .unwrap_or(f64::NAN)
             .into(),
     );
+    training.insert("anchor_weight".into(), cfg.flow_edit.anchor_weight.into());
     training.insert("gate".into(), cfg.use_gate.into());
     if let Some(g) = &adapter.gate_report {
         training.insert(
