@@ -61,13 +61,13 @@ struct Args {
     only: Option<String>,
 }
 
-/// Peak resident set size of this process, kB (VmHWM).
-fn peak_rss_kb() -> u64 {
+/// A memory figure of this process from `/proc/self/status`, kB (`VmHWM` peak, `VmRSS` now).
+fn status_kb(key: &str) -> u64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
             s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
+                .find(|l| l.starts_with(key))
                 .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
         })
         .unwrap_or(0)
@@ -200,6 +200,9 @@ fn generate(a: &Args, root: &Path) -> anyhow::Result<(PathBuf, PathBuf)> {
 
 fn run_one(data: &Path, base: &Path, a: &Args, method: &str) -> anyhow::Result<()> {
     inference::runtime::init()?;
+    // What the process holds before either method starts: the binary and ONNX Runtime's
+    // library, the same for both.
+    let base_rss = status_kb("VmRSS:");
     let start = Instant::now();
     let (params, corrections, anchors) = match method {
         "fc" => {
@@ -236,9 +239,9 @@ fn run_one(data: &Path, base: &Path, a: &Args, method: &str) -> anyhow::Result<(
         other => anyhow::bail!("unknown method {other:?} (fc or rt)"),
     };
     println!(
-        "RESULT {method} wall_s={:.3} peak_rss_kb={} params={params} corrections={corrections} anchors={anchors}",
+        "RESULT {method} wall_s={:.3} peak_rss_kb={} base_rss_kb={base_rss} params={params} corrections={corrections} anchors={anchors}",
         start.elapsed().as_secs_f64(),
-        peak_rss_kb(),
+        status_kb("VmHWM:"),
     );
     Ok(())
 }
@@ -294,22 +297,30 @@ fn main() -> anyhow::Result<()> {
     let (fc, rt) = (&results[0], &results[1]);
     let (tf, tr) = (field(fc, "wall_s"), field(rt, "wall_s"));
     let (mf, mr) = (field(fc, "peak_rss_kb"), field(rt, "peak_rss_kb"));
+    let (bf, br) = (field(fc, "base_rss_kb"), field(rt, "base_rss_kb"));
     println!(
         "data: {} corrections, {} anchors",
         field(fc, "corrections"),
         field(fc, "anchors")
     );
-    println!("method  wall_s   peak_rss_MiB  trainable_params");
+    println!("method  wall_s   peak_rss_MiB  above_start_MiB  trainable_params");
     println!(
-        "FC      {tf:7.2}  {:12.1}  {}",
+        "FC      {tf:7.2}  {:12.1}  {:15.1}  {}",
         mf / 1024.0,
+        (mf - bf) / 1024.0,
         field(fc, "params")
     );
     println!(
-        "RT      {tr:7.2}  {:12.1}  {}",
+        "RT      {tr:7.2}  {:12.1}  {:15.1}  {}",
         mr / 1024.0,
+        (mr - br) / 1024.0,
         field(rt, "params")
     );
-    println!("FC/RT   time {:.3}  memory {:.3}", tf / tr, mf / mr);
+    println!(
+        "FC/RT   time {:.3}  memory {:.3}  memory above the start {:.3}",
+        tf / tr,
+        mf / mr,
+        (mf - bf) / (mr - br)
+    );
     Ok(())
 }

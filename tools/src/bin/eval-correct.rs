@@ -28,7 +28,7 @@ struct Args {
     #[arg(long)]
     cell: Option<usize>,
     /// Corrected rollouts to record.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 8)]
     corrections: usize,
     /// Anchor rollouts to record.
     #[arg(long, default_value_t = 15)]

@@ -26,10 +26,25 @@ struct Args {
     /// the joint solution nearest the default start.
     #[arg(long, num_args = 6, allow_negative_numbers = true, value_names = ["X", "Y", "Z", "RX", "RY", "RZ"])]
     home_tcp: Option<Vec<f64>>,
+    /// Lock the simulator's memory (mlockall), as a real-time controller's is: its 125 Hz
+    /// stream then never waits on a page fault (for example after the OS dropped its caches).
+    #[arg(long)]
+    lock_memory: bool,
 }
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
+    if a.lock_memory {
+        let report = rt_loop::rt_setup::apply(&rt_loop::rt_setup::RtConfig {
+            priority: 0,
+            cpu: -1,
+            lock_memory: true,
+            prefault_stack_kib: 0,
+        });
+        for line in report.lines() {
+            eprintln!("ur-sim: {line}");
+        }
+    }
     let mut cfg = ServerConfig::with_port_offset(a.bind, a.port_offset);
     cfg.sim.arm.start_running = !a.powered_off;
     cfg.sim.protective_unlock_delay_s = a.unlock_delay;

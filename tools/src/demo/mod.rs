@@ -178,6 +178,7 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
                 simulated: opts.robot.is_none(),
                 rt_config: rt_config.clone(),
                 rollouts: opts.rollouts_per_position(),
+                after: opts.after_rollouts(),
                 corrected: opts.corrected_rollouts(),
                 anchors: opts.anchor_rollouts(),
                 hard: opts.hard_xy(),

@@ -41,8 +41,8 @@ pub struct DemoOptions {
     /// Folder holding the built binaries (default: the folder of this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
-    /// The shortened story (for the integration test): five corrected rollouts instead of
-    /// eight, 10 anchors instead of 15.
+    /// The shortened story (for the integration test): one rollout per position before the
+    /// adapter instead of two, six corrected rollouts instead of eight.
     #[arg(long)]
     pub short: bool,
     /// Longest rollout, s.
@@ -51,11 +51,14 @@ pub struct DemoOptions {
     /// Corrected rollouts at the hard position.
     #[arg(long)]
     pub corrected: Option<usize>,
-    /// Rollouts per position before and after the adapter.
+    /// Rollouts per position before the adapter.
     #[arg(long)]
     pub rollouts: Option<usize>,
+    /// Rollouts per position with the adapter (default: 2).
+    #[arg(long)]
+    pub after: Option<usize>,
     /// Anchor rollouts (successful, uncorrected) of the base policy to record across the grid
-    /// in simulation before the story, for the trainer (default 15, 10 with `--short`, 0 with
+    /// in simulation before the story, for the trainer (default 15, 0 with
     /// `--robot`: simulated point clouds are no anchors for a real camera).
     #[arg(long)]
     pub anchors: Option<usize>,
@@ -76,22 +79,23 @@ pub struct DemoOptions {
 impl DemoOptions {
     /// Corrected rollouts to run.
     pub fn corrected_rollouts(&self) -> usize {
-        self.corrected.unwrap_or(if self.short { 5 } else { 8 })
+        self.corrected.unwrap_or(if self.short { 6 } else { 8 })
     }
 
     /// Anchor rollouts to record.
     pub fn anchor_rollouts(&self) -> usize {
         self.anchors
-            .unwrap_or(match (self.robot.is_some(), self.short) {
-                (true, _) => 0,
-                (false, true) => 10,
-                (false, false) => 15,
-            })
+            .unwrap_or(if self.robot.is_some() { 0 } else { 15 })
     }
 
-    /// Rollouts per position before and after.
+    /// Rollouts per position before the adapter.
     pub fn rollouts_per_position(&self) -> usize {
-        self.rollouts.unwrap_or(2)
+        self.rollouts.unwrap_or(if self.short { 1 } else { 2 })
+    }
+
+    /// Rollouts per position with the adapter.
+    pub fn after_rollouts(&self) -> usize {
+        self.after.unwrap_or(2)
     }
 
     /// The hard position.

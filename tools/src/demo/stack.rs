@@ -81,7 +81,12 @@ impl RunLayout {
         let mut spec = ProcessSpec::new(
             "ur-sim",
             self.bin("ur-sim"),
-            &["--port-offset", &self.port_offset.to_string(), "--home-tcp"],
+            &[
+                "--port-offset",
+                &self.port_offset.to_string(),
+                "--lock-memory",
+                "--home-tcp",
+            ],
         );
         spec.args.extend(home.iter().map(|v| format!("{v}")));
         // Just below rt-loop's default 80: the controller's 125 Hz stream must not stall

@@ -59,8 +59,10 @@ pub struct StorySettings {
     pub simulated: bool,
     /// rt-loop configuration.
     pub rt_config: Option<PathBuf>,
-    /// Rollouts per position before and after.
+    /// Rollouts per position before the adapter.
     pub rollouts: usize,
+    /// Rollouts per position with the adapter.
+    pub after: usize,
     /// Corrected rollouts at the hard position.
     pub corrected: usize,
     /// Anchor rollouts to record in simulation before the story (0: none; the trainer then
@@ -117,7 +119,7 @@ pub fn plan(s: &StorySettings) -> (Vec<RolloutPlan>, Vec<RolloutPlan>) {
     // A successful uncorrected rollout at the easy position is the trainer's anchor; the
     // before rollouts supply it. After the swap rollout:
     let mut after = Vec::new();
-    for _ in 0..s.rollouts {
+    for _ in 0..s.after {
         after.push(mk(Phase::After, "hard", s.hard, false));
         after.push(mk(Phase::After, "easy", s.easy, false));
     }
@@ -250,7 +252,7 @@ fn story_body(
         }
         n += 1;
         if let Some(e) = rollout(
-            s, sup, world, live, &mut tap, inference, n, p, None, out, stop,
+            s, sup, world, live, &mut tap, inference, &mut n, p, None, out, stop,
         )? {
             out.report.episodes.push(e);
         } else {
@@ -289,7 +291,7 @@ fn story_body(
             live,
             &mut tap,
             inference,
-            n,
+            &mut n,
             &p,
             Some(trainer),
             out,
@@ -380,7 +382,7 @@ fn story_body(
         }
         n += 1;
         match rollout(
-            s, sup, world, live, &mut tap, inference, n, p, None, out, stop,
+            s, sup, world, live, &mut tap, inference, &mut n, p, None, out, stop,
         )? {
             Some(e) => out.report.episodes.push(e),
             None => return Ok(()),
@@ -446,7 +448,7 @@ fn misses_between(telemetry: &[TelemetrySample], from: u64, to: u64) -> u64 {
     let mut inside = telemetry
         .iter()
         .filter(|t| t.stamp_ns >= from && t.stamp_ns <= to);
-    match (inside.next(), inside.last()) {
+    match (inside.next(), inside.next_back()) {
         (Some(a), Some(b)) => b.deadline_misses.saturating_sub(a.deadline_misses),
         _ => 0,
     }
@@ -457,8 +459,62 @@ fn tail(s: &str, n: usize) -> String {
     lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
+/// How one try of a rollout ended.
+enum Attempt {
+    /// Ran to its end (success, failure or time-out) and was recorded.
+    Done(Box<StoryEpisode>),
+    /// rt-loop stopped the robot by itself (stale robot state after a stall of the machine,
+    /// a protective stop): worth another try.
+    LoopStopped,
+    /// Something the story cannot go on without failed (the reason said).
+    Failed,
+}
+
+/// Tries of one rollout when rt-loop stopped by itself.
+const ROLLOUT_TRIES: u32 = 3;
+
+/// Runs the rollout planned as `p` as episode `*n`; when rt-loop stops the robot by itself
+/// it is repeated (as episode `*n + 1`, and so on, up to [`ROLLOUT_TRIES`] tries), the
+/// stopped try's recording kept aside in `episodes/stopped/`. `None` when the story cannot
+/// go on.
 #[allow(clippy::too_many_arguments)]
 fn rollout(
+    s: &StorySettings,
+    sup: &mut Supervisor,
+    world: &mut dyn EpisodeWorld,
+    live: &mut Live,
+    tap: &mut Option<TelemetryTap>,
+    inference: ChildId,
+    n: &mut u64,
+    p: &RolloutPlan,
+    trainer: Option<ChildId>,
+    out: &mut StoryOutcome,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<Option<StoryEpisode>> {
+    for attempt in 1..=ROLLOUT_TRIES {
+        match rollout_once(
+            s, sup, world, live, tap, inference, *n, p, trainer, out, stop,
+        )? {
+            Attempt::Done(e) => return Ok(Some(*e)),
+            Attempt::Failed => return Ok(None),
+            Attempt::LoopStopped if attempt < ROLLOUT_TRIES && !stop.load(Ordering::Relaxed) => {
+                live.say(
+                    &mut out.report,
+                    format!(
+                        "rollout {n} is repeated (try {} of {ROLLOUT_TRIES})",
+                        attempt + 1
+                    ),
+                );
+                *n += 1;
+            }
+            Attempt::LoopStopped => return Ok(None),
+        }
+    }
+    Ok(None)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn rollout_once(
     s: &StorySettings,
     sup: &mut Supervisor,
     world: &mut dyn EpisodeWorld,
@@ -470,7 +526,7 @@ fn rollout(
     trainer: Option<ChildId>,
     out: &mut StoryOutcome,
     stop: &Arc<AtomicBool>,
-) -> anyhow::Result<Option<StoryEpisode>> {
+) -> anyhow::Result<Attempt> {
     let stopped = || stop.load(Ordering::Relaxed);
     let name = format!("{n:02}-{}-{}", p.phase.name(), p.position);
     live.status.phase = format!("{} {} #{n}", p.phase.name(), p.position);
@@ -481,7 +537,7 @@ fn rollout(
                 &mut out.report,
                 format!("simulator did not start: {}", tail(&sup.log_text(id), 10)),
             );
-            return Ok(None);
+            return Ok(Attempt::Failed);
         }
         Some(id)
     } else {
@@ -557,7 +613,11 @@ fn rollout(
             &mut out.report,
             format!("rollout {n}: rt-loop recorded nothing"),
         );
-        return Ok(None);
+        return Ok(if died {
+            Attempt::LoopStopped
+        } else {
+            Attempt::Failed
+        });
     };
     let inf_file = find_inference_record(&s.layout.inference_records(), n);
     let facts = EpisodeFacts {
@@ -571,7 +631,14 @@ fn rollout(
         ],
         config_hash: String::new(),
     };
-    let joined = s.layout.episodes().join(format!("{name}.mcap"));
+    // A stopped try is kept, but out of the trainer's data and the story's episodes.
+    let folder = if died {
+        s.layout.episodes().join("stopped")
+    } else {
+        s.layout.episodes()
+    };
+    std::fs::create_dir_all(&folder)?;
+    let joined = folder.join(format!("{name}.mcap"));
     let episode = join_episode(rt_file, inf_file.as_deref(), &facts, &joined)?;
     live.say(
         &mut out.report,
@@ -584,14 +651,14 @@ fn rollout(
         ),
     );
     if died {
-        return Ok(None);
+        return Ok(Attempt::LoopStopped);
     }
-    Ok(Some(StoryEpisode {
+    Ok(Attempt::Done(Box::new(StoryEpisode {
         name,
         phase: p.phase,
         position: p.position.clone(),
         episode,
-    }))
+    })))
 }
 
 /// Inference's record of episode `n` (`inference-<n>.mcap`, or a name starting so).
