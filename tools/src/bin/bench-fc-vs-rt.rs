@@ -53,7 +53,8 @@ struct Args {
     /// Retrain epochs.
     #[arg(long, default_value_t = 50)]
     rt_epochs: usize,
-    /// ONNX Runtime threads for FlowCorrect.
+    /// ONNX Runtime threads for FlowCorrect's trunk (faer and RT's candle use every core by
+    /// default; 2 gives both methods the whole 2-core machine).
     #[arg(long, default_value_t = 1)]
     threads: usize,
     /// Run one method in this process and print its figures (used by the parent).
