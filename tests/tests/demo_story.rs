@@ -23,16 +23,6 @@ fn workspace_root() -> PathBuf {
         .to_path_buf()
 }
 
-const NEEDED: [&str; 7] = [
-    "flowcorrect-demo",
-    "ur-sim",
-    "rt-loop",
-    "inference",
-    "trainer",
-    "scene-demos",
-    "scene-anchors",
-];
-
 /// The folder holding every binary of the stack: this test's own profile first (the test
 /// binary lives in `<profile>/deps/`), then release.
 fn bin_dir() -> Option<PathBuf> {
@@ -42,9 +32,11 @@ fn bin_dir() -> Option<PathBuf> {
     let target = std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| workspace_root().join("target"));
-    own.into_iter()
-        .chain([target.join("release")])
-        .find(|d| NEEDED.iter().all(|b| d.join(b).is_file()))
+    own.into_iter().chain([target.join("release")]).find(|d| {
+        std::iter::once(&"flowcorrect-demo")
+            .chain(&tools::demo::stack::STACK_BINARIES)
+            .all(|b| d.join(b).is_file())
+    })
 }
 
 fn label<'a>(ep: &'a Episode, key: &str) -> Option<&'a str> {
