@@ -83,6 +83,7 @@ fn round_trip_keeps_every_record() {
     assert_eq!(e.steps[3], step(3));
     assert_eq!(e.chunks, vec![chunk]);
     assert_eq!(list_episodes(&d).unwrap(), vec![path]);
+    std::fs::remove_dir_all(&d).ok();
 }
 
 #[test]
@@ -107,6 +108,7 @@ fn killed_writer_loses_nothing_flushed() {
         assert!(e.truncated);
         assert!(e.steps.len() >= 4, "cut {cut}: {} steps", e.steps.len());
     }
+    std::fs::remove_dir_all(&d).ok();
 }
 
 #[test]
@@ -136,4 +138,5 @@ fn corrupt_files_give_clear_errors() {
     bytes[at + 2] = b'{';
     let err = Episode::from_bytes(&good, &bytes).unwrap_err().to_string();
     assert!(err.contains("/step"), "{err}");
+    std::fs::remove_dir_all(&d).ok();
 }

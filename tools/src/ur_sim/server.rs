@@ -234,6 +234,9 @@ fn accept(l: TcpListener, kind: Kind, s: Arc<Shared>) {
     }
 }
 
+/// A controller cycle later than this (wake-up or lock), ms, is reported on stderr.
+const LATE_TICK_MS: f64 = 20.0;
+
 fn tick(s: Arc<Shared>) {
     let mut buf = vec![0u8; rt_loop::rtde::wire::MAX_PACKAGE_LEN];
     let mut next = monotonic_now_ns() + CYCLE_NS;
@@ -243,11 +246,19 @@ fn tick(s: Arc<Shared>) {
             std::thread::sleep(Duration::from_nanos(next - now));
             continue;
         }
+        // A cycle this late leaves rt-loop's state watchdog (50 ms by default) close to firing:
+        // say so, and whether the wake-up or the lock was late, so a stall can be placed.
+        let late_ms = (now - next) as f64 / 1e6;
         next += CYCLE_NS;
         if next + 10 * CYCLE_NS < now {
             next = now + CYCLE_NS; // far behind (suspended): skip, do not burst
         }
+        let asked = monotonic_now_ns();
         let mut guard = s.lock();
+        let lock_ms = (monotonic_now_ns() - asked) as f64 / 1e6;
+        if late_ms > LATE_TICK_MS || lock_ms > LATE_TICK_MS {
+            eprintln!("ur-sim: tick {late_ms:.1} ms late, lock waited {lock_ms:.1} ms");
+        }
         let core = &mut *guard;
         core.sim.cycle();
         let cycle = core.sim.cycles();
