@@ -144,11 +144,13 @@ impl RunSummary {
     }
 }
 
-/// Runs the loop on `link` with `config` until it stops; `stop` (raised by ctrlc / SIGTERM)
-/// asks for a safe stop.
+/// Runs the loop with `config` on the link `connect` opens, until it stops; `stop` (raised by
+/// ctrlc / SIGTERM) asks for a safe stop. The slow set-up (iceoryx2 services, the nudge
+/// socket) comes first and `connect` last: once the servo program runs, its watchdog stops it
+/// unless the loop writes within a few cycles.
 pub fn run_with_link<L: RobotLink>(
     config: &LoopConfig,
-    link: L,
+    connect: impl FnOnce() -> anyhow::Result<L>,
     episode: u64,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<RunSummary> {
@@ -160,6 +162,7 @@ pub fn run_with_link<L: RobotLink>(
     let nudge = NudgeInput::bind(config.nudge_input.listen)
         .map_err(|e| anyhow::anyhow!("nudge input {}: {e}", config.nudge_input.listen))?;
     eprintln!("rt-loop: nudge packets on udp {}", nudge.local_addr()?);
+    let link = connect()?;
     let mut queue = new_queue();
     let (producer, consumer) = queue.split();
     let recording = !config.recorder.directory.as_os_str().is_empty();
@@ -258,30 +261,32 @@ pub fn rtde_config(config: &LoopConfig) -> RtdeConfig {
     }
 }
 
-/// The whole process after the command line is parsed: connect to the controller (upload the
-/// servo program, handshake), run the loop until it stops or `stop` is raised, stop the servo
-/// program. Errors are set-up failures.
+/// The whole process after the command line is parsed: open the services and the nudge socket,
+/// connect to the controller (upload the servo program, handshake), run the loop until it stops
+/// or `stop` is raised, stop the servo program. Errors are set-up failures.
 pub fn run_robot(cli: &Cli, stop: Arc<AtomicBool>) -> anyhow::Result<RunSummary> {
     let config = cli.config()?;
     let rtde = rtde_config(&config);
-    eprintln!(
-        "rt-loop: connecting to {}:{} (script port {})",
-        rtde.host, rtde.rtde_port, rtde.script_port
-    );
-    let client = RtdeClient::connect(&rtde).map_err(|e| {
-        anyhow::anyhow!(
-            "robot {}:{}: {e}",
-            config.robot.host,
-            config.robot.rtde_port
-        )
-    })?;
-    let v = client.controller_version();
-    eprintln!(
-        "rt-loop: controller {}.{}.{}.{}, servo program running",
-        v.major, v.minor, v.bugfix, v.build
-    );
-    let link = RtdeLink::new(client).map_err(|e| anyhow::anyhow!("robot state: {e}"))?;
-    run_with_link(&config, link, cli.episode, stop)
+    let connect = || {
+        eprintln!(
+            "rt-loop: connecting to {}:{} (script port {})",
+            rtde.host, rtde.rtde_port, rtde.script_port
+        );
+        let client = RtdeClient::connect(&rtde).map_err(|e| {
+            anyhow::anyhow!(
+                "robot {}:{}: {e}",
+                config.robot.host,
+                config.robot.rtde_port
+            )
+        })?;
+        let v = client.controller_version();
+        eprintln!(
+            "rt-loop: controller {}.{}.{}.{}, servo program running",
+            v.major, v.minor, v.bugfix, v.build
+        );
+        RtdeLink::new(client).map_err(|e| anyhow::anyhow!("robot state: {e}"))
+    };
+    run_with_link(&config, connect, cli.episode, stop)
 }
 
 /// Installs the ctrlc / SIGTERM handler that raises the returned flag.

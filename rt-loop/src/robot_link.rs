@@ -31,6 +31,10 @@ pub enum LinkError {
     /// The controller sent something that does not decode.
     #[error("robot sent a malformed message")]
     Malformed,
+    /// The servo program on the controller is no longer running (its watchdog, an unreachable
+    /// target, a stop from elsewhere).
+    #[error("the servo program on the controller is not running")]
+    ProgramStopped,
     /// The OS refused the operation.
     #[error("robot connection I/O error (errno {0})")]
     Io(i32),

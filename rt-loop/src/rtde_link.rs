@@ -25,6 +25,7 @@ fn link_error(e: &RtdeError) -> LinkError {
     match e {
         RtdeError::Closed | RtdeError::Timeout => LinkError::Closed,
         RtdeError::Io(io) => LinkError::Io(io.raw_os_error().unwrap_or(0)),
+        RtdeError::Script(_) => LinkError::ProgramStopped,
         _ => LinkError::Malformed,
     }
 }
