@@ -234,6 +234,7 @@ fn rows_before_the_first_executed_one_take_its_correction() {
     let expect: Vec<bool> = (0..H_PRED).map(|i| i >= 8).collect();
     assert_eq!(late.mask, expect);
     assert_eq!(late.a_corr[..8], late.a_base[..8]);
+    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
