@@ -8,19 +8,15 @@ use inference::package::AdapterPackage;
 use inference::runner::Adapter;
 use std::path::PathBuf;
 use tools::evaluation::correction::{collect, correct_args, train};
-use tools::evaluation::{CellResult, GridOptions, PolicyChunkSource, evaluate_cell, evaluate_grid};
-use tools::scene::task::{TaskGeometry, TaskKind, grid_placements};
+use tools::evaluation::{CellResult, GridOptions, PolicyTaskArgs, evaluate_cell, evaluate_grid};
+use tools::scene::task::grid_placements;
 use tools::scene::teacher::TeacherConfig;
 
 /// Correct a failing grid cell with FlowCorrect and re-evaluate.
 #[derive(Parser)]
 struct Args {
-    /// Base policy package folder.
-    #[arg(long)]
-    policy: PathBuf,
-    /// Task name.
-    #[arg(long, default_value = "pick-place")]
-    task: String,
+    #[command(flatten)]
+    policy: PolicyTaskArgs,
     /// Trials per cell.
     #[arg(long, default_value_t = 10)]
     trials: usize,
@@ -43,10 +39,8 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    let kind =
-        TaskKind::from_name(&a.task).ok_or_else(|| anyhow::anyhow!("unknown task {:?}", a.task))?;
-    let g = TaskGeometry::paper(kind);
-    let mut src = PolicyChunkSource::load(&a.policy, None, 1)?;
+    let g = a.policy.geometry()?;
+    let mut src = a.policy.source()?;
     let mut quiet = |_: usize, _: &CellResult| {};
     let base = evaluate_grid(
         g,
@@ -85,7 +79,7 @@ fn main() -> anyhow::Result<()> {
         got.anchors.len()
     );
     let adapter_dir = a.out.join("adapter");
-    let args = correct_args(&episodes, &a.policy, &adapter_dir)?;
+    let args = correct_args(&episodes, &a.policy.policy, &adapter_dir)?;
     let summary = train(&args, src.runner_mut())?;
     println!(
         "FlowCorrect: {} corrections, {} anchors, {} gate negatives, {:.1} s",

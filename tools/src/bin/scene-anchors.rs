@@ -4,19 +4,15 @@
 
 use clap::Parser;
 use std::path::PathBuf;
-use tools::evaluation::PolicyChunkSource;
+use tools::evaluation::PolicyTaskArgs;
 use tools::evaluation::correction::collect_anchors;
-use tools::scene::task::{TaskGeometry, TaskKind, grid_placements};
+use tools::scene::task::grid_placements;
 
 /// Record successful uncorrected rollouts of a policy (FlowCorrect's anchors).
 #[derive(Parser)]
 struct Args {
-    /// Base policy package folder.
-    #[arg(long)]
-    policy: PathBuf,
-    /// Task name.
-    #[arg(long, default_value = "pick-place")]
-    task: String,
+    #[command(flatten)]
+    policy: PolicyTaskArgs,
     /// Anchor rollouts to keep.
     #[arg(long, default_value_t = 15)]
     count: usize,
@@ -33,8 +29,6 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    let kind =
-        TaskKind::from_name(&a.task).ok_or_else(|| anyhow::anyhow!("unknown task {:?}", a.task))?;
     let exclude: Vec<usize> = match &a.exclude_near {
         Some(v) if v.len() == 2 => grid_placements()
             .iter()
@@ -45,9 +39,9 @@ fn main() -> anyhow::Result<()> {
         _ => Vec::new(),
     };
     let started = std::time::Instant::now();
-    let mut source = PolicyChunkSource::load(&a.policy, None, 1)?;
+    let mut source = a.policy.source()?;
     let got = collect_anchors(
-        TaskGeometry::paper(kind),
+        a.policy.geometry()?,
         &exclude,
         a.count,
         a.seed,

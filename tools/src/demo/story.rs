@@ -459,24 +459,13 @@ fn tail(s: &str, n: usize) -> String {
     lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
-/// How one try of a rollout ended.
-enum Attempt {
-    /// Ran to its end (success, failure or time-out) and was recorded.
-    Done(Box<StoryEpisode>),
-    /// rt-loop stopped the robot by itself (stale robot state after a stall of the machine,
-    /// a protective stop): worth another try.
-    LoopStopped,
-    /// Something the story cannot go on without failed (the reason said).
-    Failed,
-}
-
 /// Tries of one rollout when rt-loop stopped by itself.
 const ROLLOUT_TRIES: u32 = 3;
 
-/// Runs the rollout planned as `p` as episode `*n`; when rt-loop stops the robot by itself
-/// it is repeated (as episode `*n + 1`, and so on, up to [`ROLLOUT_TRIES`] tries), the
-/// stopped try's recording kept aside in `episodes/stopped/`. `None` when the story cannot
-/// go on.
+/// Runs the rollout planned as `p` as episode `*next`. When rt-loop stops the robot by itself
+/// (stale robot state after a stall of the machine, a protective stop) the rollout is repeated
+/// as the next episode number, up to [`ROLLOUT_TRIES`] tries, the stopped try's recording kept
+/// aside in `episodes/stopped/`. `None` when the story cannot go on (the reason said).
 #[allow(clippy::too_many_arguments)]
 fn rollout(
     s: &StorySettings,
@@ -485,180 +474,166 @@ fn rollout(
     live: &mut Live,
     tap: &mut Option<TelemetryTap>,
     inference: ChildId,
-    n: &mut u64,
+    next: &mut u64,
     p: &RolloutPlan,
     trainer: Option<ChildId>,
     out: &mut StoryOutcome,
     stop: &Arc<AtomicBool>,
 ) -> anyhow::Result<Option<StoryEpisode>> {
+    let stopped = || stop.load(Ordering::Relaxed);
     for attempt in 1..=ROLLOUT_TRIES {
-        match rollout_once(
-            s, sup, world, live, tap, inference, *n, p, trainer, out, stop,
-        )? {
-            Attempt::Done(e) => return Ok(Some(*e)),
-            Attempt::Failed => return Ok(None),
-            Attempt::LoopStopped if attempt < ROLLOUT_TRIES && !stop.load(Ordering::Relaxed) => {
+        let n = *next;
+        // Whether a stopped try is followed by another (it takes the next episode number).
+        let mut retry = |live: &mut Live, out: &mut StoryOutcome| {
+            if attempt >= ROLLOUT_TRIES || stopped() {
+                return false;
+            }
+            live.say(
+                &mut out.report,
+                format!(
+                    "rollout {n} is repeated (try {} of {ROLLOUT_TRIES})",
+                    attempt + 1
+                ),
+            );
+            *next = n + 1;
+            true
+        };
+        let name = format!("{n:02}-{}-{}", p.phase.name(), p.position);
+        live.status.phase = format!("{} {} #{n}", p.phase.name(), p.position);
+        let sim = if s.simulated {
+            let id = sup.spawn(&s.layout.ur_sim())?;
+            if !sup.wait_for_log(id, "ur-sim: rtde", Duration::from_secs(10), &stopped) {
                 live.say(
                     &mut out.report,
-                    format!(
-                        "rollout {n} is repeated (try {} of {ROLLOUT_TRIES})",
-                        attempt + 1
-                    ),
+                    format!("simulator did not start: {}", tail(&sup.log_text(id), 10)),
                 );
-                *n += 1;
+                return Ok(None);
             }
-            Attempt::LoopStopped => return Ok(None),
-        }
-    }
-    Ok(None)
-}
-
-#[allow(clippy::too_many_arguments)]
-fn rollout_once(
-    s: &StorySettings,
-    sup: &mut Supervisor,
-    world: &mut dyn EpisodeWorld,
-    live: &mut Live,
-    tap: &mut Option<TelemetryTap>,
-    inference: ChildId,
-    n: u64,
-    p: &RolloutPlan,
-    trainer: Option<ChildId>,
-    out: &mut StoryOutcome,
-    stop: &Arc<AtomicBool>,
-) -> anyhow::Result<Attempt> {
-    let stopped = || stop.load(Ordering::Relaxed);
-    let name = format!("{n:02}-{}-{}", p.phase.name(), p.position);
-    live.status.phase = format!("{} {} #{n}", p.phase.name(), p.position);
-    let sim = if s.simulated {
-        let id = sup.spawn(&s.layout.ur_sim())?;
-        if !sup.wait_for_log(id, "ur-sim: rtde", Duration::from_secs(10), &stopped) {
-            live.say(
-                &mut out.report,
-                format!("simulator did not start: {}", tail(&sup.log_text(id), 10)),
-            );
-            return Ok(Attempt::Failed);
-        }
-        Some(id)
-    } else {
-        None
-    };
-    world.begin(p.xy, p.teacher && s.scripted_teacher, s.seed + n)?;
-    let rt = sup.spawn(
-        &s.layout
-            .rt_loop(n, &s.robot_host, s.simulated, s.rt_config.as_deref()),
-    )?;
-    let started = Instant::now();
-    let mut success_since: Option<Instant> = None;
-    let mut died = false;
-    while !stopped() {
-        live.tick(tap, sup, Some(inference));
-        if !sup.alive(rt) {
-            died = true;
-            break;
-        }
-        if !sup.alive(inference) {
-            live.say(
-                &mut out.report,
-                format!("inference ended: {}", tail(&sup.log_text(inference), 10)),
-            );
-            break;
-        }
-        if let Some(t) = trainer
-            && !sup.alive(t)
-            && let Some(e) = sup.exit_of(t)
-            && !e.clean()
-        {
-            break;
-        }
-        if world.success_now() {
-            let since = *success_since.get_or_insert_with(Instant::now);
-            if since.elapsed() > Duration::from_millis(1500) {
+            Some(id)
+        } else {
+            None
+        };
+        world.begin(p.xy, p.teacher && s.scripted_teacher, s.seed + n)?;
+        let rt =
+            sup.spawn(
+                &s.layout
+                    .rt_loop(n, &s.robot_host, s.simulated, s.rt_config.as_deref()),
+            )?;
+        let started = Instant::now();
+        let mut success_since: Option<Instant> = None;
+        let mut died = false;
+        while !stopped() {
+            live.tick(tap, sup, Some(inference));
+            if !sup.alive(rt) {
+                died = true;
                 break;
             }
+            if !sup.alive(inference) {
+                live.say(
+                    &mut out.report,
+                    format!("inference ended: {}", tail(&sup.log_text(inference), 10)),
+                );
+                break;
+            }
+            if let Some(t) = trainer
+                && !sup.alive(t)
+                && let Some(e) = sup.exit_of(t)
+                && !e.clean()
+            {
+                break;
+            }
+            if world.success_now() {
+                let since = *success_since.get_or_insert_with(Instant::now);
+                if since.elapsed() > Duration::from_millis(1500) {
+                    break;
+                }
+            }
+            if started.elapsed().as_secs_f64() > s.episode_s {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
         }
-        if started.elapsed().as_secs_f64() > s.episode_s {
-            break;
+        // rt-loop first: it brings the robot to rest and finishes its recording.
+        let rt_exit = sup.stop(rt, Duration::from_secs(5));
+        if let Some(id) = sim {
+            sup.stop(id, Duration::from_secs(3));
         }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    // rt-loop first: it brings the robot to rest and finishes its recording.
-    let rt_exit = sup.stop(rt, Duration::from_secs(5));
-    if let Some(id) = sim {
-        sup.stop(id, Duration::from_secs(3));
-    }
-    let outcome = world.end()?;
-    let presses = world.presses();
-    live.tick(tap, sup, Some(inference));
-    if died {
+        let outcome = world.end()?;
+        let presses = world.presses();
+        live.tick(tap, sup, Some(inference));
+        if died {
+            live.say(
+                &mut out.report,
+                format!(
+                    "rt-loop of rollout {n} ended by itself ({}); log tail:\n{}",
+                    rt_exit.map(|e| e.describe()).unwrap_or_default(),
+                    tail(&sup.log_text(rt), 12)
+                ),
+            );
+        }
+        let outcome = if stopped() { Outcome::Aborted } else { outcome };
+        let letter = match outcome {
+            Outcome::Success => 'S',
+            Outcome::Failure => 'F',
+            Outcome::Aborted => 'A',
+        };
+        live.status.outcomes.push(letter);
+        let rt_files = list_episodes(&s.layout.rt_records(n)).unwrap_or_default();
+        let Some(rt_file) = rt_files.last() else {
+            live.say(
+                &mut out.report,
+                format!("rollout {n}: rt-loop recorded nothing"),
+            );
+            if died && retry(live, out) {
+                continue;
+            }
+            return Ok(None);
+        };
+        let inf_file = find_inference_record(&s.layout.inference_records(), n);
+        let facts = EpisodeFacts {
+            task: s.layout.task.clone(),
+            seed: s.seed + n,
+            outcome,
+            labels: vec![
+                format!("phase:{}", p.phase.name()),
+                format!("position:{}", p.position),
+                format!("rollout:{n}"),
+            ],
+            config_hash: String::new(),
+        };
+        // A stopped try is kept, but out of the trainer's data and the story's episodes.
+        let folder = if died {
+            s.layout.episodes().join("stopped")
+        } else {
+            s.layout.episodes()
+        };
+        std::fs::create_dir_all(&folder)?;
+        let joined = folder.join(format!("{name}.mcap"));
+        let episode = join_episode(rt_file, inf_file.as_deref(), &facts, &joined)?;
         live.say(
             &mut out.report,
             format!(
-                "rt-loop of rollout {n} ended by itself ({}); log tail:\n{}",
-                rt_exit.map(|e| e.describe()).unwrap_or_default(),
-                tail(&sup.log_text(rt), 12)
+                "rollout {name}: {outcome:?} after {:.1} s, {} steps, {} chunks, {} corrected steps, {presses} teacher presses",
+                started.elapsed().as_secs_f64(),
+                episode.steps.len(),
+                episode.chunks.len(),
+                episode.steps.iter().filter(|x| x.mask).count()
             ),
         );
+        if died {
+            if retry(live, out) {
+                continue;
+            }
+            return Ok(None);
+        }
+        return Ok(Some(StoryEpisode {
+            name,
+            phase: p.phase,
+            position: p.position.clone(),
+            episode,
+        }));
     }
-    let outcome = if stopped() { Outcome::Aborted } else { outcome };
-    let letter = match outcome {
-        Outcome::Success => 'S',
-        Outcome::Failure => 'F',
-        Outcome::Aborted => 'A',
-    };
-    live.status.outcomes.push(letter);
-    let rt_files = list_episodes(&s.layout.rt_records(n)).unwrap_or_default();
-    let Some(rt_file) = rt_files.last() else {
-        live.say(
-            &mut out.report,
-            format!("rollout {n}: rt-loop recorded nothing"),
-        );
-        return Ok(if died {
-            Attempt::LoopStopped
-        } else {
-            Attempt::Failed
-        });
-    };
-    let inf_file = find_inference_record(&s.layout.inference_records(), n);
-    let facts = EpisodeFacts {
-        task: s.layout.task.clone(),
-        seed: s.seed + n,
-        outcome,
-        labels: vec![
-            format!("phase:{}", p.phase.name()),
-            format!("position:{}", p.position),
-            format!("rollout:{n}"),
-        ],
-        config_hash: String::new(),
-    };
-    // A stopped try is kept, but out of the trainer's data and the story's episodes.
-    let folder = if died {
-        s.layout.episodes().join("stopped")
-    } else {
-        s.layout.episodes()
-    };
-    std::fs::create_dir_all(&folder)?;
-    let joined = folder.join(format!("{name}.mcap"));
-    let episode = join_episode(rt_file, inf_file.as_deref(), &facts, &joined)?;
-    live.say(
-        &mut out.report,
-        format!(
-            "rollout {name}: {outcome:?} after {:.1} s, {} steps, {} chunks, {} corrected steps, {presses} teacher presses",
-            started.elapsed().as_secs_f64(),
-            episode.steps.len(),
-            episode.chunks.len(),
-            episode.steps.iter().filter(|x| x.mask).count()
-        ),
-    );
-    if died {
-        return Ok(Attempt::LoopStopped);
-    }
-    Ok(Attempt::Done(Box::new(StoryEpisode {
-        name,
-        phase: p.phase,
-        position: p.position.clone(),
-        episode,
-    })))
+    Ok(None)
 }
 
 /// Inference's record of episode `n` (`inference-<n>.mcap`, or a name starting so).

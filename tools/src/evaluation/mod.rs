@@ -21,5 +21,5 @@ pub mod rollout;
 
 pub use chunk_source::{ChunkSource, ExpertChunkSource};
 pub use grid::{CellResult, GridOptions, GridResult, evaluate_cell, evaluate_grid};
-pub use policy_source::PolicyChunkSource;
+pub use policy_source::{PolicyChunkSource, PolicyTaskArgs};
 pub use rollout::{RolloutConfig, RolloutResult, run_rollout};

@@ -11,7 +11,7 @@ use shm_types::camera_to_inference::PointCloud;
 use shm_types::clock::MonotonicClock;
 use shm_types::inference_to_rt::ActionChunk;
 use shm_types::rt_to_inference::{ChunkRequest, RobotState};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Simulated inference latency of a chunk by default, ns (a 2-core CPU runs encoder + 4 ODE
 /// steps in well under this).
@@ -93,5 +93,31 @@ impl ChunkSource for PolicyChunkSource {
 
     fn latency_ns(&self) -> u64 {
         self.latency_ns
+    }
+}
+
+/// The command-line options naming a policy package and its task (`--policy`, `--task`), for
+/// the tools that run the policy on the grid.
+#[derive(Clone, Debug, clap::Args)]
+pub struct PolicyTaskArgs {
+    /// Base policy package folder.
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// Task name.
+    #[arg(long, default_value = "pick-place")]
+    pub task: String,
+}
+
+impl PolicyTaskArgs {
+    /// The task's geometry, as the paper sets it.
+    pub fn geometry(&self) -> anyhow::Result<crate::scene::task::TaskGeometry> {
+        let kind = crate::scene::task::TaskKind::from_name(&self.task)
+            .ok_or_else(|| anyhow::anyhow!("unknown task {:?}", self.task))?;
+        Ok(crate::scene::task::TaskGeometry::paper(kind))
+    }
+
+    /// The base policy as a chunk source (one ONNX Runtime thread).
+    pub fn source(&self) -> anyhow::Result<PolicyChunkSource> {
+        PolicyChunkSource::load(&self.policy, None, 1)
     }
 }

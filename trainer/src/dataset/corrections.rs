@@ -8,8 +8,8 @@
 //! is a_base with the last executed step's offset b applied (the correction in force when the
 //! chunk was cut off), and their mask repeats that step's mask. Rows before the first executed
 //! one (the past when the chunk arrived) likewise take the first executed step's offset. The
-//! observation
-//! history is the K newest observations at or before the chunk's observation stamp.
+//! observation history is the K newest observations at or before the chunk's observation
+//! stamp.
 
 use shm_types::action::Action;
 use shm_types::dims::{ACTION_PERIOD_NS, H_PRED, K_OBS};
