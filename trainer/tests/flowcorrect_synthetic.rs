@@ -49,7 +49,7 @@ fn fixture() -> Fixture {
     let head = HeadMats::from_weights(&case.head).unwrap();
     let train = case.samples(10, 5, 11).unwrap();
     let held_out = case.samples(5, 5, 12).unwrap();
-    let mut trunk = case.trunk().unwrap();
+    let mut trunk = case.trunk(3).unwrap();
     let cfg = FlowCorrectConfig {
         flow_edit: FlowEditConfig {
             epochs: 300,
@@ -81,7 +81,7 @@ fn fixture() -> Fixture {
 #[test]
 fn flow_edit_gate_and_package() {
     let mut f = fixture();
-    let mut trunk = f.case.trunk().unwrap();
+    let mut trunk = f.case.trunk(3).unwrap();
     let losses = &f.adapter.flow_edit.epoch_loss;
     assert!(
         losses.last().unwrap() < &(losses[0] * 0.05),

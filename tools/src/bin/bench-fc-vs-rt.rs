@@ -3,7 +3,12 @@
 //! own, and the number of trainable parameters.
 //!
 //! `bench-fc-vs-rt [--data DIR --base PKG] [--cases 4 --corrections 10 --anchors 5]
-//! [--fc-epochs N] [--rt-epochs N] [--threads N]`
+//! [--config trainer.toml] [--fc-epochs N] [--rt-epochs N] [--threads N] [--trunk-batch N]`
+//!
+//! Memory is given three ways: the peak resident set (`VmHWM`), the same above what the
+//! process held before the method began (the binary and ONNX Runtime's library), and the peak
+//! of anonymous memory above its start (heap and stacks, sampled every 2 ms: what the method
+//! itself allocates, without the code pages of the libraries it runs).
 //!
 //! Without `--data`/`--base` it first writes a base policy package of the default size
 //! (untrained weights: the cost of training does not depend on them) and, per case, a corrected
@@ -21,6 +26,8 @@ use shm_types::offset::Offset;
 use shm_types::pose::Pose;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 use trainer::dataset::Normalization;
 use trainer::dataset::corrections::{Selection, load_corrections};
@@ -57,6 +64,14 @@ struct Args {
     /// default; 2 gives both methods the whole 2-core machine).
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// Samples per trunk call in FlowCorrect (its working memory is set by this; 0 sizes it
+    /// from the policy, as `trainer correct` does).
+    #[arg(long, default_value_t = 0)]
+    trunk_batch: usize,
+    /// Generated data: a trainer configuration file whose `[policy]` section sizes the base
+    /// policy (the default size when absent).
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Run one method in this process and print its figures (used by the parent).
     #[arg(long)]
     only: Option<String>,
@@ -72,6 +87,34 @@ fn status_kb(key: &str) -> u64 {
                 .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
         })
         .unwrap_or(0)
+}
+
+/// The peak of `RssAnon` (heap and stacks: what a method allocates, without the pages of
+/// mapped libraries), sampled every 2 ms by a thread of its own.
+struct AnonPeak {
+    stop: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<u64>,
+}
+
+impl AnonPeak {
+    fn start() -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let mut peak = 0;
+            while !flag.load(Ordering::Relaxed) {
+                peak = peak.max(status_kb("RssAnon:"));
+                std::thread::sleep(std::time::Duration::from_millis(2));
+            }
+            peak.max(status_kb("RssAnon:"))
+        });
+        Self { stop, thread }
+    }
+
+    fn stop(self) -> u64 {
+        self.stop.store(true, Ordering::Relaxed);
+        self.thread.join().unwrap_or(0)
+    }
 }
 
 fn action(k: u64, case: u64) -> [f32; 10] {
@@ -180,7 +223,11 @@ fn generate(a: &Args, root: &Path) -> anyhow::Result<(PathBuf, PathBuf)> {
         proprio: Normalizer::new([-1.5; 10], [1.5; 10]).expect("bounds"),
         point: Normalizer::new([-1.0, -1.0, -0.2], [1.0, 1.0, 0.6]).expect("bounds"),
     };
-    let model = trainer::policy::PolicyModel::new(&trainer::policy::PolicyConfig::default(), 1)?;
+    let sizes = match &a.config {
+        Some(path) => trainer::policy::TrainerConfig::load(path)?.policy,
+        None => trainer::policy::PolicyConfig::default(),
+    };
+    let model = trainer::policy::PolicyModel::new(&sizes, 1)?;
     trainer::export::write_policy_package(&base, "pick-place", &model, &norm, toml::Table::new())?;
     for case in 0..a.cases {
         write_episode(
@@ -204,6 +251,8 @@ fn run_one(data: &Path, base: &Path, a: &Args, method: &str) -> anyhow::Result<(
     // What the process holds before either method starts: the binary and ONNX Runtime's
     // library, the same for both.
     let base_rss = status_kb("VmRSS:");
+    let base_anon = status_kb("RssAnon:");
+    let sampler = AnonPeak::start();
     let start = Instant::now();
     let (params, corrections, anchors) = match method {
         "fc" => {
@@ -212,6 +261,7 @@ fn run_one(data: &Path, base: &Path, a: &Args, method: &str) -> anyhow::Result<(
             args.epochs = a.fc_epochs;
             args.gate_epochs = a.gate_epochs;
             args.threads = a.threads;
+            args.trunk_batch = a.trunk_batch;
             let s = correct(&args)?;
             let _ = std::fs::remove_dir_all(&out);
             (s.adapter.parameter_count(), s.counts.0, s.counts.1)
@@ -239,8 +289,9 @@ fn run_one(data: &Path, base: &Path, a: &Args, method: &str) -> anyhow::Result<(
         }
         other => anyhow::bail!("unknown method {other:?} (fc or rt)"),
     };
+    let peak_anon = sampler.stop();
     println!(
-        "RESULT {method} wall_s={:.3} peak_rss_kb={} base_rss_kb={base_rss} params={params} corrections={corrections} anchors={anchors}",
+        "RESULT {method} wall_s={:.3} peak_rss_kb={} base_rss_kb={base_rss} peak_anon_kb={peak_anon} base_anon_kb={base_anon} params={params} corrections={corrections} anchors={anchors}",
         start.elapsed().as_secs_f64(),
         status_kb("VmHWM:"),
     );
@@ -276,6 +327,7 @@ fn main() -> anyhow::Result<()> {
             .args(["--gate-epochs", &a.gate_epochs.to_string()])
             .args(["--rt-epochs", &a.rt_epochs.to_string()])
             .args(["--threads", &a.threads.to_string()])
+            .args(["--trunk-batch", &a.trunk_batch.to_string()])
             .args(["--only", method])
             .output()?;
         let text = String::from_utf8_lossy(&out.stdout).into_owned();
@@ -299,29 +351,34 @@ fn main() -> anyhow::Result<()> {
     let (tf, tr) = (field(fc, "wall_s"), field(rt, "wall_s"));
     let (mf, mr) = (field(fc, "peak_rss_kb"), field(rt, "peak_rss_kb"));
     let (bf, br) = (field(fc, "base_rss_kb"), field(rt, "base_rss_kb"));
+    let (af, ar) = (field(fc, "peak_anon_kb"), field(rt, "peak_anon_kb"));
+    let (abf, abr) = (field(fc, "base_anon_kb"), field(rt, "base_anon_kb"));
     println!(
         "data: {} corrections, {} anchors",
         field(fc, "corrections"),
         field(fc, "anchors")
     );
-    println!("method  wall_s   peak_rss_MiB  above_start_MiB  trainable_params");
     println!(
-        "FC      {tf:7.2}  {:12.1}  {:15.1}  {}",
-        mf / 1024.0,
-        (mf - bf) / 1024.0,
-        field(fc, "params")
+        "method  wall_s   peak_rss_MiB  above_start_MiB  heap_above_start_MiB  trainable_params"
     );
+    for (name, t, m, b, an, ab, r) in [
+        ("FC", tf, mf, bf, af, abf, fc),
+        ("RT", tr, mr, br, ar, abr, rt),
+    ] {
+        println!(
+            "{name}      {t:7.2}  {:12.1}  {:15.1}  {:20.1}  {}",
+            m / 1024.0,
+            (m - b) / 1024.0,
+            (an - ab) / 1024.0,
+            field(r, "params")
+        );
+    }
     println!(
-        "RT      {tr:7.2}  {:12.1}  {:15.1}  {}",
-        mr / 1024.0,
-        (mr - br) / 1024.0,
-        field(rt, "params")
-    );
-    println!(
-        "FC/RT   time {:.3}  memory {:.3}  memory above the start {:.3}",
+        "FC/RT   time {:.3}  memory {:.3}  above the start {:.3}  heap above the start {:.3}",
         tf / tr,
         mf / mr,
-        (mf - bf) / (mr - br)
+        (mf - bf) / (mr - br),
+        (af - abf) / (ar - abr)
     );
     Ok(())
 }

@@ -174,6 +174,5 @@ pub fn correct_args(data: &Path, base: &Path, out: &Path) -> anyhow::Result<Corr
 pub fn train(args: &CorrectArgs, runner: &mut PolicyRunner) -> anyhow::Result<CorrectSummary> {
     let base = BasePolicy::load(&args.base)
         .with_context(|| format!("loading base policy {}", args.base.display()))?;
-    let mut cond = RunnerConditioner::new(runner);
-    run_correct(args, &base, &mut cond)
+    run_correct(args, &base, RunnerConditioner::new(runner))
 }

@@ -122,8 +122,14 @@ impl BasePolicy {
         })
     }
 
-    /// The trunk in an ONNX Runtime session with `threads` intra-op threads.
-    pub fn trunk(&self, threads: usize) -> anyhow::Result<OrtTrunk> {
-        OrtTrunk::new(&self.package.trunk, &self.package.manifest.dims, threads)
+    /// The trunk in an ONNX Runtime session with `threads` intra-op threads, `max_rows` samples
+    /// per call.
+    pub fn trunk(&self, threads: usize, max_rows: usize) -> anyhow::Result<OrtTrunk> {
+        OrtTrunk::new(
+            &self.package.trunk,
+            &self.package.manifest.dims,
+            threads,
+            max_rows,
+        )
     }
 }

@@ -8,6 +8,7 @@ use super::export::{AdapterContents, lora_from_safetensors, write_adapter};
 use super::flow_edit::{EditSample, FlowEditConfig};
 use super::gate::GateConfig;
 use super::train::{FlowCorrectConfig, TrainedAdapter, train_adapter};
+use super::trunk::auto_rows;
 use crate::dataset::corrections::{CorrectionSample, CorrectionSet, Selection, load_corrections};
 use indicatif::{ProgressBar, ProgressStyle};
 use shm_types::episode::ObservationRecord;
@@ -85,6 +86,11 @@ pub struct CorrectArgs {
     /// ONNX Runtime threads for the trunk.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Most samples per trunk call: the trunk's working memory is set by this, not by the
+    /// number of samples (the gradients do not depend on it). 0 sizes it from the policy
+    /// (`trunk::auto_rows`).
+    #[arg(long, default_value_t = 0)]
+    pub trunk_batch: usize,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -214,16 +220,18 @@ pub struct CorrectSummary {
 /// `args.data` and writes the adapter package to `args.out` (announcing it when asked).
 pub fn correct(args: &CorrectArgs) -> anyhow::Result<CorrectSummary> {
     let base = BasePolicy::load(&args.base)?;
-    let mut conditioner = OrtConditioner::new(&base.package, args.threads)?;
-    run_correct(args, &base, &mut conditioner)
+    let conditioner = OrtConditioner::new(&base.package, args.threads)?;
+    run_correct(args, &base, conditioner)
 }
 
 /// Trains and writes the adapter from the episodes in `args.data`, with a caller-supplied
-/// base policy and conditioner (the library entry below [`correct`]).
+/// base policy and conditioner (the library entry below [`correct`]). The conditioner is
+/// dropped once every sample is conditioned, before the trunk is opened, so the encoder's
+/// memory is free again while training runs.
 pub fn run_correct(
     args: &CorrectArgs,
     base: &BasePolicy,
-    conditioner: &mut dyn Conditioner,
+    mut conditioner: impl Conditioner,
 ) -> anyhow::Result<CorrectSummary> {
     let set: CorrectionSet = load_corrections(&args.data, &args.selection())?;
     for why in &set.skipped {
@@ -234,9 +242,10 @@ pub fn run_correct(
         "{}: no corrected chunks in the selected episodes",
         args.data.display()
     );
-    let mut samples = edit_samples(&set.corrections, base, conditioner)?;
-    samples.extend(edit_samples(&set.anchors, base, conditioner)?);
-    let gate_only = edit_samples(&set.uncorrected, base, conditioner)?;
+    let mut samples = edit_samples(&set.corrections, base, &mut conditioner)?;
+    samples.extend(edit_samples(&set.anchors, base, &mut conditioner)?);
+    let gate_only = edit_samples(&set.uncorrected, base, &mut conditioner)?;
+    drop(conditioner);
     let (start, version) = if args.resume {
         let old = inference::package::AdapterPackage::load(&args.out)?;
         anyhow::ensure!(
@@ -256,7 +265,13 @@ pub fn run_correct(
         set.corrections.len(),
         set.anchors.len(),
     );
-    let mut trunk = base.trunk(args.threads)?;
+    let mut trunk = base.trunk(
+        args.threads,
+        match args.trunk_batch {
+            0 => auto_rows(&base.package.manifest.dims),
+            n => n,
+        },
+    )?;
     let bar = ProgressBar::new(
         (cfg.flow_edit.epochs + if cfg.use_gate { cfg.gate.epochs } else { 0 }) as u64,
     );

@@ -170,9 +170,9 @@ impl SyntheticCase {
         })
     }
 
-    /// An ONNX Runtime session over the synthetic trunk.
-    pub fn trunk(&self) -> anyhow::Result<OrtTrunk> {
-        OrtTrunk::new(&self.trunk_onnx, &self.spec.dims(), 1)
+    /// An ONNX Runtime session over the synthetic trunk, `max_rows` samples per call.
+    pub fn trunk(&self, max_rows: usize) -> anyhow::Result<OrtTrunk> {
+        OrtTrunk::new(&self.trunk_onnx, &self.spec.dims(), 1, max_rows)
     }
 
     /// Condition tokens of region A (`corrected`) or B: a region centre plus token noise.
@@ -194,7 +194,7 @@ impl SyntheticCase {
         seed: u64,
     ) -> anyhow::Result<Vec<EditSample>> {
         let mut rng = StdRng::seed_from_u64(seed);
-        let mut trunk = self.trunk()?;
+        let mut trunk = self.trunk(1)?;
         let head = HeadMats::from_weights(&self.head)?;
         let normal = Normal::new(0.0f32, 1.0).expect("positive std");
         let (h, a) = (self.spec.horizon, self.spec.action_dim);

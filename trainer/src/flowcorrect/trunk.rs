@@ -20,9 +20,24 @@ pub trait Trunk {
     ) -> anyhow::Result<Vec<f32>>;
 }
 
+/// The trunk's working memory per call, in condition-token values at the trunk's width
+/// (T·d per sample): [`auto_rows`] fits this many into one call.
+pub const CALL_TOKEN_VALUES: usize = 1 << 17;
+
+/// Samples per trunk call for a policy of these sizes: as many as keep T·d per call within
+/// [`CALL_TOKEN_VALUES`], at least one (32 for the bundled policy, 1 for a d = 512 trunk over
+/// 2 × 512 points).
+pub fn auto_rows(dims: &inference::package::PolicyDims) -> usize {
+    (CALL_TOKEN_VALUES / (dims.cond_tokens * dims.hidden_dim).max(1)).max(1)
+}
+
 /// `trunk.onnx` (ONNX contract of the design brief §6) in an ONNX Runtime session.
+///
+/// A batch runs through the graph in slices of at most `max_rows` rows, so the runtime's
+/// working memory is set by the slice and not by the number of samples.
 pub struct OrtTrunk {
     session: Session,
+    max_rows: usize,
     horizon: usize,
     action_dim: usize,
     cond_tokens: usize,
@@ -31,14 +46,17 @@ pub struct OrtTrunk {
 }
 
 impl OrtTrunk {
-    /// A session over the trunk graph's bytes with `threads` intra-op threads.
+    /// A session over the trunk graph's bytes with `threads` intra-op threads, running at most
+    /// `max_rows` rows per call (0 is taken as 1).
     pub fn new(
         onnx: &[u8],
         dims: &inference::package::PolicyDims,
         threads: usize,
+        max_rows: usize,
     ) -> anyhow::Result<Self> {
         Ok(Self {
             session: inference::runtime::session_from_memory(onnx, threads)?,
+            max_rows: max_rows.max(1),
             horizon: dims.horizon,
             action_dim: dims.action_dim,
             cond_tokens: dims.cond_tokens,
@@ -79,23 +97,30 @@ impl Trunk for OrtTrunk {
             cond.len(),
             batch * tk * c
         );
-        let out = self.session.run(ort::inputs![
-            "x" => Tensor::from_array(([batch, h, a], x.to_vec()))?,
-            "t" => Tensor::from_array(([batch], vec![t; batch]))?,
-            "dt" => Tensor::from_array(([batch], vec![dt; batch]))?,
-            "cond" => Tensor::from_array(([batch, tk, c], cond.to_vec()))?,
-        ])?;
-        let (shape, hidden) = out["hidden"].try_extract_tensor::<f32>()?;
-        let want = [batch as i64, h as i64, self.hidden_dim as i64];
-        anyhow::ensure!(
-            shape.to_vec() == want,
-            "trunk hidden shape {:?}, expected {want:?}",
-            shape.to_vec()
-        );
-        anyhow::ensure!(
-            hidden.iter().all(|v| v.is_finite()),
-            "trunk produced NaN or infinity"
-        );
-        Ok(hidden.to_vec())
+        let mut all = Vec::with_capacity(batch * h * self.hidden_dim);
+        let mut start = 0;
+        while start < batch {
+            let n = self.max_rows.min(batch - start);
+            let out = self.session.run(ort::inputs![
+                "x" => Tensor::from_array(([n, h, a], x[start * h * a..(start + n) * h * a].to_vec()))?,
+                "t" => Tensor::from_array(([n], vec![t; n]))?,
+                "dt" => Tensor::from_array(([n], vec![dt; n]))?,
+                "cond" => Tensor::from_array(([n, tk, c], cond[start * tk * c..(start + n) * tk * c].to_vec()))?,
+            ])?;
+            let (shape, hidden) = out["hidden"].try_extract_tensor::<f32>()?;
+            let want = [n as i64, h as i64, self.hidden_dim as i64];
+            anyhow::ensure!(
+                shape.to_vec() == want,
+                "trunk hidden shape {:?}, expected {want:?}",
+                shape.to_vec()
+            );
+            anyhow::ensure!(
+                hidden.iter().all(|v| v.is_finite()),
+                "trunk produced NaN or infinity"
+            );
+            all.extend_from_slice(hidden);
+            start += n;
+        }
+        Ok(all)
     }
 }
