@@ -1,6 +1,6 @@
 //! The shortened story with the real processes: `flowcorrect-demo --short` runs the simulator,
 //! rt-loop, inference, the trainer and the scripted teacher together on loopback in real time
-//! (about 4 minutes); the test asserts the outcome from the files the run leaves: corrections
+//! (about 5 minutes); the test asserts the outcome from the files the run leaves: corrections
 //! recorded, an adapter trained and swapped in without a deadline miss or a lost chunk,
 //! success at the corrected position improved, and the gate keeping the base head at the
 //! position that already worked.

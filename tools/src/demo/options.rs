@@ -42,7 +42,7 @@ pub struct DemoOptions {
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
     /// The shortened story (for the integration test): one rollout per position before the
-    /// adapter instead of two, six corrected rollouts instead of eight.
+    /// adapter instead of two (and a shorter base-policy training when one is trained).
     #[arg(long)]
     pub short: bool,
     /// Longest rollout, s.
@@ -79,7 +79,7 @@ pub struct DemoOptions {
 impl DemoOptions {
     /// Corrected rollouts to run.
     pub fn corrected_rollouts(&self) -> usize {
-        self.corrected.unwrap_or(if self.short { 6 } else { 8 })
+        self.corrected.unwrap_or(8)
     }
 
     /// Anchor rollouts to record.
