@@ -59,10 +59,13 @@ fn automatic_rows_follow_the_policy_size() {
     // The bundled policy: 2 × 32 condition tokens, d = 64.
     dims.cond_tokens = 64;
     dims.hidden_dim = 64;
-    assert_eq!(auto_rows(&dims), 32);
-    // A d = 512 trunk over 2 × 512 points: one sample per call, never zero.
+    assert_eq!(auto_rows(&dims), 512);
+    // A d = 512 trunk over 2 × 512 points: four samples per call.
     dims.cond_tokens = 1024;
     dims.hidden_dim = 512;
+    assert_eq!(auto_rows(&dims), 4);
+    // Larger still: one per call, never zero.
+    dims.hidden_dim = 4096;
     assert_eq!(auto_rows(&dims), 1);
     dims.cond_tokens = 0;
     assert!(auto_rows(&dims) >= 1);

@@ -22,11 +22,11 @@ pub trait Trunk {
 
 /// The trunk's working memory per call, in condition-token values at the trunk's width
 /// (T·d per sample): [`auto_rows`] fits this many into one call.
-pub const CALL_TOKEN_VALUES: usize = 1 << 17;
+pub const CALL_TOKEN_VALUES: usize = 1 << 21;
 
 /// Samples per trunk call for a policy of these sizes: as many as keep T·d per call within
-/// [`CALL_TOKEN_VALUES`], at least one (32 for the bundled policy, 1 for a d = 512 trunk over
-/// 2 × 512 points).
+/// [`CALL_TOKEN_VALUES`], at least one (512 for the bundled policy, so its batches run whole;
+/// 4 for a d = 512 trunk over 2 × 512 points).
 pub fn auto_rows(dims: &inference::package::PolicyDims) -> usize {
     (CALL_TOKEN_VALUES / (dims.cond_tokens * dims.hidden_dim).max(1)).max(1)
 }
