@@ -274,8 +274,11 @@ fn story_body(
         &mut out.report,
         "trainer started: FlowCorrect adapter from the corrected rollouts".into(),
     );
+    // Rollouts at the easy position while the trainer runs, until one sees the swap. A
+    // successful one lasts about 10 s, so 10 of them leave the trainer well over a minute
+    // even when every one succeeds (6 were once too few for 8 corrected rollouts' data).
     let mut swap_rollouts = 0;
-    while !out.adapter_swapped && !stopped() && swap_rollouts < 6 {
+    while !out.adapter_swapped && !stopped() && swap_rollouts < 10 {
         swap_rollouts += 1;
         n += 1;
         let p = RolloutPlan {
