@@ -53,17 +53,7 @@ impl Conditioner for OrtConditioner {
             "points" => Tensor::from_array(([1, d.obs_frames, d.points_per_frame, 3], set.points))?,
             "proprio" => Tensor::from_array(([1, d.obs_frames, d.proprio_dim], set.proprio))?,
         ])?;
-        let (shape, cond) = out["cond"].try_extract_tensor::<f32>()?;
         let want = [1, d.cond_tokens as i64, d.cond_dim as i64];
-        anyhow::ensure!(
-            shape.to_vec() == want,
-            "encoder cond shape {:?}, expected {want:?}",
-            shape.to_vec()
-        );
-        anyhow::ensure!(
-            cond.iter().all(|v| v.is_finite()),
-            "encoder produced NaN or infinity"
-        );
-        Ok(cond.to_vec())
+        Ok(super::trunk::checked_output(&out, "cond", &want, "encoder")?.to_vec())
     }
 }

@@ -20,6 +20,27 @@ pub trait Trunk {
     ) -> anyhow::Result<Vec<f32>>;
 }
 
+/// Output `name` of a session run as `f32` values, refused unless its shape is `want` and
+/// every value is finite (`what` names the graph in the error).
+pub(crate) fn checked_output<'a>(
+    out: &'a ort::session::SessionOutputs<'_>,
+    name: &str,
+    want: &[i64],
+    what: &str,
+) -> anyhow::Result<&'a [f32]> {
+    let (shape, values) = out[name].try_extract_tensor::<f32>()?;
+    anyhow::ensure!(
+        shape.to_vec() == want,
+        "{what} {name} shape {:?}, expected {want:?}",
+        shape.to_vec()
+    );
+    anyhow::ensure!(
+        values.iter().all(|v| v.is_finite()),
+        "{what} produced NaN or infinity"
+    );
+    Ok(values)
+}
+
 /// The trunk's working memory per call, in condition-token values at the trunk's width
 /// (T·d per sample): [`auto_rows`] fits this many into one call.
 pub const CALL_TOKEN_VALUES: usize = 1 << 21;
@@ -107,18 +128,8 @@ impl Trunk for OrtTrunk {
                 "dt" => Tensor::from_array(([n], vec![dt; n]))?,
                 "cond" => Tensor::from_array(([n, tk, c], cond[start * tk * c..(start + n) * tk * c].to_vec()))?,
             ])?;
-            let (shape, hidden) = out["hidden"].try_extract_tensor::<f32>()?;
             let want = [n as i64, h as i64, self.hidden_dim as i64];
-            anyhow::ensure!(
-                shape.to_vec() == want,
-                "trunk hidden shape {:?}, expected {want:?}",
-                shape.to_vec()
-            );
-            anyhow::ensure!(
-                hidden.iter().all(|v| v.is_finite()),
-                "trunk produced NaN or infinity"
-            );
-            all.extend_from_slice(hidden);
+            all.extend_from_slice(checked_output(&out, "hidden", &want, "trunk")?);
             start += n;
         }
         Ok(all)
