@@ -183,6 +183,11 @@ fn arb_pose() -> impl Strategy<Value = (Vector3<f64>, UnitQuaternion<f64>)> {
 }
 
 proptest! {
+    // A fixed seed: every run checks the same cases, and a failure reproduces.
+    #![proptest_config(ProptestConfig {
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x4e55_4447),
+        ..ProptestConfig::default()
+    })]
     #[test]
     fn slew_limit_and_bound_are_never_exceeded(
         poses in proptest::collection::vec((arb_pose(), any::<bool>()), 1..60),

@@ -303,7 +303,12 @@ fn packages(chunks: &[&[u8]]) -> Result<Vec<(PackageType, Vec<u8>)>, RtdeError> 
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+    // A fixed seed: every run checks the same cases, and a failure reproduces.
+    #![proptest_config(ProptestConfig {
+        cases: 512,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x5254_4445),
+        ..ProptestConfig::default()
+    })]
 
     /// Cut anywhere, fed in any chunks: the same packages; cut short: an error.
     #[test]

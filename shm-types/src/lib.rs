@@ -8,6 +8,7 @@
 //! - [`pose`], [`action`], [`offset`], [`interpolation`], [`normalization`]: stack-only SE(3)
 //!   vocabulary on nalgebra (rotation vectors at the RTDE edge, 6D rotations in policy space,
 //!   the correction offset with `⊕`/`⊖`).
+//! - [`trainer_progress`]: the trainer's progress file (JSON), read by whoever waits on it.
 //! - [`clock`]: the clock the sans-IO cores take, real or simulated.
 #![deny(unsafe_op_in_unsafe_fn)]
 
@@ -26,6 +27,7 @@ pub mod pose;
 pub mod rt_to_inference;
 pub mod rt_to_tools;
 pub mod services;
+pub mod trainer_progress;
 pub mod trainer_to_inference;
 
 pub use action::Action;

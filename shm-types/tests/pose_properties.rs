@@ -40,7 +40,12 @@ fn any_action() -> impl Strategy<Value = Action> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(2000))]
+    // A fixed seed: every run checks the same cases, and a failure reproduces.
+    #![proptest_config(ProptestConfig {
+        cases: 2000,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x504f_5345),
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn rotation_vector_round_trip(q in any_rotation()) {

@@ -43,7 +43,10 @@ out["servol_reached"] = r.getActualTCPPose()
 out["servostop"] = c.servoStop(2.0)
 out["protective"] = r.isProtectiveStopped()
 c.stopScript()
-time.sleep(0.05)
+# The program ends within a controller cycle or two; wait on it, 5 s at most.
+deadline = time.monotonic() + 5.0
+while c.isProgramRunning() and time.monotonic() < deadline:
+    time.sleep(0.01)
 out["running_after_stop"] = c.isProgramRunning()
 c.disconnect()
 r.disconnect()

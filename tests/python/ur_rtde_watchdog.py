@@ -1,5 +1,7 @@
-"""Sets ur-rtde's RTDE watchdog (10 Hz), servos for 0.5 s, kicks it alone for 0.3 s, then stops
-writing; prints JSON: running while kicked, running and joint speeds after."""
+"""Sets ur-rtde's RTDE watchdog (2 Hz: a stalled Python process must not trip it while it
+kicks), servos for 0.5 s, kicks it alone for 0.3 s, then stops writing and waits for the
+program to stop (5 s at most); prints JSON: running while kicked, running and joint speeds
+after."""
 import json
 import sys
 import time
@@ -10,7 +12,7 @@ import rtde_receive
 host = sys.argv[1]
 c = rtde_control.RTDEControlInterface(host)
 r = rtde_receive.RTDEReceiveInterface(host, 125.0, ["timestamp", "actual_q", "actual_qd", "runtime_state"])
-assert c.setWatchdog(10.0)
+assert c.setWatchdog(2.0)
 q0 = r.getActualQ()
 # Each servoJ writes the watched register too; then kickWatchdog alone keeps the program up.
 for i in range(62):
@@ -26,7 +28,11 @@ for i in range(40):
     c.kickWatchdog()
     running_while_kicked = running_while_kicked and c.isProgramRunning()
     c.waitPeriod(t0)
-time.sleep(0.6)
+deadline = time.monotonic() + 5.0
+while c.isProgramRunning() and time.monotonic() < deadline:
+    time.sleep(0.01)
+# The arm comes to rest after the stop.
+time.sleep(0.5)
 out = {
     "running_while_kicked": running_while_kicked,
     "moving_before": moving_before,

@@ -1,20 +1,36 @@
-//! The shortened story with the real processes: `flowcorrect-demo --short` runs the simulator,
-//! rt-loop, inference, the trainer and the scripted teacher together on loopback in real time
-//! (about 5 minutes); the test asserts the outcome from the files the run leaves: corrections
-//! recorded, an adapter trained and swapped in without a deadline miss or a lost chunk,
-//! success at the corrected position improved, and the gate keeping the base head at the
-//! position that already worked.
+//! The live story's mechanism with the real processes: `flowcorrect-demo` runs the simulator,
+//! rt-loop, inference, the trainer and the scripted teacher together on loopback in real
+//! time, shortened to what the mechanism needs (anchors, 2 corrected rollouts, training beside
+//! live rollouts, the swap rollout). The test asserts what the run's records and logs show:
 //!
-//! A real-time rollout's outcome is a random draw (the VM's scheduling, the policy's noise,
-//! the teacher reacting to both), so the story runs a second time when the first run misses
-//! one of these; the test fails when both runs do, and prints what each missed.
+//! - corrected steps recorded with non-zero offsets;
+//! - an adapter trained from exactly those recordings (its manifest names the episodes, and its
+//!   correction count is what the trainer's own loader finds in the corrected ones), none
+//!   recorded after the trainer started;
+//! - inference validated and installed it (its log says so) and rt-loop ran it from between
+//!   two chunks of a running rollout: base chunks first, adapted chunks after, no sequence gap,
+//!   no deadline miss within 1 s of the swap;
+//! - at the easy position, far from the correction, the gate kept the base head while the
+//!   object was still where it started (every chunk record holds the gate's α; once the
+//!   object is in the gripper the arm heads for the same place as in the corrected rollouts,
+//!   which the teacher nudged too, so there the gate may open);
+//! - every chunk's gate decision is its α against the package's threshold.
+//!
+//! The order of these events is the story's design (the trainer's progress file says when it
+//! is done, the announcement waits for a running rollout), not a race. Whether the adapter
+//! improves success is a rate, measured on the simulated clock (`tools/tests/correction_rate.rs`)
+//! and reported by the demo, not asserted here.
 //!
 //! It uses the stack's binaries of its own build profile (`cargo test` builds them with
 //! `--all-targets`), else the release ones.
 
-use shm_types::episode::{Episode, EpisodeKind, Outcome, list_episodes};
+use inference::package::AdapterPackage;
+use shm_types::episode::{Episode, EpisodeKind, list_episodes};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use tools::demo::story_file::StoryFile;
+use trainer::dataset::corrections::{Selection, load_corrections};
 
 fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -43,160 +59,218 @@ fn label<'a>(ep: &'a Episode, key: &str) -> Option<&'a str> {
     ep.meta.labels.iter().find_map(|l| l.strip_prefix(key))
 }
 
-fn ensure(ok: bool, why: impl FnOnce() -> String) -> Result<(), String> {
-    if ok { Ok(()) } else { Err(why()) }
+fn stem(p: &Path) -> String {
+    p.file_stem().unwrap().to_string_lossy().into_owned()
 }
 
-/// One shortened story in `out`, checked; the first thing it missed otherwise.
-fn story_run(bins: &Path, out: &Path) -> Result<(), String> {
+/// The story the test runs: what the mechanism needs and no more.
+const STORY_ARGS: [&str; 11] = [
+    "--plain",
+    "--rollouts",
+    "0",
+    "--corrected",
+    "2",
+    "--after",
+    "1",
+    "--anchors",
+    "10",
+    "--episode-s",
+    "15",
+];
+
+#[test]
+fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() {
+    let bins = bin_dir().expect("the stack's binaries: cargo build --workspace --bins");
+    let out = std::env::temp_dir().join(format!("fc-demo-story-{}", std::process::id()));
+    std::fs::remove_dir_all(&out).ok();
+    let started = std::time::Instant::now();
     let status = Command::new(bins.join("flowcorrect-demo"))
         .current_dir(workspace_root())
-        .args(["--short", "--plain", "--out"])
-        .arg(out)
+        .args(STORY_ARGS)
+        .arg("--out")
+        .arg(&out)
         .status()
-        .map_err(|e| format!("start flowcorrect-demo: {e}"))?;
-    let story: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join("report/story.json"))
-            .map_err(|e| format!("story.json: {e} (demo exited with {status})"))?,
-    )
-    .map_err(|e| format!("story.json: {e}"))?;
-    ensure(story["complete"] == true, || {
-        format!("story incomplete (exit {status}): {story}")
-    })?;
-    ensure(status.success(), || {
-        format!("flowcorrect-demo exited with {status}")
-    })?;
+        .expect("start flowcorrect-demo");
+    let wall = started.elapsed().as_secs_f64();
+    let kept = format!("(run kept in {})", out.display());
+    let story = StoryFile::read(&out.join("report/story.json"))
+        .unwrap_or_else(|e| panic!("{e} (demo exited with {status}) {kept}"));
+    println!(
+        "story: {wall:.0} s, {} rollouts beside the trainer, trainer {:?}",
+        story.training_rollouts,
+        story.trainer.as_ref().map(|t| t.elapsed_s)
+    );
+    assert!(
+        story.complete && status.success(),
+        "story incomplete (exit {status}): {:?} {kept}",
+        story.failure
+    );
 
-    let episodes: Vec<Episode> = list_episodes(&out.join("recordings/episodes"))
-        .map_err(|e| e.to_string())?
+    let episodes_dir = out.join("recordings/episodes");
+    let files = list_episodes(&episodes_dir).unwrap();
+    let episodes: Vec<(PathBuf, Episode)> = files
         .iter()
-        .map(|p| Episode::read(p).map_err(|e| e.to_string()))
-        .collect::<Result<_, _>>()?;
-    // Corrections recorded: the corrected rollouts carry masked steps with a non-zero offset.
-    let corrected: Vec<&Episode> = episodes
-        .iter()
-        .filter(|e| label(e, "phase:") == Some("corrected"))
+        .map(|p| (p.clone(), Episode::read(p).unwrap()))
         .collect();
-    ensure(
+    let phase = |ph: &str| -> Vec<&(PathBuf, Episode)> {
+        episodes
+            .iter()
+            .filter(|(_, e)| label(e, "phase:") == Some(ph))
+            .collect()
+    };
+
+    // Corrections recorded: the corrected rollouts carry masked steps with a non-zero offset.
+    let corrected = phase("corrected");
+    assert_eq!(corrected.len(), 2, "corrected rollouts {kept}");
+    assert!(
         corrected
             .iter()
-            .any(|e| e.meta.kind == EpisodeKind::CorrectedRollout),
-        || "no corrected rollout recorded".into(),
-    )?;
+            .all(|(_, e)| e.meta.kind == EpisodeKind::CorrectedRollout),
+        "a corrected rollout of another kind {kept}"
+    );
     let masked: Vec<_> = corrected
         .iter()
-        .flat_map(|e| &e.steps)
+        .flat_map(|(_, e)| &e.steps)
         .filter(|s| s.mask)
         .collect();
-    ensure(!masked.is_empty(), || "no corrected step recorded".into())?;
-    ensure(
+    assert!(!masked.is_empty(), "no corrected step recorded {kept}");
+    assert!(
         masked
             .iter()
             .all(|s| s.offset.is_some_and(|o| o.iter().any(|v| *v != 0.0))),
-        || "a corrected step without an offset".into(),
-    )?;
+        "a corrected step without an offset {kept}"
+    );
 
-    // Trained and swapped live: within one rollout, chunks before from the base policy, chunks
-    // after from the adapter, no sequence gap, no deadline miss around the swap.
-    let swap = episodes
+    // Trained from exactly those recordings: the manifest names the episodes it used; all the
+    // corrected ones are among them, none recorded after the trainer started, and its
+    // correction count is what the trainer's loader finds in the corrected episodes.
+    let written = story.adapter.as_ref().expect("the adapter written");
+    let pkg = AdapterPackage::load(&written.path).unwrap();
+    assert_eq!(pkg.sha256, written.sha256, "the package announced {kept}");
+    let used: BTreeSet<String> = pkg.manifest.training["episodes"]
+        .as_array()
+        .expect("training.episodes in adapter.toml")
         .iter()
-        .find(|e| label(e, "phase:") == Some("swap") && e.chunks.iter().any(|c| c.adapter_id != 0))
-        .ok_or_else(|| "no rollout in which the adapter arrived".to_string())?;
-    ensure(
-        swap.chunks.first().is_some_and(|c| c.adapter_id == 0),
-        || "the swap rollout started with the adapter already in".into(),
-    )?;
-    ensure(
-        swap.chunks.windows(2).all(|w| w[1].seq == w[0].seq + 1),
-        || "a chunk was lost across the swap".into(),
-    )?;
-    ensure(story["swap_chunk_gaps"] == 0, || {
-        format!("chunk gaps: {}", story["swap_chunk_gaps"])
-    })?;
-    ensure(story["swap_deadline_misses"] == 0, || {
-        format!(
-            "{} deadline misses within 1 s of the swap",
-            story["swap_deadline_misses"]
-        )
-    })?;
-
-    // Success at the corrected (hard) position improved.
-    let of = |phase: &str, pos: &str| -> Vec<&Episode> {
-        episodes
-            .iter()
-            .filter(|e| label(e, "phase:") == Some(phase) && label(e, "position:") == Some(pos))
-            .collect()
-    };
-    let rate = |v: &[&Episode]| {
-        v.iter()
-            .filter(|e| e.meta.outcome == Some(Outcome::Success))
-            .count() as f64
-            / v.len().max(1) as f64
-    };
-    let (before, after) = (of("before", "hard"), of("after", "hard"));
-    ensure(!before.is_empty() && !after.is_empty(), || {
-        "no rollout at the hard position before or after".into()
-    })?;
-    ensure(rate(&after) > rate(&before), || {
-        format!(
-            "no improvement at the hard position: {:.2} before, {:.2} after",
-            rate(&before),
-            rate(&after)
-        )
-    })?;
-
-    // The edit stays where it was taught: at the easy position the gate keeps the base head
-    // (whose output the package then reproduces exactly) in most chunks; without a gate the
-    // edit would apply in all of them. Success there is the base policy's own and varies
-    // from rollout to rollout, so it is reported, not asserted.
-    let easy_chunks: Vec<_> = of("after", "easy")
-        .into_iter()
-        .flat_map(|e| &e.chunks)
+        .map(|v| v.as_str().unwrap().to_owned())
         .collect();
-    ensure(!easy_chunks.is_empty(), || {
-        "no rollout at the easy position after the swap".into()
-    })?;
-    let open = easy_chunks.iter().filter(|c| c.gate_open).count();
-    ensure(open * 3 <= easy_chunks.len(), || {
-        format!(
-            "the gate opened in {open} of {} chunks at the easy position",
-            easy_chunks.len()
-        )
-    })?;
+    let later: BTreeSet<String> = ["training", "swap", "after"]
+        .iter()
+        .flat_map(|ph| phase(ph))
+        .map(|(p, _)| stem(p))
+        .collect();
+    let corrected_stems: Vec<String> = corrected.iter().map(|(p, _)| stem(p)).collect();
+    assert!(
+        corrected_stems.iter().all(|s| used.contains(s)),
+        "corrected episodes {corrected_stems:?} not all in {used:?} {kept}"
+    );
+    assert!(
+        used.is_disjoint(&later),
+        "trained on episodes recorded after it started: {:?} {kept}",
+        used.intersection(&later).collect::<Vec<_>>()
+    );
+    let on_disk: BTreeSet<String> = files.iter().map(|p| stem(p)).collect();
+    assert!(used.is_subset(&on_disk), "{used:?} not all on disk {kept}");
+    let only_corrected = Selection {
+        episodes: corrected_stems.clone(),
+        ..Selection::default()
+    };
+    let set = load_corrections(&episodes_dir, &only_corrected).unwrap();
+    assert!(
+        !set.corrections.is_empty(),
+        "no corrected chunk joined {kept}"
+    );
+    assert_eq!(
+        pkg.manifest.training["corrections"].as_integer(),
+        Some(set.corrections.len() as i64),
+        "corrections in the manifest vs the corrected episodes {kept}"
+    );
 
-    ensure(out.join("report/summary.md").is_file(), || {
-        "summary.md missing".into()
-    })?;
-    for png in ["success.png", "trajectories.png", "gate.png", "jitter.png"] {
-        ensure(out.join("report").join(png).is_file(), || {
-            format!("{png} missing")
-        })?;
-    }
-    Ok(())
-}
+    // Validated and installed by inference.
+    let inference_log = std::fs::read_to_string(out.join("logs/inference.log")).unwrap();
+    let installed = format!("installed from {}", written.path.display());
+    assert!(
+        inference_log.contains(&installed),
+        "inference's log has no {installed:?} {kept}"
+    );
 
-#[test]
-fn shortened_story_learns_the_correction_and_swaps_it_live() {
-    let bins = bin_dir().expect("the stack's binaries: cargo build --workspace --bins");
-    let mut missed = Vec::new();
-    for attempt in 1..=2 {
-        let out =
-            std::env::temp_dir().join(format!("fc-demo-story-{}-{attempt}", std::process::id()));
-        let result = story_run(&bins, &out);
-        match result {
-            Ok(()) => {
-                println!("story run {attempt}: every check held");
-                std::fs::remove_dir_all(&out).ok();
-                return;
-            }
-            Err(why) => {
-                println!(
-                    "story run {attempt} missed: {why} (run kept in {})",
-                    out.display()
-                );
-                missed.push(why);
+    // Swapped in live: within the swap rollout, base chunks first, adapted chunks after, no
+    // sequence gap, no deadline miss around the swap.
+    let swap = phase("swap");
+    assert_eq!(swap.len(), 1, "swap rollouts {kept}");
+    let chunks = &swap[0].1.chunks;
+    let first_adapted = chunks
+        .iter()
+        .position(|c| c.adapter_id != 0)
+        .unwrap_or_else(|| panic!("no adapted chunk in the swap rollout {kept}"));
+    assert!(first_adapted >= 1, "the swap rollout began adapted {kept}");
+    assert!(
+        chunks[first_adapted..].iter().all(|c| c.adapter_id != 0),
+        "a base chunk after the swap {kept}"
+    );
+    assert!(
+        chunks.len() - first_adapted >= 3,
+        "only {} adapted chunks in the swap rollout {kept}",
+        chunks.len() - first_adapted
+    );
+    assert!(
+        chunks.windows(2).all(|w| w[1].seq == w[0].seq + 1),
+        "a chunk was lost in the swap rollout {kept}"
+    );
+    assert_eq!(story.swap_chunk_gaps, Some(0), "{kept}");
+    assert_eq!(
+        story.swap_deadline_misses,
+        Some(0),
+        "deadline misses within 1 s of the swap {kept}"
+    );
+
+    // The edit stays where it was taught: at the easy position, before the grasp (the
+    // gripper measured open when the chunk began), the gate keeps the base head.
+    let threshold = pkg.manifest.gate_threshold;
+    let easy_after: Vec<&Episode> = swap
+        .iter()
+        .chain(phase("after").iter())
+        .map(|(_, e)| e)
+        .filter(|e| label(e, "position:") == Some("easy"))
+        .collect();
+    assert!(
+        easy_after.len() >= 2,
+        "no rollout at the easy position after the swap {kept}"
+    );
+    let mut before_grasp = Vec::new();
+    for e in &easy_after {
+        for c in e.chunks.iter().filter(|c| c.adapter_id != 0) {
+            let first_step = e.steps.iter().find(|s| s.chunk_seq == c.seq);
+            let open_gripper = first_step
+                .and_then(|s| s.measured)
+                .is_some_and(|m| m[9] > 0.5);
+            if open_gripper {
+                before_grasp.push(c.gate_alpha);
             }
         }
     }
-    panic!("both story runs missed: {missed:?}");
+    println!("gate α at the easy position before the grasp: {before_grasp:?}");
+    assert!(
+        !before_grasp.is_empty(),
+        "no adapted chunk before the grasp at the easy position {kept}"
+    );
+    assert!(
+        before_grasp.iter().all(|a| *a < threshold),
+        "the gate opened before the grasp at the easy position: α {before_grasp:?} {kept}"
+    );
+    for e in episodes.iter().map(|(_, e)| e) {
+        assert!(
+            e.chunks
+                .iter()
+                .filter(|c| c.adapter_id != 0)
+                .all(|c| (c.gate_alpha >= threshold) == c.gate_open),
+            "a chunk's gate decision disagrees with its α {kept}"
+        );
+    }
+
+    let report = out.join("report");
+    assert!(report.join("summary.md").is_file(), "summary.md {kept}");
+    for png in ["success.png", "trajectories.png", "gate.png", "jitter.png"] {
+        assert!(report.join(png).is_file(), "{png} missing {kept}");
+    }
+    std::fs::remove_dir_all(&out).ok();
 }

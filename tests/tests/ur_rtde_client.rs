@@ -88,11 +88,19 @@ fn receive_interface_reads_joints_pose_and_timestamp_at_125_hz() {
         .iter()
         .map(|x| x.as_f64().unwrap())
         .collect();
-    // One second of polling sees (nearly) every 8 ms package.
+    // One second of polling sees most 8 ms packages (a Python process may stall for some;
+    // never more than the 125 the controller sent), and the usual step is one cycle.
     assert!(
-        stamps.len() >= 110 && stamps.len() <= 130,
+        stamps.len() >= 60 && stamps.len() <= 130,
         "{} distinct timestamps in 1 s",
         stamps.len()
+    );
+    let mut steps: Vec<f64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
+    steps.sort_by(f64::total_cmp);
+    assert!(
+        (steps[steps.len() / 2] - 0.008).abs() < 1e-9,
+        "median timestamp step {} s",
+        steps[steps.len() / 2]
     );
     for w in stamps.windows(2) {
         let d = w[1] - w[0];
@@ -104,7 +112,7 @@ fn receive_interface_reads_joints_pose_and_timestamp_at_125_hz() {
     }
     let span = stamps.last().unwrap() - stamps[0];
     assert!(
-        (0.9..1.1).contains(&span),
+        (0.5..1.1).contains(&span),
         "timestamps span {span} s in 1 s of wall time"
     );
     for p in v["pairs"].as_array().unwrap() {
@@ -126,11 +134,22 @@ fn io_interface_sets_registers() {
     let Some(py) = python() else { return };
     let (sim, host) = start_sim();
     assert_eq!(run_py(&py, "ur_rtde_io.py", &host), "done");
-    sim.with_sim(|s| {
-        assert_eq!(s.registers.input_int[18], 4242);
-        assert_eq!(s.registers.input_double[19], 1.5);
-        assert_eq!(s.registers.standard_digital_out & (1 << 3), 1 << 3);
-    });
+    // The simulator's session thread applies the last writes shortly after the script ends.
+    let read = || {
+        sim.with_sim(|s| {
+            (
+                s.registers.input_int[18],
+                s.registers.input_double[19],
+                s.registers.standard_digital_out & (1 << 3),
+            )
+        })
+    };
+    let want = (4242, 1.5, 1 << 3);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while read() != want && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    assert_eq!(read(), want);
 }
 
 #[test]

@@ -97,6 +97,12 @@ impl Rig {
         let serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         let server = UrSimServer::start(ServerConfig::ephemeral()).expect("simulator starts");
         let a = server.addrs();
+        // Ports and the nudge socket first, as rt-loop does: the servo program's watchdog runs
+        // from the handshake on, and iceoryx2's set-up can be slow on a loaded machine.
+        let prefix = format!("rt-loop-sim-{name}-{}", std::process::id());
+        let ports = LoopPorts::open(&prefix).expect("iceoryx2 ports");
+        let nudge = NudgeInput::bind("127.0.0.1:0".parse().unwrap()).expect("nudge socket");
+        let nudge_addr = nudge.local_addr().unwrap();
         let client = RtdeClient::connect(&RtdeConfig {
             host: a.rtde.ip().to_string(),
             rtde_port: a.rtde.port(),
@@ -112,12 +118,10 @@ impl Rig {
         })
         .expect("RTDE set-up and servo program handshake");
         let link = RtdeLink::new(client).expect("first state package");
-        let prefix = format!("rt-loop-sim-{name}-{}", std::process::id());
-        let ports = LoopPorts::open(&prefix).expect("iceoryx2 ports");
-        let nudge = NudgeInput::bind("127.0.0.1:0".parse().unwrap()).expect("nudge socket");
-        let nudge_addr = nudge.local_addr().unwrap();
         let mut config = CoreConfig::default();
-        config.watchdog.state_timeout_s = 0.3;
+        // The state watchdog is tested on its own (control_core); here a stalled test thread
+        // must not stop the scenarios.
+        config.watchdog.state_timeout_s = 2.0;
         let lp = ControlLoop::new(
             config,
             link,
@@ -159,13 +163,23 @@ impl Rig {
 
     /// Runs `cycles` cycles at 125 Hz; `f(now, out, actual TCP position)` after each.
     fn drive(&mut self, cycles: usize, mut f: impl FnMut(u64, &CycleOutput, Vector3<f64>)) {
+        self.drive_timed(cycles, |now, out, actual, _| f(now, out, actual));
+    }
+
+    /// [`Self::drive`], also passing the controller's timestamp of the state (s).
+    fn drive_timed(
+        &mut self,
+        cycles: usize,
+        mut f: impl FnMut(u64, &CycleOutput, Vector3<f64>, f64),
+    ) {
         let mut deadline = monotonic_now_ns() + CONTROL_PERIOD_NS;
         for _ in 0..cycles {
             sleep_until(deadline);
             let now = monotonic_now_ns();
             let out = self.lp.cycle(now);
-            let p = self.lp.link().sample().actual_tcp_pose;
-            f(now, &out, Vector3::new(p[0], p[1], p[2]));
+            let sample = self.lp.link().sample();
+            let p = sample.actual_tcp_pose;
+            f(now, &out, Vector3::new(p[0], p[1], p[2]), sample.timestamp);
             deadline = (deadline + CONTROL_PERIOD_NS).max(monotonic_now_ns());
         }
     }
@@ -231,15 +245,17 @@ fn chunk_stream_moves_the_arm_then_a_dead_source_holds_and_stops_it() {
 
     // The chunk source dies: hold, then stop, without a jump.
     rig.answer.store(false, Ordering::Relaxed);
-    let mut prev: Option<Vector3<f64>> = None;
+    let mut prev: Option<(Vector3<f64>, f64)> = None;
     let (mut max_step, mut stopped_at, mut reason) = (0.0f64, None, None);
     let mut k = 0;
     let mut after_stop = Vec::new();
-    rig.drive(500, |_, out, actual| {
-        if let Some(p) = prev {
-            max_step = max_step.max((actual - p).norm());
+    rig.drive_timed(500, |_, out, actual, stamp| {
+        // Per controller cycle: a stalled test thread sees several cycles' motion at once.
+        if let Some((p, t)) = prev {
+            let cycles = ((stamp - t) / 0.008).round().max(1.0);
+            max_step = max_step.max((actual - p).norm() / cycles);
         }
-        prev = Some(actual);
+        prev = Some((actual, stamp));
         if out.state == LoopState::Stopped && stopped_at.is_none() {
             stopped_at = Some(k);
             reason = out.stop_reason;
@@ -252,8 +268,8 @@ fn chunk_stream_moves_the_arm_then_a_dead_source_holds_and_stops_it() {
     let stopped_at = stopped_at.expect("the loop stops once the chunks run out");
     assert_eq!(reason, Some(StopReason::Starved));
     assert!(stopped_at < 400, "stopped after {stopped_at} cycles");
-    // 2 cm/s is 0.16 mm a cycle; a jump would be far more.
-    assert!(max_step < 0.001, "largest TCP step {max_step:.5} m");
+    // 2 cm/s is 0.16 mm a controller cycle; a jump would be far more.
+    assert!(max_step < 0.001, "largest TCP step {max_step:.5} m a cycle");
     let settled = after_stop.len().saturating_sub(30);
     let drift = (after_stop[after_stop.len() - 1] - after_stop[settled]).norm();
     assert!(

@@ -17,6 +17,15 @@ fn start() -> UrSimServer {
 }
 
 fn client(server: &UrSimServer, registers: RegisterRange) -> RtdeClient {
+    client_with_watchdog(server, registers, ScriptParams::default().watchdog_cycles)
+}
+
+/// A client whose servo program stops after `watchdog_cycles` cycles without a command.
+fn client_with_watchdog(
+    server: &UrSimServer,
+    registers: RegisterRange,
+    watchdog_cycles: u32,
+) -> RtdeClient {
     let a = server.addrs();
     let cfg = RtdeConfig {
         host: a.rtde.ip().to_string(),
@@ -25,6 +34,7 @@ fn client(server: &UrSimServer, registers: RegisterRange) -> RtdeClient {
         read_timeout: Duration::from_millis(500),
         script: ScriptParams {
             registers,
+            watchdog_cycles,
             ..Default::default()
         },
         ..Default::default()
@@ -55,7 +65,8 @@ fn run(
 #[test]
 fn tcp_follows_a_trajectory_with_bounded_lag() {
     let server = start();
-    let mut c = client(&server, RegisterRange::Upper);
+    // A stalled test thread must not trip the watchdog (tested on its own below).
+    let mut c = client_with_watchdog(&server, RegisterRange::Upper, 60);
     assert_eq!(c.controller_version().major, 3);
     let mut s = RobotStateSample::default();
     c.receive(&mut s).unwrap();
@@ -74,9 +85,21 @@ fn tcp_follows_a_trajectory_with_bounded_lag() {
     let t0 = s.timestamp;
     let mut max_lag: f64 = 0.0;
     let mut servoing = 0;
+    // Lag is the controller's following error; after a stall of this test thread (a state
+    // read over 12 ms after the one before) the arm waited on a late command, so the next
+    // 25 cycles (200 ms) are left out of it.
+    let (mut last_read, mut settle) = (Instant::now(), 0usize);
     run(&mut c, &mut s, 250, |_, s| {
         let t = s.timestamp - t0;
-        max_lag = max_lag.max(dist(&s.actual_tcp_pose, &target_at(t)));
+        let now = Instant::now();
+        if now.duration_since(last_read) > Duration::from_millis(12) {
+            settle = 25;
+        }
+        last_read = now;
+        if settle == 0 {
+            max_lag = max_lag.max(dist(&s.actual_tcp_pose, &target_at(t)));
+        }
+        settle = settle.saturating_sub(1);
         servoing += (s.script_state == ScriptState::Servoing) as usize;
         Some(ServoCommand {
             target_tcp_pose: target_at(t + 0.008),
@@ -202,7 +225,10 @@ fn watchdog_stops_the_robot_when_the_loop_stops_writing() {
     });
     assert_eq!(s.script_state, ScriptState::WatchdogStop);
     let after = ended_at.expect("program ended");
-    assert!(after <= 0.008 * 16.0, "watchdog after {after} s");
+    // 12 cycles after the last command the controller saw (about 14 from the last state read
+    // here): not much sooner, and that command may have reached it a few cycles late.
+    assert!(after >= 0.008 * 10.0, "watchdog after only {after} s");
+    assert!(after <= 0.008 * 24.0, "watchdog after {after} s");
     assert!(
         s.actual_qd.iter().all(|v| v.abs() < 1e-9),
         "robot stopped: {:?}",

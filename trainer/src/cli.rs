@@ -26,6 +26,22 @@ pub enum Command {
     Correct(CorrectArgs),
     /// The retrain baseline: fine-tune the whole base policy on the same corrections.
     Retrain(RetrainArgs),
+    /// Announce an adapter package already written (by `correct`) to inference.
+    Announce(AnnounceArgs),
+}
+
+/// Arguments of `trainer announce`.
+#[derive(Debug, Args)]
+pub struct AnnounceArgs {
+    /// Adapter package folder (verified before it is announced).
+    #[arg(long, required_unless_present = "unload")]
+    pub adapter: Option<PathBuf>,
+    /// Tell inference to drop its adapter and serve the base policy instead.
+    #[arg(long, conflicts_with = "adapter")]
+    pub unload: bool,
+    /// iceoryx2 service prefix of the inference process.
+    #[arg(long, default_value = "")]
+    pub service_prefix: String,
 }
 
 /// Arguments of `trainer base`.
@@ -67,6 +83,40 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Announce(AnnounceArgs {
+            unload: true,
+            service_prefix,
+            ..
+        }) => {
+            crate::flowcorrect::announce::announce_unload(&service_prefix)?;
+            println!("unload announced");
+            Ok(())
+        }
+        Command::Announce(AnnounceArgs {
+            adapter: Some(adapter),
+            service_prefix,
+            ..
+        }) => {
+            // The package is verified here (every file against its hash) and announced with
+            // the hash of its manifest, which inference checks again before it loads it.
+            let pkg = inference::package::AdapterPackage::load(&adapter)?;
+            let abs = std::fs::canonicalize(&adapter)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", adapter.display()))?;
+            crate::flowcorrect::announce::announce_adapter(
+                &service_prefix,
+                &abs,
+                pkg.manifest.version,
+                &pkg.sha256,
+            )?;
+            println!(
+                "adapter v{} at {} announced (sha256 {})",
+                pkg.manifest.version,
+                abs.display(),
+                pkg.sha256
+            );
+            Ok(())
+        }
+        Command::Announce(_) => anyhow::bail!("announce: --adapter DIR or --unload"),
         Command::Retrain(a) => {
             let bar = ProgressBar::new(1);
             bar.set_style(

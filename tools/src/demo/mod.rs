@@ -8,6 +8,7 @@
 //! - [`shm_cleanup`]: the run's unique iceoryx2 prefix and the removal of its services.
 //! - [`stack`]: the command lines of the stack's processes.
 //! - [`story`], [`world`]: the story and the live scene with the teacher.
+//! - [`story_file`]: `report/story.json`, the story's outcome as one serde type.
 //! - [`episode_join`]: one episode file per rollout from rt-loop's and inference's records.
 //! - [`status`], [`telemetry_tap`]: the live status line.
 //! - [`options`]: the command line.
@@ -19,6 +20,7 @@ pub mod shm_cleanup;
 pub mod stack;
 pub mod status;
 pub mod story;
+pub mod story_file;
 pub mod supervisor;
 pub mod telemetry_tap;
 pub mod world;
@@ -231,26 +233,12 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
         .timings
         .push(("whole demo".into(), t_all.elapsed().as_secs_f64()));
     let files = crate::report::write_report(&report_dir, &outcome.report)?;
-    let story = serde_json::json!({
-        "complete": outcome.complete,
-        "adapter_swapped": outcome.adapter_swapped,
-        "swap_deadline_misses": outcome.swap_deadline_misses,
-        "swap_rollout_deadline_misses": outcome.swap_rollout_deadline_misses,
-        "swap_chunk_gaps": outcome.swap_chunk_gaps,
-        "interrupted": stop.load(Ordering::Relaxed),
-        "episodes": outcome.report.episodes.iter().map(|e| serde_json::json!({
-            "name": e.name,
-            "phase": e.phase.name(),
-            "position": e.position,
-            "outcome": e.episode.meta.outcome.map(|o| format!("{o:?}")),
-            "corrected_steps": e.corrected_steps(),
-        })).collect::<Vec<_>>(),
-        "wall_s": t_all.elapsed().as_secs_f64(),
-    });
-    std::fs::write(
-        report_dir.join("story.json"),
-        serde_json::to_string_pretty(&story)?,
-    )?;
+    story_file::StoryFile::of(
+        &outcome,
+        stop.load(Ordering::Relaxed),
+        t_all.elapsed().as_secs_f64(),
+    )
+    .write(&report_dir.join("story.json"))?;
     println!("flowcorrect-demo: report in {}", files.summary.display());
     for l in &outcome.report.log {
         println!("  {l}");
@@ -259,15 +247,20 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
         println!("flowcorrect-demo: stopped by the user; everything shut down");
         return Ok(ExitCode::from(130));
     }
-    println!(
-        "flowcorrect-demo: story {} in {:.0} s",
-        if outcome.complete {
-            "complete"
-        } else {
-            "incomplete (see the report)"
-        },
-        t_all.elapsed().as_secs_f64()
-    );
+    match (&outcome.failure, outcome.complete) {
+        (_, true) => println!(
+            "flowcorrect-demo: story complete in {:.0} s",
+            t_all.elapsed().as_secs_f64()
+        ),
+        (Some(why), false) => println!(
+            "flowcorrect-demo: story incomplete after {:.0} s: {why}",
+            t_all.elapsed().as_secs_f64()
+        ),
+        (None, false) => println!(
+            "flowcorrect-demo: story incomplete after {:.0} s (see the report)",
+            t_all.elapsed().as_secs_f64()
+        ),
+    }
     // A story that did not run to its end is no success, even with its report written.
     Ok(if outcome.complete {
         ExitCode::SUCCESS

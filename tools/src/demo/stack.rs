@@ -21,6 +21,10 @@ pub struct RunLayout {
     pub task: String,
 }
 
+/// Nice value of the trainer beside the live stack: below inference and the scene, so chunks
+/// stay on time, yet a share it finishes on (SCHED_IDLE starved it on 2 cores).
+pub const TRAINER_NICE: i32 = 5;
+
 /// Binaries the whole story needs.
 pub const STACK_BINARIES: [&str; 6] = [
     "ur-sim",
@@ -151,7 +155,14 @@ impl RunLayout {
         )
     }
 
-    /// The trainer: an adapter from the run's episodes, announced to inference.
+    /// The trainer's progress file ([`shm_types::trainer_progress`]).
+    pub fn trainer_progress(&self) -> PathBuf {
+        self.run_dir.join("trainer-progress.json")
+    }
+
+    /// The trainer: an adapter from the run's episodes, written to `out` with its progress
+    /// in [`Self::trainer_progress`]; the story announces it ([`Self::trainer_announce`]) once
+    /// a rollout is running.
     pub fn trainer_correct(&self, policy: &Path, out: &Path) -> ProcessSpec {
         let mut spec = ProcessSpec::new(
             "trainer-correct",
@@ -166,13 +177,36 @@ impl RunLayout {
                 &out.display().to_string(),
                 "--task",
                 &self.task,
-                "--announce",
+                "--progress",
+                &self.trainer_progress().display().to_string(),
+            ],
+        );
+        spec.nice = Some(TRAINER_NICE);
+        spec
+    }
+
+    /// `trainer announce`: tells inference to load the adapter package at `adapter`.
+    pub fn trainer_announce(&self, adapter: &Path) -> ProcessSpec {
+        ProcessSpec::new(
+            "trainer-announce",
+            self.bin("trainer"),
+            &[
+                "announce",
+                "--adapter",
+                &adapter.display().to_string(),
                 "--service-prefix",
                 &self.prefix,
             ],
-        );
-        spec.background = true;
-        spec
+        )
+    }
+
+    /// `trainer announce --unload`: tells inference to serve the base policy again.
+    pub fn trainer_unload(&self) -> ProcessSpec {
+        ProcessSpec::new(
+            "trainer-unload",
+            self.bin("trainer"),
+            &["announce", "--unload", "--service-prefix", &self.prefix],
+        )
     }
 
     /// Anchor rollouts of `policy` (simulated clock) across the grid, away from `hard`.

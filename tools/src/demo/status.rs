@@ -84,6 +84,8 @@ pub struct StatusLine {
     pub inference: Option<InferenceStatus>,
     /// Outcomes so far, in order (`S` success, `F` failure, `A` aborted).
     pub outcomes: String,
+    /// How far the trainer is (`train 120/500 ~40s`), while it runs.
+    pub trainer: Option<String>,
     /// Seconds since the demo started.
     pub elapsed_s: f64,
 }
@@ -126,6 +128,9 @@ impl StatusLine {
                 }
             }
             None => s.push_str(" | inference: -"),
+        }
+        if let Some(t) = &self.trainer {
+            s.push_str(&format!(" | {t}"));
         }
         s.push_str(&format!(
             " | episodes {}",
@@ -175,6 +180,7 @@ mod tests {
             telemetry: Some(t),
             inference: InferenceStatus::parse("inference: status chunks=3 failed=0 p50=7000us p99=9000us max=9000us adapter=0000000000000001 v1 gate_open_rate=1.000 records_dropped=0"),
             outcomes: "FFS".into(),
+            trainer: Some("train 120/500 ~40s".into()),
             elapsed_s: 12.5,
         }
         .render();
@@ -186,6 +192,7 @@ mod tests {
             "chunk p50 7.0ms",
             "adapter v1",
             "episodes FFS",
+            "train 120/500 ~40s",
         ] {
             assert!(line.contains(part), "{part:?} missing in {line:?}");
         }

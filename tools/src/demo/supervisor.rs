@@ -31,9 +31,11 @@ pub struct ProcessSpec {
     /// SCHED_FIFO priority to start it with (the simulator stands in for a real-time
     /// controller); ignored where the demo may not raise priorities.
     pub realtime_priority: Option<i32>,
-    /// Background work (training while the robot runs): started under SCHED_IDLE, so it only
-    /// gets CPU time that rt-loop, inference and the simulator leave.
-    pub background: bool,
+    /// Nice value to start it with (training beside the robot: a smaller CPU share than
+    /// inference and the scene, but one it can finish on; the real-time processes run under
+    /// SCHED_FIFO above every nice level). SCHED_IDLE was tried and starved the trainer while
+    /// the simulated camera kept both cores busy.
+    pub nice: Option<i32>,
 }
 
 impl ProcessSpec {
@@ -46,7 +48,7 @@ impl ProcessSpec {
             env: Vec::new(),
             interactive: false,
             realtime_priority: None,
-            background: false,
+            nice: None,
         }
     }
 
@@ -179,10 +181,10 @@ impl Supervisor {
             cmd.env(k, v);
         }
         let priority = spec.realtime_priority;
-        let background = spec.background;
-        // SAFETY: the closure runs in the forked child before exec and calls only prctl(2) and
-        // sched_setscheduler(2), which are async-signal-safe; it reads copied scalars and
-        // touches no other memory of the parent.
+        let nice = spec.nice;
+        // SAFETY: the closure runs in the forked child before exec and calls only prctl(2),
+        // sched_setscheduler(2) and setpriority(2), which are async-signal-safe; it reads
+        // copied scalars and touches no other memory of the parent.
         unsafe {
             cmd.pre_exec(move || {
                 if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
@@ -193,10 +195,9 @@ impl Supervisor {
                     // Best effort: without the privilege the child runs at normal priority.
                     libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
                 }
-                if background {
-                    let param = libc::sched_param { sched_priority: 0 };
-                    // Best effort as well: SCHED_IDLE needs no privilege on Linux.
-                    libc::sched_setscheduler(0, libc::SCHED_IDLE, &param);
+                if let Some(n) = nice {
+                    // Best effort as well: raising one's own nice value needs no privilege.
+                    libc::setpriority(libc::PRIO_PROCESS, 0, n);
                 }
                 Ok(())
             });

@@ -15,6 +15,8 @@ pub enum Phase {
     Before,
     /// Base policy with the teacher nudging.
     Corrected,
+    /// Base policy while the trainer trains beside the live stack.
+    Training,
     /// The rollout during which the adapter was swapped in.
     Swap,
     /// With the adapter.
@@ -27,6 +29,7 @@ impl Phase {
         match self {
             Phase::Before => "before",
             Phase::Corrected => "corrected",
+            Phase::Training => "training",
             Phase::Swap => "swap",
             Phase::After => "after",
         }

@@ -5,7 +5,7 @@
 use iceoryx2::prelude::*;
 use shm_types::header::Header;
 use shm_types::services::{ADAPTER, scoped};
-use shm_types::trainer_to_inference::AdapterCommand;
+use shm_types::trainer_to_inference::{AdapterAction, AdapterCommand};
 
 /// Publishes a load command for the package at `path` (absolute paths are best: inference may
 /// run in another directory) under the service prefix `prefix`.
@@ -33,6 +33,30 @@ pub fn announce_adapter(
         )
     })?;
     cmd.header = Header::new(u64::from(version), shm_types::clock::monotonic_now_ns());
+    if send_command(prefix, cmd)? == 0 {
+        eprintln!(
+            "trainer: no inference process listens on {}; the package stays at {path_str}",
+            scoped(prefix, ADAPTER)
+        );
+    }
+    Ok(())
+}
+
+/// Tells inference under `prefix` to drop its adapter and serve the base policy again.
+pub fn announce_unload(prefix: &str) -> anyhow::Result<()> {
+    let mut cmd = AdapterCommand::simple(AdapterAction::Unload);
+    cmd.header = Header::new(0, shm_types::clock::monotonic_now_ns());
+    if send_command(prefix, cmd)? == 0 {
+        eprintln!(
+            "trainer: no inference process listens on {}",
+            scoped(prefix, ADAPTER)
+        );
+    }
+    Ok(())
+}
+
+/// Publishes `cmd` and notifies; the number of subscribers it reached.
+fn send_command(prefix: &str, cmd: AdapterCommand) -> anyhow::Result<usize> {
     let full = scoped(prefix, ADAPTER);
     let name: ServiceName = full
         .as_str()
@@ -53,11 +77,6 @@ pub fn announce_adapter(
     let delivered = publisher
         .send_copy(cmd)
         .map_err(|e| anyhow::anyhow!("{full}: sending the announcement: {e:?}"))?;
-    if delivered == 0 {
-        eprintln!(
-            "trainer: no inference process listens on {full}; the package stays at {path_str}"
-        );
-    }
     let event = node
         .service_builder(&name)
         .event()
@@ -75,7 +94,7 @@ pub fn announce_adapter(
         // subscriber's receive, which the notification has just woken.
         std::thread::sleep(ANNOUNCE_LINGER);
     }
-    Ok(())
+    Ok(delivered)
 }
 
 /// How long the announcing publisher stays after the notification.

@@ -12,6 +12,7 @@ use super::trunk::auto_rows;
 use crate::dataset::corrections::{CorrectionSample, CorrectionSet, Selection, load_corrections};
 use indicatif::{ProgressBar, ProgressStyle};
 use shm_types::episode::ObservationRecord;
+use shm_types::trainer_progress::{TrainerProgress, TrainingStage, WrittenAdapter};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -94,6 +95,10 @@ pub struct CorrectArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Keep a progress report in this file (JSON, `shm_types::trainer_progress`), replaced
+    /// as the training goes and holding the written package at the end.
+    #[arg(long)]
+    pub progress: Option<PathBuf>,
 }
 
 #[derive(clap::Parser)]
@@ -233,6 +238,8 @@ pub fn run_correct(
     base: &BasePolicy,
     mut conditioner: impl Conditioner,
 ) -> anyhow::Result<CorrectSummary> {
+    let mut report = ProgressReport::new(args.progress.clone());
+    report.stage(TrainingStage::Loading, 0, 0)?;
     let set: CorrectionSet = load_corrections(&args.data, &args.selection())?;
     for why in &set.skipped {
         eprintln!("skipped: {why}");
@@ -272,9 +279,10 @@ pub fn run_correct(
             n => n,
         },
     )?;
-    let bar = ProgressBar::new(
-        (cfg.flow_edit.epochs + if cfg.use_gate { cfg.gate.epochs } else { 0 }) as u64,
-    );
+    let gate_epochs = if cfg.use_gate { cfg.gate.epochs } else { 0 };
+    report.total_epochs = cfg.flow_edit.epochs + gate_epochs;
+    report.stage(TrainingStage::FlowEdit, cfg.flow_edit.epochs, 0)?;
+    let bar = ProgressBar::new(report.total_epochs as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:24} [{bar:40}] {pos}/{len} {elapsed}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -288,12 +296,19 @@ pub fn run_correct(
         &gate_only,
         &cfg,
         start,
-        &mut |stage, _, loss| {
+        &mut |stage, epoch, loss| {
             bar.set_message(format!("{stage} {loss:.4e}"));
             bar.inc(1);
+            let (stage, epochs) = if stage == "gate" {
+                (TrainingStage::Gate, gate_epochs)
+            } else {
+                (TrainingStage::FlowEdit, cfg.flow_edit.epochs)
+            };
+            report.epoch(stage, epochs, epoch + 1, loss);
         },
     )?;
     bar.finish();
+    report.stage(TrainingStage::Writing, 0, 0)?;
     let train_seconds = started.elapsed().as_secs_f64();
     let counts = (
         set.corrections.len(),
@@ -336,6 +351,7 @@ pub fn run_correct(
     );
     training.insert("wall_seconds".into(), train_seconds.into());
     training.insert("continued".into(), args.resume.into());
+    training.insert("episodes".into(), episode_stems(&set).into());
     let dims = &base.package.manifest.dims;
     let contents = AdapterContents {
         base_policy_sha256: &base.package.sha256,
@@ -353,6 +369,12 @@ pub fn run_correct(
         let abs = std::fs::canonicalize(&args.out).unwrap_or_else(|_| args.out.clone());
         super::announce::announce_adapter(&args.service_prefix, &abs, version, &sha256)?;
     }
+    report.adapter = Some(WrittenAdapter {
+        path: std::fs::canonicalize(&args.out).unwrap_or_else(|_| args.out.clone()),
+        version,
+        sha256: sha256.clone(),
+    });
+    report.stage(TrainingStage::Done, 0, 0)?;
     Ok(CorrectSummary {
         adapter,
         sha256,
@@ -360,4 +382,101 @@ pub fn run_correct(
         counts,
         train_seconds,
     })
+}
+
+/// The file stems of the episodes the samples of `set` came from, sorted, each once (the
+/// adapter's provenance, kept in its manifest as `training.episodes`).
+pub fn episode_stems(set: &CorrectionSet) -> Vec<String> {
+    let mut stems: Vec<String> = set
+        .corrections
+        .iter()
+        .chain(&set.anchors)
+        .chain(&set.uncorrected)
+        .filter_map(|s| s.episode.file_stem())
+        .map(|s| s.to_string_lossy().into_owned())
+        .collect();
+    stems.sort();
+    stems.dedup();
+    stems
+}
+
+/// Keeps `--progress FILE` up to date: at every stage change, and after an epoch at most
+/// every [`PROGRESS_EVERY`] (an epoch can take milliseconds).
+struct ProgressReport {
+    path: Option<PathBuf>,
+    started: Instant,
+    last_write: Option<Instant>,
+    total_epochs: usize,
+    done_epochs: usize,
+    now: Option<TrainerProgress>,
+    adapter: Option<WrittenAdapter>,
+}
+
+/// Shortest time between two progress writes within a stage.
+const PROGRESS_EVERY: std::time::Duration = std::time::Duration::from_millis(250);
+
+impl ProgressReport {
+    fn new(path: Option<PathBuf>) -> Self {
+        Self {
+            path,
+            started: Instant::now(),
+            last_write: None,
+            total_epochs: 0,
+            done_epochs: 0,
+            now: None,
+            adapter: None,
+        }
+    }
+
+    fn snapshot(
+        &self,
+        stage: TrainingStage,
+        epochs: usize,
+        epoch: usize,
+        loss: Option<f64>,
+    ) -> TrainerProgress {
+        TrainerProgress {
+            stage,
+            epoch,
+            epochs,
+            done_epochs: self.done_epochs,
+            total_epochs: self.total_epochs,
+            elapsed_s: self.started.elapsed().as_secs_f64(),
+            loss: loss.filter(|l| l.is_finite()),
+            adapter: self.adapter.clone(),
+        }
+    }
+
+    /// A new stage: written at once (an error to write it is the trainer's error).
+    fn stage(&mut self, stage: TrainingStage, epochs: usize, epoch: usize) -> anyhow::Result<()> {
+        let p = self.snapshot(stage, epochs, epoch, None);
+        self.now = Some(p);
+        self.flush()
+    }
+
+    /// An epoch finished; written when the last write is old enough. A failed write here
+    /// is said once and leaves the training running.
+    fn epoch(&mut self, stage: TrainingStage, epochs: usize, epoch: usize, loss: f64) {
+        self.done_epochs += 1;
+        let p = self.snapshot(stage, epochs, epoch, Some(loss));
+        self.now = Some(p);
+        let due = self
+            .last_write
+            .is_none_or(|t| t.elapsed() >= PROGRESS_EVERY)
+            || epoch == epochs;
+        if due && let Err(e) = self.flush() {
+            eprintln!("trainer: {e:#}");
+            self.path = None;
+        }
+    }
+
+    fn flush(&mut self) -> anyhow::Result<()> {
+        let (Some(path), Some(p)) = (&self.path, &self.now) else {
+            return Ok(());
+        };
+        p.write(path)
+            .map_err(|e| anyhow::anyhow!("{}: writing the progress report: {e}", path.display()))?;
+        self.last_write = Some(Instant::now());
+        Ok(())
+    }
 }

@@ -1,0 +1,551 @@
+//! The story the demo runs: base rollouts at a hard and an easy position, corrected rollouts
+//! with the teacher nudging, the trainer training beside live rollouts at the easy position
+//! ([`training`]), the adapter announced a few seconds into the next rollout (inference swaps
+//! it in between two chunks, rt-loop keeps running), rollouts with the adapter at both
+//! positions, then the report.
+//!
+//! The order is fixed by design, not by a race: the trainer's own progress file says when it
+//! is done (and when it is too late), and the announcement waits for a running rollout, so the
+//! swap always happens inside one.
+//!
+//! Each rollout is its own rt-loop run against a freshly started simulator (so every episode
+//! starts from the controller's home pose); inference and the trainer live across rollouts
+//! ([`rollout`]). The scene and the scripted teacher are an [`EpisodeWorld`].
+
+mod rollout;
+pub mod training;
+
+use super::stack::RunLayout;
+use super::status::{InferenceStatus, StatusLine};
+use super::supervisor::{ChildId, Supervisor};
+use super::telemetry_tap::TelemetryTap;
+use crate::report::{Phase, ReportInput, TelemetrySample};
+use rollout::During;
+pub use rollout::find_inference_record;
+use shm_types::episode::Outcome;
+use shm_types::rt_to_tools::Telemetry;
+use shm_types::trainer_progress::{TrainerProgress, WrittenAdapter};
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use training::{Training, TrainingState};
+
+/// The scene side of a rollout: places the object, follows the robot, publishes point clouds,
+/// runs the teacher, judges the outcome.
+pub trait EpisodeWorld {
+    /// Resets the scene with the object at `xy`; the teacher nudges when `teacher` is set.
+    fn begin(&mut self, xy: [f64; 2], teacher: bool, seed: u64) -> anyhow::Result<()>;
+    /// Whether the task's success rule holds now.
+    fn success_now(&self) -> bool;
+    /// Nudge button presses of the teacher in this rollout so far.
+    fn presses(&self) -> u32;
+    /// Ends the rollout and judges it.
+    fn end(&mut self) -> anyhow::Result<Outcome>;
+}
+
+/// One planned rollout.
+#[derive(Clone, Debug)]
+pub struct RolloutPlan {
+    /// Where in the story.
+    pub phase: Phase,
+    /// Position name.
+    pub position: String,
+    /// Object position.
+    pub xy: [f64; 2],
+    /// Whether the scripted teacher nudges.
+    pub teacher: bool,
+}
+
+/// Settings of the story.
+#[derive(Clone, Debug)]
+pub struct StorySettings {
+    /// Ports, names, folders.
+    pub layout: RunLayout,
+    /// Policy package.
+    pub policy: PathBuf,
+    /// Robot host (the simulator's loopback address when simulated).
+    pub robot_host: String,
+    /// Whether the robot is the simulator (started per rollout).
+    pub simulated: bool,
+    /// rt-loop configuration.
+    pub rt_config: Option<PathBuf>,
+    /// Rollouts per position before the adapter.
+    pub rollouts: usize,
+    /// Rollouts per position with the adapter.
+    pub after: usize,
+    /// Corrected rollouts at the hard position.
+    pub corrected: usize,
+    /// Anchor rollouts to record in simulation before the story (0: none; the trainer then
+    /// has only the story's own successful uncorrected rollouts as anchors).
+    pub anchors: usize,
+    /// Hard and easy positions.
+    pub hard: [f64; 2],
+    /// The easy position.
+    pub easy: [f64; 2],
+    /// Longest rollout.
+    pub episode_s: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Redraw the status line in place.
+    pub live_line: bool,
+    /// Scripted teacher (false: a person at the keyboard nudges during corrected rollouts).
+    pub scripted_teacher: bool,
+}
+
+/// What the story produced.
+#[derive(Debug, Default)]
+pub struct StoryOutcome {
+    /// Report input (episodes, telemetry, log, timings).
+    pub report: ReportInput,
+    /// Whether an adapter reached rt-loop (a chunk with its id arrived).
+    pub adapter_swapped: bool,
+    /// Deadline misses within 1 s of the swap (the first chunk from the adapter).
+    pub swap_deadline_misses: Option<u64>,
+    /// Deadline misses during the whole rollout in which the adapter was swapped in (the
+    /// trainer runs beside rt-loop for most of it).
+    pub swap_rollout_deadline_misses: Option<u64>,
+    /// Chunk sequence gaps in the swap rollout (a chunk rt-loop requested but never ran).
+    pub swap_chunk_gaps: Option<u64>,
+    /// Name of the rollout in which the adapter was swapped in.
+    pub swap_episode: Option<String>,
+    /// Seconds into the swap rollout at which the adapter was announced.
+    pub announced_at_s: Option<f64>,
+    /// Seconds from the announcement to the first adapted chunk rt-loop ran.
+    pub announce_to_adapted_s: Option<f64>,
+    /// The trainer's last progress report.
+    pub trainer: Option<TrainerProgress>,
+    /// The adapter package the trainer wrote.
+    pub adapter: Option<WrittenAdapter>,
+    /// Rollouts run while the trainer trained.
+    pub training_rollouts: usize,
+    /// Whether the story ran to its end (not stopped, no part missing or failed).
+    pub complete: bool,
+    /// Why it did not, when it did not (and was not stopped by the user).
+    pub failure: Option<String>,
+}
+
+/// The story's plan for the settings.
+pub fn plan(s: &StorySettings) -> (Vec<RolloutPlan>, Vec<RolloutPlan>) {
+    let mk = |phase, position: &str, xy, teacher| RolloutPlan {
+        phase,
+        position: position.into(),
+        xy,
+        teacher,
+    };
+    let mut before = Vec::new();
+    for _ in 0..s.rollouts {
+        before.push(mk(Phase::Before, "hard", s.hard, false));
+        before.push(mk(Phase::Before, "easy", s.easy, false));
+    }
+    for _ in 0..s.corrected {
+        before.push(mk(Phase::Corrected, "hard", s.hard, true));
+    }
+    // A successful uncorrected rollout at the easy position is the trainer's anchor; the
+    // before rollouts supply it. After the swap rollout:
+    let mut after = Vec::new();
+    for _ in 0..s.after {
+        after.push(mk(Phase::After, "hard", s.hard, false));
+        after.push(mk(Phase::After, "easy", s.easy, false));
+    }
+    (before, after)
+}
+
+struct Live {
+    started: Instant,
+    status: StatusLine,
+    telemetry: Vec<TelemetrySample>,
+    /// The newest telemetry sample and when it arrived.
+    latest: Option<(Telemetry, Instant)>,
+    last_draw: Instant,
+    live_line: bool,
+}
+
+impl Live {
+    fn tick(
+        &mut self,
+        tap: &mut Option<TelemetryTap>,
+        sup: &Supervisor,
+        inference: Option<ChildId>,
+    ) {
+        if let Some(t) = tap.as_mut() {
+            for s in t.drain() {
+                self.telemetry.push(TelemetrySample::from_payload(&s));
+                self.status.telemetry = Some(s);
+                self.latest = Some((s, Instant::now()));
+            }
+        }
+        if self.last_draw.elapsed() < Duration::from_millis(if self.live_line { 200 } else { 1000 })
+        {
+            return;
+        }
+        self.last_draw = Instant::now();
+        if let Some(id) = inference
+            && let Some(s) = InferenceStatus::parse_latest(&sup.log_text(id))
+        {
+            self.status.inference = Some(s);
+        }
+        self.status.elapsed_s = self.started.elapsed().as_secs_f64();
+        let line = self.status.render();
+        let mut out = std::io::stdout().lock();
+        if self.live_line {
+            let _ = write!(out, "\r\x1b[2K{line}");
+        } else {
+            let _ = writeln!(out, "{line}");
+        }
+        let _ = out.flush();
+    }
+
+    fn say(&mut self, report: &mut ReportInput, msg: String) {
+        let mut out = std::io::stdout().lock();
+        if self.live_line {
+            let _ = write!(out, "\r\x1b[2K");
+        }
+        let _ = writeln!(out, "demo: {msg}");
+        report.log.push(msg);
+    }
+}
+
+/// Runs the story on `world` with the processes under `sup` until done or `stop` is raised.
+pub fn run_story(
+    s: &StorySettings,
+    sup: &mut Supervisor,
+    world: &mut dyn EpisodeWorld,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<StoryOutcome> {
+    let mut out = StoryOutcome::default();
+    let mut live = Live {
+        started: Instant::now(),
+        status: StatusLine::default(),
+        telemetry: Vec::new(),
+        latest: None,
+        last_draw: Instant::now(),
+        live_line: s.live_line,
+    };
+    let result = story_body(s, sup, world, stop, &mut live, &mut out);
+    out.report.telemetry = std::mem::take(&mut live.telemetry);
+    result.map(|()| out)
+}
+
+/// Everything a rollout works with.
+struct Story<'a> {
+    s: &'a StorySettings,
+    sup: &'a mut Supervisor,
+    world: &'a mut dyn EpisodeWorld,
+    live: &'a mut Live,
+    tap: Option<TelemetryTap>,
+    inference: ChildId,
+    out: &'a mut StoryOutcome,
+    stop: &'a AtomicBool,
+    /// Number of the next episode.
+    next: u64,
+}
+
+impl Story<'_> {
+    fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    fn say(&mut self, msg: String) {
+        self.live.say(&mut self.out.report, msg);
+    }
+
+    /// The story cannot go on: says why and keeps it for `story.json`.
+    fn fail(&mut self, why: String) {
+        self.say(why.clone());
+        self.out.failure.get_or_insert(why);
+    }
+
+    /// Runs the planned rollouts in order; false when the story cannot go on.
+    fn rollouts(&mut self, plans: &[RolloutPlan]) -> anyhow::Result<bool> {
+        for p in plans {
+            if self.stopped() {
+                return Ok(false);
+            }
+            match self.rollout(p, &mut During::default())? {
+                Some(e) => self.out.report.episodes.push(e),
+                None => return Ok(false),
+            }
+        }
+        Ok(!self.stopped())
+    }
+
+    /// Trains the adapter beside live rollouts at the easy position; the package once the
+    /// trainer is done, `None` when the story cannot go on (the reason said).
+    fn train(&mut self) -> anyhow::Result<Option<WrittenAdapter>> {
+        let adapter_dir = self.s.layout.adapters().join("v1");
+        let progress = self.s.layout.trainer_progress();
+        std::fs::remove_file(&progress).ok();
+        let id = self
+            .sup
+            .spawn(&self.s.layout.trainer_correct(&self.s.policy, &adapter_dir))?;
+        self.say(format!(
+            "trainer started (nice {}): FlowCorrect adapter from the corrected rollouts; \
+             rollouts at the easy position go on beside it",
+            super::stack::TRAINER_NICE
+        ));
+        let mut training = Training::new(id, progress);
+        let done = loop {
+            match training.poll(self.sup) {
+                TrainingState::Running => {}
+                TrainingState::Done(a) => break Some(a),
+                TrainingState::Failed(why) => {
+                    self.fail(why);
+                    break None;
+                }
+            }
+            for l in training.take_lines() {
+                self.say(l);
+            }
+            if self.stopped() {
+                break None;
+            }
+            let p = RolloutPlan {
+                phase: Phase::Training,
+                position: "easy".into(),
+                xy: self.s.easy,
+                teacher: false,
+            };
+            let mut during = During::beside(&mut training);
+            let Some(e) = self.rollout(&p, &mut during)? else {
+                break None;
+            };
+            self.out.report.episodes.push(e);
+            self.out.training_rollouts += 1;
+        };
+        for l in training.take_lines() {
+            self.say(l);
+        }
+        self.out.trainer = training.last().cloned();
+        self.live.status.trainer = None;
+        self.out
+            .report
+            .timings
+            .push(("adapter training".into(), training.elapsed_s()));
+        if done.is_none() && self.sup.alive(id) {
+            self.sup.stop(id, Duration::from_secs(3));
+        }
+        self.out.adapter.clone_from(&done);
+        Ok(done)
+    }
+
+    /// The swap rollout at the easy position: the adapter is announced once it runs on base
+    /// chunks, and the rollout lasts until rt-loop has run adapted chunks for a while. False
+    /// when the story cannot go on.
+    fn swap(&mut self, adapter: &WrittenAdapter) -> anyhow::Result<bool> {
+        let p = RolloutPlan {
+            phase: Phase::Swap,
+            position: "easy".into(),
+            xy: self.s.easy,
+            teacher: false,
+        };
+        let mut during = During::announcing(self.s.layout.trainer_announce(&adapter.path));
+        let Some(e) = self.rollout(&p, &mut during)? else {
+            return Ok(false);
+        };
+        let Some(announced) = during.announced_at_s else {
+            self.out.report.episodes.push(e);
+            self.fail("the swap rollout ended before the adapter could be announced".into());
+            return Ok(false);
+        };
+        self.out.announced_at_s = Some(announced);
+        let Some(first) = e.episode.chunks.iter().find(|c| c.adapter_id != 0) else {
+            let why = format!(
+                "the adapter announced {announced:.1} s into rollout {} never reached rt-loop; inference's log tail:\n{}",
+                e.name,
+                tail(&self.sup.log_text(self.inference), 8)
+            );
+            self.out.report.episodes.push(e);
+            self.fail(why);
+            return Ok(false);
+        };
+        self.out.adapter_swapped = true;
+        self.out.announce_to_adapted_s = during.adapted_after_s;
+        let gaps = e
+            .episode
+            .chunks
+            .windows(2)
+            .map(|w| w[1].seq.saturating_sub(w[0].seq).saturating_sub(1))
+            .sum();
+        let start = e.episode.steps.first().map_or(0, |x| x.stamp_ns);
+        let end = e.episode.steps.last().map_or(u64::MAX, |x| x.stamp_ns);
+        let rollout_misses = misses_between(&self.live.telemetry, start, end);
+        // The swap itself: from 1 s before the first adapted chunk was due to 1 s after.
+        let at = first.start_stamp_ns;
+        let misses = misses_between(
+            &self.live.telemetry,
+            at.saturating_sub(SWAP_WINDOW_NS),
+            at + SWAP_WINDOW_NS,
+        );
+        self.out.swap_chunk_gaps = Some(gaps);
+        self.out.swap_deadline_misses = Some(misses);
+        self.out.swap_rollout_deadline_misses = Some(rollout_misses);
+        self.out.swap_episode = Some(e.name.clone());
+        let msg = format!(
+            "adapter swapped in during rollout {}: announced {announced:.1} s in, first adapted chunk {} \
+             (chunk seq {}), {misses} deadline misses within 1 s of the swap ({rollout_misses} in the \
+             whole rollout), {gaps} chunk gaps",
+            e.name,
+            during
+                .adapted_after_s
+                .map(|s| format!("{s:.2} s after the announcement"))
+                .unwrap_or_else(|| "seen in the record".into()),
+            first.seq,
+        );
+        self.say(msg);
+        self.out.report.episodes.push(e);
+        Ok(true)
+    }
+}
+
+fn story_body(
+    s: &StorySettings,
+    sup: &mut Supervisor,
+    world: &mut dyn EpisodeWorld,
+    stop: &Arc<AtomicBool>,
+    live: &mut Live,
+    out: &mut StoryOutcome,
+) -> anyhow::Result<()> {
+    let stopped = || stop.load(Ordering::Relaxed);
+    std::fs::create_dir_all(s.layout.episodes())?;
+    std::fs::create_dir_all(s.layout.inference_records())?;
+    if s.anchors > 0 && !record_anchors(s, sup, live, out, &stopped)? {
+        return Ok(());
+    }
+    let t = Instant::now();
+    let inference = sup.spawn(&s.layout.inference(&s.policy, s.seed))?;
+    if !sup.wait_for_log(
+        inference,
+        "inference: ready",
+        Duration::from_secs(60),
+        &stopped,
+    ) {
+        let why = format!(
+            "inference did not get ready; its log:\n{}",
+            sup.log_text(inference)
+        );
+        live.say(&mut out.report, why.clone());
+        out.failure = Some(why);
+        return Ok(());
+    }
+    out.report
+        .timings
+        .push(("inference start".into(), t.elapsed().as_secs_f64()));
+    live.say(
+        &mut out.report,
+        format!("inference ready with {}", s.policy.display()),
+    );
+    let tap = match TelemetryTap::open(&s.layout.prefix) {
+        Ok(t) => Some(t),
+        Err(e) => {
+            live.say(&mut out.report, format!("no telemetry subscription: {e}"));
+            None
+        }
+    };
+    let mut story = Story {
+        s,
+        sup,
+        world,
+        live,
+        tap,
+        inference,
+        out,
+        stop,
+        next: 1,
+    };
+    let (before, after) = plan(s);
+    let t = Instant::now();
+    if !story.rollouts(&before)? {
+        return Ok(());
+    }
+    story.out.report.timings.push((
+        "rollouts before the adapter".into(),
+        t.elapsed().as_secs_f64(),
+    ));
+    let Some(adapter) = story.train()? else {
+        return Ok(());
+    };
+    let t = Instant::now();
+    if !story.swap(&adapter)? {
+        return Ok(());
+    }
+    story
+        .out
+        .report
+        .timings
+        .push(("swap rollout".into(), t.elapsed().as_secs_f64()));
+    let t = Instant::now();
+    if !story.rollouts(&after)? {
+        return Ok(());
+    }
+    story.out.report.timings.push((
+        "rollouts with the adapter".into(),
+        t.elapsed().as_secs_f64(),
+    ));
+    story.out.complete = true;
+    Ok(())
+}
+
+/// Records the anchor rollouts into the episodes folder (the trainer's data); false when that
+/// failed or was stopped (the reason logged).
+fn record_anchors(
+    s: &StorySettings,
+    sup: &mut Supervisor,
+    live: &mut Live,
+    out: &mut StoryOutcome,
+    stopped: &dyn Fn() -> bool,
+) -> anyhow::Result<bool> {
+    let t = Instant::now();
+    live.say(
+        &mut out.report,
+        format!(
+            "recording {} anchor rollouts of the base policy across the grid (simulated clock)",
+            s.anchors
+        ),
+    );
+    let id = sup.spawn(&s.layout.scene_anchors(
+        &s.policy,
+        s.anchors,
+        s.hard,
+        s.seed,
+        &s.layout.episodes(),
+    ))?;
+    while sup.wait(id, Duration::from_millis(200)).is_none() {
+        if stopped() {
+            return Ok(false);
+        }
+    }
+    let log = sup.log_text(id);
+    if !sup.exit_of(id).is_some_and(|e| e.clean()) {
+        let why = format!("anchor rollouts failed: {}", tail(&log, 6));
+        live.say(&mut out.report, why.clone());
+        out.failure = Some(why);
+        return Ok(false);
+    }
+    live.say(&mut out.report, tail(&log, 1));
+    out.report
+        .timings
+        .push(("anchor rollouts".into(), t.elapsed().as_secs_f64()));
+    Ok(true)
+}
+
+/// Half-width of the window around the swap in which deadline misses are counted, ns.
+const SWAP_WINDOW_NS: u64 = 1_000_000_000;
+
+/// Deadline misses rt-loop reported between the stamps `from` and `to` (ns).
+fn misses_between(telemetry: &[TelemetrySample], from: u64, to: u64) -> u64 {
+    let mut inside = telemetry
+        .iter()
+        .filter(|t| t.stamp_ns >= from && t.stamp_ns <= to);
+    match (inside.next(), inside.next_back()) {
+        (Some(a), Some(b)) => b.deadline_misses.saturating_sub(a.deadline_misses),
+        _ => 0,
+    }
+}
+
+/// The last `n` lines of `s`.
+fn tail(s: &str, n: usize) -> String {
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}

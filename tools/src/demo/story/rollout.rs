@@ -1,0 +1,373 @@
+//! One rollout of the story: a fresh simulator, an rt-loop run, the scene with or without the
+//! teacher, and the joined episode; what else goes on during it ([`During`]): the trainer
+//! beside it, or the adapter's announcement once it runs on base chunks.
+
+use super::super::episode_join::{EpisodeFacts, join_episode};
+use super::super::supervisor::{ChildId, ProcessSpec};
+use super::training::{Training, TrainingState};
+use super::{RolloutPlan, Story, tail};
+use crate::report::StoryEpisode;
+use shm_types::episode::{Outcome, list_episodes};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Tries of one rollout when rt-loop stopped by itself.
+const ROLLOUT_TRIES: u32 = 3;
+
+/// The adapter is announced once the rollout has run this long and rt-loop has received
+/// [`ANNOUNCE_AFTER_CHUNKS`] base chunks of it.
+const ANNOUNCE_AFTER: Duration = Duration::from_secs(2);
+/// Base chunks rt-loop must have received in the swap rollout before the announcement.
+const ANNOUNCE_AFTER_CHUNKS: u64 = 2;
+/// The swap rollout goes on at least this long after rt-loop's first adapted chunk (longer
+/// than the 1 s after the swap in which deadline misses are counted) ...
+const SWAP_HOLD: Duration = Duration::from_secs(2);
+/// ... and until rt-loop has run this many adapted chunks.
+const SWAP_ADAPTED_CHUNKS: usize = 3;
+/// The swap rollout may run this much longer than `episode_s` waiting for the adapter.
+const SWAP_EXTRA: Duration = Duration::from_secs(15);
+/// How long a success must hold before a rollout ends.
+const SUCCESS_HOLD: Duration = Duration::from_millis(1500);
+
+/// What goes on during a rollout, and what came of it.
+#[derive(Default)]
+pub(super) struct During<'t> {
+    /// The trainer running beside the rollout (polled; a failure ends the rollout).
+    pub training: Option<&'t mut Training>,
+    /// The training's state when the rollout ended.
+    pub training_state: Option<TrainingState>,
+    /// The announcement to start once the rollout runs on base chunks.
+    pub announce: Option<ProcessSpec>,
+    /// Seconds into the rollout at which the announcement was started.
+    pub announced_at_s: Option<f64>,
+    /// Seconds from the announcement to rt-loop's first adapted chunk (from telemetry).
+    pub adapted_after_s: Option<f64>,
+    announcer: Option<ChildId>,
+    announced: Option<Instant>,
+    adapted: Option<Instant>,
+    /// Sequence numbers of the adapted chunks rt-loop ran (from telemetry).
+    adapted_seqs: Vec<u64>,
+}
+
+impl<'t> During<'t> {
+    /// A rollout beside the running trainer.
+    pub fn beside(training: &'t mut Training) -> Self {
+        Self {
+            training: Some(training),
+            ..Self::default()
+        }
+    }
+
+    /// The swap rollout: `announce` starts once the rollout runs on base chunks.
+    pub fn announcing(announce: ProcessSpec) -> Self {
+        Self {
+            announce: Some(announce),
+            ..Self::default()
+        }
+    }
+
+    /// Called every tick of the rollout: polls the trainer, starts the announcement when due,
+    /// notes the first adapted chunk. False when the rollout must end now.
+    fn tick(&mut self, story: &mut Story<'_>, started: Instant) -> anyhow::Result<bool> {
+        if let Some(t) = self.training.as_deref_mut()
+            && !matches!(self.training_state, Some(TrainingState::Done(_)))
+        {
+            let state = t.poll(story.sup);
+            for l in t.take_lines() {
+                story.say(l);
+            }
+            story.live.status.trainer = Some(t.status());
+            let failed = matches!(state, TrainingState::Failed(_));
+            self.training_state = Some(state);
+            if failed {
+                return Ok(false);
+            }
+        }
+        let fresh = story
+            .live
+            .latest
+            .filter(|(_, at)| *at > started + Duration::from_millis(500))
+            .map(|(t, _)| t);
+        if self.announce.is_some()
+            && started.elapsed() >= ANNOUNCE_AFTER
+            && fresh
+                .is_some_and(|t| t.chunks_received >= ANNOUNCE_AFTER_CHUNKS && t.adapter_id == 0)
+            && let Some(spec) = self.announce.take()
+        {
+            self.announcer = Some(story.sup.spawn(&spec)?);
+            self.announced = Some(Instant::now());
+            self.announced_at_s = Some(started.elapsed().as_secs_f64());
+            story.say(format!(
+                "announcing the adapter {:.1} s into the rollout",
+                started.elapsed().as_secs_f64()
+            ));
+        }
+        if let Some(at) = self.announced
+            && let Some(t) = fresh.filter(|t| t.adapter_id != 0)
+        {
+            if self.adapted.is_none() {
+                let now = Instant::now();
+                self.adapted = Some(now);
+                self.adapted_after_s = Some(now.duration_since(at).as_secs_f64());
+            }
+            if !self.adapted_seqs.contains(&t.chunk_seq) {
+                self.adapted_seqs.push(t.chunk_seq);
+            }
+        }
+        Ok(true)
+    }
+
+    /// Whether the rollout must go on whatever the scene says: the announcement is pending,
+    /// or rt-loop has not yet run adapted chunks for [`SWAP_HOLD`] and
+    /// [`SWAP_ADAPTED_CHUNKS`] of them.
+    fn holds(&self, started: Instant, episode_s: f64) -> bool {
+        let waiting = self.announce.is_some()
+            || (self.announced.is_some()
+                && (self.adapted.is_none_or(|t| t.elapsed() < SWAP_HOLD)
+                    || self.adapted_seqs.len() < SWAP_ADAPTED_CHUNKS));
+        waiting && started.elapsed() < Duration::from_secs_f64(episode_s) + SWAP_EXTRA
+    }
+
+    /// Made ready for a repeated try: an announcement already made is undone by the caller
+    /// and made again.
+    fn reset_announcement(&mut self, spec: ProcessSpec) {
+        self.announce = Some(spec);
+        self.announcer = None;
+        self.announced = None;
+        self.adapted = None;
+        self.adapted_seqs.clear();
+        self.announced_at_s = None;
+        self.adapted_after_s = None;
+    }
+}
+
+impl Story<'_> {
+    /// Runs the rollout planned as `p` as the next episode. When rt-loop stops the robot by
+    /// itself (stale robot state after a stall of the machine, a protective stop) the rollout
+    /// is repeated as the next episode number, up to [`ROLLOUT_TRIES`] tries, the stopped
+    /// try's recording kept aside in `episodes/stopped/` (an announcement made during it is
+    /// undone and made again in the next try). `None` when the story cannot go on (the
+    /// reason said).
+    pub(super) fn rollout(
+        &mut self,
+        p: &RolloutPlan,
+        during: &mut During<'_>,
+    ) -> anyhow::Result<Option<StoryEpisode>> {
+        let announce_spec = during.announce.clone();
+        for attempt in 1..=ROLLOUT_TRIES {
+            let n = self.next;
+            self.next += 1;
+            let Some((episode, died)) = self.one_try(n, p, during)? else {
+                return Ok(None);
+            };
+            if !died {
+                return Ok(episode.map(|episode| StoryEpisode {
+                    name: format!("{n:02}-{}-{}", p.phase.name(), p.position),
+                    phase: p.phase,
+                    position: p.position.clone(),
+                    episode,
+                }));
+            }
+            if attempt >= ROLLOUT_TRIES || self.stopped() {
+                self.fail(format!(
+                    "rollout {n}: rt-loop stopped by itself in {ROLLOUT_TRIES} tries"
+                ));
+                return Ok(None);
+            }
+            if let Some(spec) = announce_spec.clone()
+                && during.announced.is_some()
+            {
+                self.say("undoing the announcement before the rollout is repeated".into());
+                let id = self.sup.spawn(&self.s.layout.trainer_unload())?;
+                let exit = self.sup.wait(id, Duration::from_secs(10));
+                if !exit.as_ref().is_some_and(|e| e.clean()) {
+                    self.fail(format!(
+                        "the adapter could not be unloaded for the repeated swap rollout: {}",
+                        tail(&self.sup.log_text(id), 6)
+                    ));
+                    return Ok(None);
+                }
+                during.reset_announcement(spec);
+            }
+            self.say(format!(
+                "rollout {n} is repeated (try {} of {ROLLOUT_TRIES})",
+                attempt + 1
+            ));
+        }
+        Ok(None)
+    }
+
+    /// One try of a rollout as episode `n`: the joined episode (`None` when rt-loop recorded
+    /// nothing) and whether rt-loop stopped by itself; `None` when the story cannot go on.
+    #[allow(clippy::type_complexity)]
+    fn one_try(
+        &mut self,
+        n: u64,
+        p: &RolloutPlan,
+        during: &mut During<'_>,
+    ) -> anyhow::Result<Option<(Option<shm_types::episode::Episode>, bool)>> {
+        let s = self.s;
+        let name = format!("{n:02}-{}-{}", p.phase.name(), p.position);
+        self.live.status.phase = format!("{} {} #{n}", p.phase.name(), p.position);
+        let sim = if s.simulated {
+            let id = self.sup.spawn(&s.layout.ur_sim())?;
+            let stop = self.stop;
+            let stopped = || stop.load(std::sync::atomic::Ordering::Relaxed);
+            if !self
+                .sup
+                .wait_for_log(id, "ur-sim: rtde", Duration::from_secs(10), &stopped)
+            {
+                let why = format!(
+                    "simulator did not start: {}",
+                    tail(&self.sup.log_text(id), 10)
+                );
+                self.fail(why);
+                return Ok(None);
+            }
+            Some(id)
+        } else {
+            None
+        };
+        self.world
+            .begin(p.xy, p.teacher && s.scripted_teacher, s.seed + n)?;
+        let rt = self.sup.spawn(&s.layout.rt_loop(
+            n,
+            &s.robot_host,
+            s.simulated,
+            s.rt_config.as_deref(),
+        ))?;
+        let started = Instant::now();
+        let mut success_since: Option<Instant> = None;
+        let mut died = false;
+        let mut fatal = None;
+        while !self.stopped() {
+            self.tick();
+            if !self.sup.alive(rt) {
+                died = true;
+                break;
+            }
+            if !self.sup.alive(self.inference) {
+                fatal = Some(format!(
+                    "inference ended: {}",
+                    tail(&self.sup.log_text(self.inference), 10)
+                ));
+                break;
+            }
+            if !during.tick(self, started)? {
+                break;
+            }
+            let holds = during.holds(started, s.episode_s);
+            if self.world.success_now() {
+                let since = *success_since.get_or_insert_with(Instant::now);
+                if since.elapsed() > SUCCESS_HOLD && !holds {
+                    break;
+                }
+            }
+            if started.elapsed().as_secs_f64() > s.episode_s && !holds {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // rt-loop first: it brings the robot to rest and finishes its recording.
+        let rt_exit = self.sup.stop(rt, Duration::from_secs(5));
+        if let Some(id) = sim {
+            self.sup.stop(id, Duration::from_secs(3));
+        }
+        if let Some(id) = during.announcer.take()
+            && let Some(x) = self.sup.wait(id, Duration::from_secs(10))
+            && !x.clean()
+        {
+            fatal.get_or_insert(format!(
+                "the announcement failed ({}): {}",
+                x.describe(),
+                tail(&self.sup.log_text(id), 6)
+            ));
+        }
+        let outcome = self.world.end()?;
+        let presses = self.world.presses();
+        self.tick();
+        if died {
+            let msg = format!(
+                "rt-loop of rollout {n} ended by itself ({}); log tail:\n{}",
+                rt_exit.map(|e| e.describe()).unwrap_or_default(),
+                tail(&self.sup.log_text(rt), 12)
+            );
+            self.say(msg);
+        }
+        let outcome = if self.stopped() {
+            Outcome::Aborted
+        } else {
+            outcome
+        };
+        self.live.status.outcomes.push(match outcome {
+            Outcome::Success => 'S',
+            Outcome::Failure => 'F',
+            Outcome::Aborted => 'A',
+        });
+        let rt_files = list_episodes(&s.layout.rt_records(n)).unwrap_or_default();
+        let Some(rt_file) = rt_files.last() else {
+            self.say(format!("rollout {n}: rt-loop recorded nothing"));
+            if died && fatal.is_none() {
+                return Ok(Some((None, true)));
+            }
+            self.fail(fatal.unwrap_or_else(|| format!("rollout {n}: rt-loop recorded nothing")));
+            return Ok(None);
+        };
+        let inf_file = find_inference_record(&s.layout.inference_records(), n);
+        let facts = EpisodeFacts {
+            task: s.layout.task.clone(),
+            seed: s.seed + n,
+            outcome,
+            labels: vec![
+                format!("phase:{}", p.phase.name()),
+                format!("position:{}", p.position),
+                format!("rollout:{n}"),
+            ],
+            config_hash: String::new(),
+        };
+        // A stopped try is kept, but out of the trainer's data and the story's episodes.
+        let folder = if died {
+            s.layout.episodes().join("stopped")
+        } else {
+            s.layout.episodes()
+        };
+        std::fs::create_dir_all(&folder)?;
+        let joined = folder.join(format!("{name}.mcap"));
+        let episode = join_episode(rt_file, inf_file.as_deref(), &facts, &joined)?;
+        self.say(format!(
+            "rollout {name}: {outcome:?} after {:.1} s, {} steps, {} chunks, {} corrected steps, {presses} teacher presses",
+            started.elapsed().as_secs_f64(),
+            episode.steps.len(),
+            episode.chunks.len(),
+            episode.steps.iter().filter(|x| x.mask).count()
+        ));
+        if let Some(why) = fatal {
+            self.fail(why);
+            return Ok(None);
+        }
+        if let Some(TrainingState::Failed(why)) = &during.training_state {
+            self.fail(why.clone());
+            return Ok(None);
+        }
+        Ok(Some((Some(episode), died)))
+    }
+
+    /// One tick of the live status.
+    fn tick(&mut self) {
+        self.live
+            .tick(&mut self.tap, self.sup, Some(self.inference));
+    }
+}
+
+/// Inference's record of episode `n` (`inference-<n>.mcap`, or a name starting so).
+pub fn find_inference_record(dir: &Path, n: u64) -> Option<PathBuf> {
+    let exact = dir.join(format!("inference-{n}.mcap"));
+    if exact.exists() {
+        return Some(exact);
+    }
+    let prefix = format!("inference-{n}-");
+    list_episodes(dir).ok()?.into_iter().find(|p| {
+        p.file_name()
+            .is_some_and(|f| f.to_string_lossy().starts_with(&prefix))
+    })
+}

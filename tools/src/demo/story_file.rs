@@ -1,0 +1,104 @@
+//! `report/story.json`: what the story did, for scripts and the integration test. One serde
+//! type, written by the demo and read by whoever checks a run.
+
+use super::story::StoryOutcome;
+use serde::{Deserialize, Serialize};
+use shm_types::trainer_progress::{TrainerProgress, WrittenAdapter};
+use std::path::Path;
+
+/// One episode of the story.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StoryFileEpisode {
+    /// Short name (`03-corrected-hard`).
+    pub name: String,
+    /// Phase of the story (`before`, `corrected`, `training`, `swap`, `after`).
+    pub phase: String,
+    /// Position name (`hard`, `easy`).
+    pub position: String,
+    /// Outcome the scene judged (`Success`, `Failure`, `Aborted`).
+    pub outcome: Option<String>,
+    /// Steps recorded with the nudge active.
+    pub corrected_steps: usize,
+}
+
+/// The whole file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StoryFile {
+    /// Whether the story ran to its end.
+    pub complete: bool,
+    /// Why it did not, when it did not (and was not interrupted).
+    pub failure: Option<String>,
+    /// Stopped by the user (Ctrl-C).
+    pub interrupted: bool,
+    /// Whether rt-loop ran a chunk of the adapter.
+    pub adapter_swapped: bool,
+    /// The rollout in which the adapter was swapped in.
+    pub swap_episode: Option<String>,
+    /// Seconds into the swap rollout at which the adapter was announced.
+    pub announced_at_s: Option<f64>,
+    /// Seconds from the announcement to the first adapted chunk rt-loop ran.
+    pub announce_to_adapted_s: Option<f64>,
+    /// Deadline misses within 1 s of the first adapted chunk.
+    pub swap_deadline_misses: Option<u64>,
+    /// Deadline misses in the whole swap rollout.
+    pub swap_rollout_deadline_misses: Option<u64>,
+    /// Chunk sequence gaps in the swap rollout.
+    pub swap_chunk_gaps: Option<u64>,
+    /// Rollouts run while the trainer trained.
+    pub training_rollouts: usize,
+    /// The trainer's last progress report.
+    pub trainer: Option<TrainerProgress>,
+    /// The adapter package it wrote.
+    pub adapter: Option<WrittenAdapter>,
+    /// Every episode, in story order.
+    pub episodes: Vec<StoryFileEpisode>,
+    /// Wall time of the whole demo, s.
+    pub wall_s: f64,
+}
+
+impl StoryFile {
+    /// The file for a story's outcome.
+    pub fn of(outcome: &StoryOutcome, interrupted: bool, wall_s: f64) -> Self {
+        Self {
+            complete: outcome.complete,
+            failure: outcome.failure.clone(),
+            interrupted,
+            adapter_swapped: outcome.adapter_swapped,
+            swap_episode: outcome.swap_episode.clone(),
+            announced_at_s: outcome.announced_at_s,
+            announce_to_adapted_s: outcome.announce_to_adapted_s,
+            swap_deadline_misses: outcome.swap_deadline_misses,
+            swap_rollout_deadline_misses: outcome.swap_rollout_deadline_misses,
+            swap_chunk_gaps: outcome.swap_chunk_gaps,
+            training_rollouts: outcome.training_rollouts,
+            trainer: outcome.trainer.clone(),
+            adapter: outcome.adapter.clone(),
+            episodes: outcome
+                .report
+                .episodes
+                .iter()
+                .map(|e| StoryFileEpisode {
+                    name: e.name.clone(),
+                    phase: e.phase.name().into(),
+                    position: e.position.clone(),
+                    outcome: e.episode.meta.outcome.map(|o| format!("{o:?}")),
+                    corrected_steps: e.corrected_steps(),
+                })
+                .collect(),
+            wall_s,
+        }
+    }
+
+    /// Writes it as pretty JSON.
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        let json = serde_json::to_string_pretty(self)?;
+        std::fs::write(path, json).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    }
+
+    /// Reads one.
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    }
+}
