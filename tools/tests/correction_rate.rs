@@ -19,9 +19,10 @@ use tools::evaluation::{PolicyChunkSource, evaluate_cell};
 use tools::scene::task::{TaskGeometry, TaskKind, grid_placements};
 use tools::scene::teacher::TeacherConfig;
 
-/// The hard cell and an easy one of the bundled policy (its grid: 0/10 and 9/10 on seed 1).
+/// The hard cell (0.0375, −0.80) and an easy one (0.0, −0.76) of the bundled policy (its grid
+/// on seed 1: 0/10 and 9/10).
 const HARD: usize = 3;
-const EASY: usize = 14;
+const EASY: usize = 9;
 const TRIALS: usize = 10;
 const SEED: u64 = 1;
 
