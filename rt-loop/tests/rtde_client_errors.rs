@@ -28,7 +28,9 @@ fn fake(replies: Vec<Vec<u8>>) -> RtdeConfig {
     });
     RtdeConfig {
         rtde_port: port,
-        read_timeout: Duration::from_millis(300),
+        // Far beyond any scheduling delay of the fake's thread: a reply the fake sends is
+        // always read, so each test sees the error of its reply, never a timeout instead.
+        read_timeout: Duration::from_secs(5),
         upload_script: false,
         ..Default::default()
     }
@@ -129,7 +131,8 @@ fn in_use_input_is_an_error() {
 #[test]
 fn stream_cut_mid_reply_is_an_error() {
     // Half a controller-version reply, then the controller hangs up.
-    let cfg = fake(vec![version_ok(), controller()[..8].to_vec()]);
+    let mut cfg = fake(vec![version_ok(), controller()[..8].to_vec()]);
+    cfg.read_timeout = Duration::from_millis(300);
     let l = RtdeClient::connect(&cfg);
     assert!(
         matches!(l, Err(RtdeError::Timeout) | Err(RtdeError::Closed)),
@@ -139,6 +142,7 @@ fn stream_cut_mid_reply_is_an_error() {
 
 #[test]
 fn silent_controller_times_out() {
-    let cfg = fake(vec![]);
+    let mut cfg = fake(vec![]);
+    cfg.read_timeout = Duration::from_millis(300);
     assert!(matches!(RtdeClient::connect(&cfg), Err(RtdeError::Timeout)));
 }

@@ -10,10 +10,10 @@
 //! - inference validated and installed it (its log says so) and rt-loop ran it from between
 //!   two chunks of a running rollout: base chunks first, adapted chunks after, no sequence gap,
 //!   no deadline miss within 1 s of the swap;
-//! - at the easy position, far from the correction, the gate kept the base head while the
-//!   object was still where it started (every chunk record holds the gate's α; once the
-//!   object is in the gripper the arm heads for the same place as in the corrected rollouts,
-//!   which the teacher nudged too, so there the gate may open);
+//! - at the easy position, far from the correction, the gate kept the base head until the
+//!   grasp, while the object was still where it started (every chunk record holds the gate's
+//!   α; once the object is in the gripper the arm heads for the same place as in the
+//!   corrected rollouts, which the teacher nudged too, so there the gate may open);
 //! - every chunk's gate decision is its α against the package's threshold.
 //!
 //! The order of these events is the story's design (the trainer's progress file says when it
@@ -119,15 +119,14 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
             .collect()
     };
 
-    // Corrections recorded: the corrected rollouts carry masked steps with a non-zero offset.
-    let corrected = phase("corrected");
+    // Corrections recorded: 2 corrected rollouts with masked steps (one in which the teacher
+    // saw nothing to correct does not count and is followed by another), every masked step
+    // with a non-zero offset.
+    let corrected: Vec<&(PathBuf, Episode)> = phase("corrected")
+        .into_iter()
+        .filter(|(_, e)| e.meta.kind == EpisodeKind::CorrectedRollout)
+        .collect();
     assert_eq!(corrected.len(), 2, "corrected rollouts {kept}");
-    assert!(
-        corrected
-            .iter()
-            .all(|(_, e)| e.meta.kind == EpisodeKind::CorrectedRollout),
-        "a corrected rollout of another kind {kept}"
-    );
     let masked: Vec<_> = corrected
         .iter()
         .flat_map(|(_, e)| &e.steps)
@@ -238,12 +237,16 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
     );
     let mut before_grasp = Vec::new();
     for e in &easy_after {
+        // The grasp: the first step with the gripper measured closed (it opens again at the
+        // place, so an open gripper alone does not say "before").
+        let grasp_ns = e
+            .steps
+            .iter()
+            .find(|s| s.measured.is_some_and(|m| m[9] < 0.5))
+            .map_or(u64::MAX, |s| s.stamp_ns);
         for c in e.chunks.iter().filter(|c| c.adapter_id != 0) {
-            let first_step = e.steps.iter().find(|s| s.chunk_seq == c.seq);
-            let open_gripper = first_step
-                .and_then(|s| s.measured)
-                .is_some_and(|m| m[9] > 0.5);
-            if open_gripper {
+            let begins = e.steps.iter().find(|s| s.chunk_seq == c.seq);
+            if begins.is_some_and(|s| s.stamp_ns < grasp_ns) {
                 before_grasp.push(c.gate_alpha);
             }
         }

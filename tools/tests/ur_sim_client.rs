@@ -271,7 +271,14 @@ fn malformed_input_closes_the_connection_and_the_server_lives_on() {
     for (i, bytes) in cases.iter().enumerate() {
         let mut st = TcpStream::connect(addr).unwrap();
         st.write_all(bytes).unwrap();
-        let closed = closed_within(&mut st, Duration::from_millis(500));
+        // Malformed input is closed at once (5 s leaves room for a stalled server thread);
+        // the well-formed case stays open (half a second is enough to see that).
+        let wait = if i < 4 {
+            Duration::from_secs(5)
+        } else {
+            Duration::from_millis(500)
+        };
+        let closed = closed_within(&mut st, wait);
         assert_eq!(closed, i < 4, "case {i}");
     }
     // Truncated header, then the client hangs up: no harm done.

@@ -41,8 +41,8 @@ pub struct DemoOptions {
     /// Folder holding the built binaries (default: the folder of this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
-    /// The shortened story (for the integration test): one rollout per position before the
-    /// adapter instead of two (and a shorter base-policy training when one is trained).
+    /// A shorter story: one rollout per position before the adapter instead of two (and a
+    /// shorter base-policy training when one is trained).
     #[arg(long)]
     pub short: bool,
     /// Longest rollout, s.

@@ -4,11 +4,28 @@ use super::{Phase, ReportFiles, ReportInput, positions, success_of};
 use std::fmt::Write;
 
 fn rate(s: usize, n: usize) -> String {
-    if n == 0 {
-        "–".into()
-    } else {
-        format!("{s}/{n} ({:.0} %)", 100.0 * s as f64 / n as f64)
+    match wilson_interval(s, n) {
+        None => "–".into(),
+        Some((lo, hi)) => format!(
+            "{s}/{n} ({:.0} %, 95 % CI {:.0}–{:.0} %)",
+            100.0 * s as f64 / n as f64,
+            100.0 * lo,
+            100.0 * hi
+        ),
     }
+}
+
+/// The Wilson score interval (95 %) of a success rate of `s` in `n` trials: what a handful of
+/// live rollouts says about the rate behind them. `None` for no trials.
+pub fn wilson_interval(s: usize, n: usize) -> Option<(f64, f64)> {
+    if n == 0 {
+        return None;
+    }
+    const Z: f64 = 1.959_963_984_540_054;
+    let (n, p) = (n as f64, s as f64 / n as f64);
+    let centre = (p + Z * Z / (2.0 * n)) / (1.0 + Z * Z / n);
+    let half = Z / (1.0 + Z * Z / n) * (p * (1.0 - p) / n + Z * Z / (4.0 * n * n)).sqrt();
+    Some(((centre - half).max(0.0), (centre + half).min(1.0)))
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -34,21 +51,29 @@ pub fn markdown(input: &ReportInput, files: &ReportFiles) -> String {
     let _ = writeln!(m, "## Success before and after\n");
     let _ = writeln!(
         m,
-        "| position | before (base policy) | corrected rollouts | after (adapter) |"
+        "| position | before (base policy) | beside the trainer (base policy) | corrected rollouts | after (adapter) |"
     );
-    let _ = writeln!(m, "|---|---|---|---|");
+    let _ = writeln!(m, "|---|---|---|---|---|");
     for p in positions(input) {
         let (bs, bn) = success_of(input, Phase::Before, &p);
+        let (ts, tn) = success_of(input, Phase::Training, &p);
         let (cs, cn) = success_of(input, Phase::Corrected, &p);
         let (as_, an) = success_of(input, Phase::After, &p);
         let _ = writeln!(
             m,
-            "| {p} | {} | {} | {} |",
+            "| {p} | {} | {} | {} | {} |",
             rate(bs, bn),
+            rate(ts, tn),
             rate(cs, cn),
             rate(as_, an)
         );
     }
+    let _ = writeln!(
+        m,
+        "\nA handful of live rollouts is a draw: the intervals (Wilson, 95 %) say how little a few \
+         tries pin the rate down. The rate itself is measured on the simulated clock with fixed \
+         seeds (`eval-correct`)."
+    );
     let _ = writeln!(m, "\n## Episodes\n");
     let _ = writeln!(
         m,

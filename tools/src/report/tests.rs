@@ -173,11 +173,15 @@ fn writes_every_picture_and_the_summary() {
     }
     let md = std::fs::read_to_string(&files.summary).unwrap();
     assert!(
-        md.contains("| hard | 0/1 (0 %) | 1/1 (100 %) | 1/1 (100 %) |"),
+        md.contains(
+            "| hard | 0/1 (0 %, 95 % CI 0–79 %) | – | 1/1 (100 %, 95 % CI 21–100 %) | 1/1 (100 %, 95 % CI 21–100 %) |"
+        ),
         "{md}"
     );
     assert!(
-        md.contains("| easy | 1/1 (100 %) | – | 1/1 (100 %) |"),
+        md.contains(
+            "| easy | 1/1 (100 %, 95 % CI 21–100 %) | – | – | 1/1 (100 %, 95 % CI 21–100 %) |"
+        ),
         "{md}"
     );
     assert!(md.contains("![gate.png](gate.png)"));
@@ -204,4 +208,16 @@ fn a_missing_input_is_reported_not_fatal() {
     assert!(md.contains("not run: missing binaries"));
     assert!(md.contains("not drawn: jitter.png"));
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn wilson_intervals_match_known_values() {
+    use super::summary::wilson_interval;
+    assert_eq!(wilson_interval(3, 0), None);
+    let close =
+        |(a, b): (f64, f64), (c, d): (f64, f64)| (a - c).abs() < 5e-4 && (b - d).abs() < 5e-4;
+    assert!(close(wilson_interval(4, 5).unwrap(), (0.3755, 0.9638)));
+    assert!(close(wilson_interval(0, 5).unwrap(), (0.0, 0.4345)));
+    assert!(close(wilson_interval(5, 5).unwrap(), (0.5655, 1.0)));
+    assert!(close(wilson_interval(9, 10).unwrap(), (0.5958, 0.9821)));
 }

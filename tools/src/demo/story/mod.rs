@@ -126,7 +126,8 @@ pub struct StoryOutcome {
     pub failure: Option<String>,
 }
 
-/// The story's plan for the settings.
+/// The story's plan for the settings: the rollouts before the corrected ones, and those after
+/// the swap.
 pub fn plan(s: &StorySettings) -> (Vec<RolloutPlan>, Vec<RolloutPlan>) {
     let mk = |phase, position: &str, xy, teacher| RolloutPlan {
         phase,
@@ -139,11 +140,9 @@ pub fn plan(s: &StorySettings) -> (Vec<RolloutPlan>, Vec<RolloutPlan>) {
         before.push(mk(Phase::Before, "hard", s.hard, false));
         before.push(mk(Phase::Before, "easy", s.easy, false));
     }
-    for _ in 0..s.corrected {
-        before.push(mk(Phase::Corrected, "hard", s.hard, true));
-    }
     // A successful uncorrected rollout at the easy position is the trainer's anchor; the
-    // before rollouts supply it. After the swap rollout:
+    // before rollouts supply it. The corrected rollouts follow them ([`Story::corrected`]);
+    // after the training and the swap rollout:
     let mut after = Vec::new();
     for _ in 0..s.after {
         after.push(mk(Phase::After, "hard", s.hard, false));
@@ -267,6 +266,46 @@ impl Story<'_> {
                 Some(e) => self.out.report.episodes.push(e),
                 None => return Ok(false),
             }
+        }
+        Ok(!self.stopped())
+    }
+
+    /// The corrected rollouts at the hard position: `corrected` of them with at least one
+    /// corrected step. One in which the teacher saw nothing to correct (the base policy was on
+    /// its way) does not count and another follows, up to twice the number asked for in all.
+    /// False when the story cannot go on.
+    fn corrected(&mut self) -> anyhow::Result<bool> {
+        let p = RolloutPlan {
+            phase: Phase::Corrected,
+            position: "hard".into(),
+            xy: self.s.hard,
+            teacher: true,
+        };
+        let want = self.s.corrected;
+        let (mut with, mut tries) = (0, 0);
+        while with < want {
+            if tries >= 2 * want {
+                self.fail(format!(
+                    "only {with} of {tries} corrected rollouts had a corrected step ({want} asked for)"
+                ));
+                return Ok(false);
+            }
+            if self.stopped() {
+                return Ok(false);
+            }
+            tries += 1;
+            let Some(e) = self.rollout(&p, &mut During::default())? else {
+                return Ok(false);
+            };
+            if e.corrected_steps() > 0 {
+                with += 1;
+            } else {
+                self.say(format!(
+                    "rollout {}: no corrected step (the teacher saw nothing to correct); it does not count",
+                    e.name
+                ));
+            }
+            self.out.report.episodes.push(e);
         }
         Ok(!self.stopped())
     }
@@ -456,7 +495,7 @@ fn story_body(
     };
     let (before, after) = plan(s);
     let t = Instant::now();
-    if !story.rollouts(&before)? {
+    if !story.rollouts(&before)? || !story.corrected()? {
         return Ok(());
     }
     story.out.report.timings.push((
