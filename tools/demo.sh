@@ -5,5 +5,7 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 bash tools/setup.sh
-cargo build --release --workspace --bins --quiet
+# The first build takes about ten minutes on 2 cores: cargo's progress shows it is moving.
+echo "demo: building the stack in release (cargo build --release --workspace --bins)…"
+cargo build --release --workspace --bins
 exec target/release/flowcorrect-demo "$@"

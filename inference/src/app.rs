@@ -46,12 +46,24 @@ pub struct Args {
     /// Seed of the x0 noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Seconds between status lines (0: only at exit).
-    #[arg(long, default_value_t = 5.0)]
+    /// Seconds between status lines (0: only at exit; at most a day).
+    #[arg(long, default_value_t = 5.0, value_parser = status_period)]
     pub status_every_s: f64,
     /// Bound on |velocity| in an adapter's probe run.
     #[arg(long, default_value_t = DEFAULT_MAX_PROBE_VELOCITY)]
     pub max_probe_velocity: f32,
+}
+
+/// `--status-every-s`: a finite number of seconds in [0, 86 400].
+fn status_period(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{s:?}: {e}"))?;
+    if v.is_finite() && (0.0..=86_400.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{s}: seconds between status lines must be in [0, 86400]"
+        ))
+    }
 }
 
 fn adapter_label(server: &Server) -> String {
@@ -138,8 +150,9 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     println!("inference: ready");
     let clock = MonotonicClock;
     let mut chunk = ActionChunk::default();
-    let status_every =
-        (args.status_every_s > 0.0).then(|| Duration::from_secs_f64(args.status_every_s));
+    let status_every = (args.status_every_s > 0.0)
+        .then(|| Duration::try_from_secs_f64(args.status_every_s).ok())
+        .flatten();
     let mut last_status = Instant::now();
     let mut dropped_inputs = 0u64;
     while !stop.load(Ordering::Relaxed) {

@@ -161,3 +161,99 @@ impl Ports {
         Ok(())
     }
 }
+
+/// The sending side of the `adapter` service: what a trainer (or a supervisor holding the
+/// trainer's package) uses to tell inference to load, roll back or unload an adapter. A
+/// command's sample lives in this publisher's shared memory, so the announcer must outlive
+/// the subscriber's receive: keep it open (a supervisor opens it once, before the robot runs)
+/// or linger after the last send (`trainer announce`).
+pub struct AdapterAnnouncer {
+    _node: Node<ipc::Service>,
+    publisher: Publisher<ipc::Service, AdapterCommand, ()>,
+    notifier: Notifier<ipc::Service>,
+    full: String,
+}
+
+impl AdapterAnnouncer {
+    /// Opens the `adapter` service and its event under `prefix`.
+    pub fn open(prefix: &str) -> anyhow::Result<Self> {
+        let node = port(
+            "iceoryx2 node",
+            NodeBuilder::new()
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>(),
+        )?;
+        let publisher = port(
+            "adapter publisher",
+            pubsub::<AdapterCommand>(&node, prefix, services::ADAPTER)?
+                .publisher_builder()
+                .create(),
+        )?;
+        let notifier = port(
+            "adapter notifier",
+            event(&node, prefix, services::ADAPTER)?
+                .notifier_builder()
+                .create(),
+        )?;
+        Ok(Self {
+            _node: node,
+            publisher,
+            notifier,
+            full: scoped(prefix, services::ADAPTER),
+        })
+    }
+
+    /// The full service name.
+    pub fn service(&self) -> &str {
+        &self.full
+    }
+
+    /// Asks inference to load the package at `path` (absolute: inference may run elsewhere),
+    /// `sha256_hex` being the hash of its `adapter.toml`; how many subscribers it reached.
+    pub fn load(
+        &self,
+        path: &std::path::Path,
+        version: u32,
+        sha256_hex: &str,
+    ) -> anyhow::Result<usize> {
+        let path_str = path
+            .to_str()
+            .ok_or_else(|| anyhow::anyhow!("{}: adapter path is not UTF-8", path.display()))?;
+        let bytes = hex::decode(sha256_hex)?;
+        let sha: [u8; 32] = bytes
+            .as_slice()
+            .try_into()
+            .map_err(|_| anyhow::anyhow!("sha256 must be 32 bytes, got {}", bytes.len()))?;
+        let mut cmd = AdapterCommand::load(path_str, version, sha).ok_or_else(|| {
+            anyhow::anyhow!(
+                "{path_str}: path longer than the {} bytes an announcement carries",
+                shm_types::dims::PATH_CAPACITY
+            )
+        })?;
+        cmd.header = shm_types::header::Header::new(
+            u64::from(version),
+            shm_types::clock::monotonic_now_ns(),
+        );
+        self.send(cmd)
+    }
+
+    /// Asks inference to drop its adapter and serve the base policy.
+    pub fn unload(&self) -> anyhow::Result<usize> {
+        let mut cmd =
+            AdapterCommand::simple(shm_types::trainer_to_inference::AdapterAction::Unload);
+        cmd.header = shm_types::header::Header::new(0, shm_types::clock::monotonic_now_ns());
+        self.send(cmd)
+    }
+
+    /// Sends `cmd` and wakes the subscriber; how many subscribers it reached.
+    pub fn send(&self, cmd: AdapterCommand) -> anyhow::Result<usize> {
+        let delivered = self
+            .publisher
+            .send_copy(cmd)
+            .map_err(|e| anyhow::anyhow!("{}: sending the command: {e:?}", self.full))?;
+        self.notifier
+            .notify()
+            .map_err(|e| anyhow::anyhow!("{}: notify: {e:?}", self.full))?;
+        Ok(delivered)
+    }
+}

@@ -84,6 +84,8 @@ pub struct ObservationHistory {
     cloud_count: usize,
     dist: Vec<f32>,
     picked: [usize; K_OBS],
+    rejected_states: u64,
+    rejected_points: u64,
 }
 
 impl Default for ObservationHistory {
@@ -105,18 +107,53 @@ impl ObservationHistory {
             cloud_count: 0,
             dist: vec![0.0; POINT_CAPACITY],
             picked: [0; K_OBS],
+            rejected_states: 0,
+            rejected_points: 0,
         }
     }
 
-    /// Stores a robot state (stamp from its header).
+    /// Stores a robot state (stamp from its header). A state whose pose or gripper is not
+    /// finite is not stored (the previous ones serve) and is counted in
+    /// [`Self::rejected_states`].
     pub fn push_state(&mut self, s: &RobotState) {
-        self.states[self.state_next % STATE_CAPACITY] = (s.header.stamp_ns, proprio_of(s));
+        let p = proprio_of(s);
+        if !p.iter().all(|v| v.is_finite()) {
+            self.rejected_states += 1;
+            return;
+        }
+        self.states[self.state_next % STATE_CAPACITY] = (s.header.stamp_ns, p);
         self.state_next += 1;
     }
 
+    /// Robot states refused for a value that is not finite.
+    pub fn rejected_states(&self) -> u64 {
+        self.rejected_states
+    }
+
+    /// Points dropped from stored clouds for a coordinate that is not finite.
+    pub fn rejected_points(&self) -> u64 {
+        self.rejected_points
+    }
+
     /// Stores a point cloud (copied into the ring).
+    ///
+    /// Points with a coordinate that is not finite (a depth camera's invalid pixels, a bad
+    /// sender) are dropped here, counted in [`Self::rejected_points`]: one of them would make
+    /// every distance in the downsampling NaN, and the chunk with it.
     pub fn push_cloud(&mut self, c: &PointCloud) {
-        *self.clouds[self.cloud_next] = *c;
+        let stored = &mut *self.clouds[self.cloud_next];
+        *stored = *c;
+        let n = (stored.count as usize).min(POINT_CAPACITY);
+        let mut kept = 0;
+        for i in 0..n {
+            let p = stored.points[i];
+            if p.iter().all(|v| v.is_finite()) {
+                stored.points[kept] = p;
+                kept += 1;
+            }
+        }
+        self.rejected_points += (n - kept) as u64;
+        stored.count = kept as u32;
         self.cloud_next = (self.cloud_next + 1) % CLOUD_CAPACITY;
         self.cloud_count = (self.cloud_count + 1).min(CLOUD_CAPACITY);
     }
@@ -179,5 +216,58 @@ impl ObservationHistory {
     /// The full clouds used by the last [`ObservationHistory::build`], oldest first.
     pub fn last_frames(&self) -> [&PointCloud; K_OBS] {
         std::array::from_fn(|k| &*self.clouds[self.picked[k]])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(stamp_ns: u64, x: f64) -> RobotState {
+        let mut s = RobotState::default();
+        s.header.stamp_ns = stamp_ns;
+        s.tcp_pose = [x, -0.6, 0.3, 0.0, std::f64::consts::PI, 0.0];
+        s.gripper = 1.0;
+        s
+    }
+
+    fn cloud(stamp_ns: u64, n: usize) -> PointCloud {
+        let mut c = PointCloud::default();
+        c.header.stamp_ns = stamp_ns;
+        c.count = n as u32;
+        for (i, p) in c.points.iter_mut().take(n).enumerate() {
+            *p = [i as f32 * 0.01, -0.6, 0.0];
+        }
+        c
+    }
+
+    #[test]
+    fn a_non_finite_point_is_dropped_and_the_observation_stays_finite() {
+        let mut h = ObservationHistory::new();
+        for k in 0..3u64 {
+            let t = k * ACTION_PERIOD_NS;
+            h.push_state(&state(t, 0.0));
+            let mut c = cloud(t, 50);
+            c.points[7] = [f32::NAN, 0.0, 0.0];
+            c.points[20] = [0.0, f32::INFINITY, 0.0];
+            h.push_cloud(&c);
+        }
+        assert_eq!(h.rejected_points(), 6);
+        let mut out = Observation::zeros(16);
+        h.build(u64::MAX, &mut out).unwrap();
+        assert!(out.points.iter().flatten().all(|v| v.is_finite()));
+        assert_eq!(h.last_frames()[0].count, 48);
+    }
+
+    #[test]
+    fn a_non_finite_robot_state_is_not_stored() {
+        let mut h = ObservationHistory::new();
+        h.push_state(&state(0, 0.1));
+        h.push_state(&state(1_000_000, f64::NAN));
+        assert_eq!(h.rejected_states(), 1);
+        h.push_cloud(&cloud(1_000_000, 10));
+        let mut out = Observation::zeros(4);
+        h.build(u64::MAX, &mut out).unwrap();
+        assert!(out.proprio.iter().flatten().all(|v| v.is_finite()));
     }
 }

@@ -139,6 +139,31 @@ pub fn episode_path(folder: &Path, episode: u64) -> PathBuf {
     ))
 }
 
+/// A new episode file for `episode`: `inference-<episode>.mcap`, or, when that exists (a
+/// restarted inference process, an episode number used again), `inference-<episode>-<unix
+/// ns>.mcap`. An earlier recording is never replaced.
+fn create_episode_file(
+    folder: &Path,
+    episode: u64,
+    meta: &EpisodeMeta,
+) -> Result<EpisodeWriter, shm_types::episode::EpisodeError> {
+    match EpisodeWriter::create_new(&episode_path(folder, episode), meta) {
+        Err(shm_types::episode::EpisodeError::Io { source, .. })
+            if source.kind() == std::io::ErrorKind::AlreadyExists =>
+        {
+            let ns = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos());
+            let path = folder.join(format!(
+                "inference-{episode}-{ns}.{}",
+                shm_types::episode::EXTENSION
+            ));
+            EpisodeWriter::create_new(&path, meta)
+        }
+        other => other,
+    }
+}
+
 fn record_loop(folder: &Path, filled: Receiver<Box<ChunkSlot>>, free: SyncSender<Box<ChunkSlot>>) {
     let mut writer: Option<(u64, EpisodeWriter)> = None;
     let mut recorded: HashSet<u64> = HashSet::new();
@@ -157,7 +182,7 @@ fn record_loop(folder: &Path, filled: Receiver<Box<ChunkSlot>>, free: SyncSender
                     config_hash: String::new(),
                     labels: vec!["inference".into()],
                 };
-                match EpisodeWriter::create(&episode_path(folder, slot.episode), &meta) {
+                match create_episode_file(folder, slot.episode, &meta) {
                     Ok(w) => writer = Some((slot.episode, w)),
                     Err(e) => eprintln!(
                         "inference: recording disabled for episode {}: {e}",
@@ -206,4 +231,46 @@ fn write_slot(
         adapter_id: s.adapter_id,
     })?;
     w.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_types::episode::{Episode, Outcome, list_episodes};
+
+    #[test]
+    fn an_episode_number_used_again_gets_a_new_file_and_the_first_is_kept() {
+        let dir = std::env::temp_dir().join(format!(
+            "fc-inference-records-{}-{}",
+            std::process::id(),
+            shm_types::clock::monotonic_now_ns()
+        ));
+        let meta = |seed| EpisodeMeta {
+            task: "pick-place".into(),
+            seed,
+            kind: EpisodeKind::Rollout,
+            outcome: None,
+            policy_id: 1,
+            adapter_id: 0,
+            config_hash: String::new(),
+            labels: vec!["inference".into()],
+        };
+        create_episode_file(&dir, 1, &meta(11))
+            .unwrap()
+            .finish(Outcome::Aborted)
+            .unwrap();
+        // A restarted inference process records episode 1 again.
+        create_episode_file(&dir, 1, &meta(12))
+            .unwrap()
+            .finish(Outcome::Aborted)
+            .unwrap();
+        let files = list_episodes(&dir).unwrap();
+        assert_eq!(files.len(), 2, "{files:?}");
+        assert_eq!(
+            Episode::read(&episode_path(&dir, 1)).unwrap().meta.seed,
+            11,
+            "the first recording is intact"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

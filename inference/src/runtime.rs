@@ -2,8 +2,12 @@
 //!
 //! Search order: `ORT_DYLIB_PATH`; then the project-local Python environment that
 //! `tools/setup.sh` creates (`.venv/lib/python3*/site-packages/onnxruntime/capi/`), looked for
-//! in the current directory, the executable's directory and their parents. A missing or
-//! incompatible library gives [`RuntimeError`] whose message names the fix.
+//! in the executable's directory and its parents (the project's own `.venv`), then in the
+//! current directory and its parents. A `.venv` found on the way is used only when it, the
+//! library's folder and the library belong to this user (or root) and are not writable by
+//! everyone: a library another local user planted in a `.venv` of a shared, world-writable folder
+//! (the system's temp folder) is never loaded. A missing or incompatible library gives
+//! [`RuntimeError`] whose message names the fix.
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -94,11 +98,11 @@ pub fn find_library() -> Result<PathBuf, RuntimeError> {
         return Ok(PathBuf::from(p));
     }
     let mut roots: Vec<PathBuf> = Vec::new();
-    if let Ok(cwd) = std::env::current_dir() {
-        roots.extend(cwd.ancestors().map(Path::to_path_buf));
-    }
     if let Ok(exe) = std::env::current_exe() {
         roots.extend(exe.ancestors().skip(1).map(Path::to_path_buf));
+    }
+    if let Ok(cwd) = std::env::current_dir() {
+        roots.extend(cwd.ancestors().map(Path::to_path_buf));
     }
     roots
         .iter()
@@ -123,5 +127,75 @@ fn in_venv(venv: &Path) -> Option<PathBuf> {
         })
         .collect();
     found.sort();
-    found.pop()
+    let lib = found.pop()?;
+    let capi = lib.parent()?;
+    [venv, capi, lib.as_path()]
+        .iter()
+        .all(|p| trusted(p))
+        .then_some(lib)
+}
+
+/// Whether `path` belongs to this user or root and not everyone may write it (group write is
+/// allowed: a umask of 002 gives it to the user's own group).
+fn trusted(path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    let Ok(m) = std::fs::metadata(path) else {
+        return false;
+    };
+    // SAFETY: geteuid(2) has no preconditions and cannot fail.
+    let me = unsafe { libc::geteuid() };
+    (m.uid() == me || m.uid() == 0) && m.mode() & 0o002 == 0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    /// A `.venv` holding a (fake) library, as `tools/setup.sh` lays it out.
+    fn venv(root: &Path) -> PathBuf {
+        let capi = root.join(".venv/lib/python3.12/site-packages/onnxruntime/capi");
+        std::fs::create_dir_all(&capi).unwrap();
+        std::fs::write(capi.join("libonnxruntime.so.1.31.0"), b"not a library").unwrap();
+        capi
+    }
+
+    #[test]
+    fn a_venv_others_may_write_is_not_searched() {
+        let root = std::env::temp_dir().join(format!(
+            "fc-ort-search-{}-{}",
+            std::process::id(),
+            shm_types::clock::monotonic_now_ns()
+        ));
+        let capi = venv(&root);
+        let set = |p: &Path, mode| {
+            std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode)).unwrap()
+        };
+        set(&capi, 0o755);
+        assert_eq!(
+            in_venv(&root.join(".venv")),
+            Some(capi.join("libonnxruntime.so.1.31.0"))
+        );
+        // World-writable: anyone could have swapped the library.
+        set(&capi, 0o777);
+        assert_eq!(in_venv(&root.join(".venv")), None);
+        set(&capi, 0o755);
+        set(&root.join(".venv"), 0o757);
+        assert_eq!(in_venv(&root.join(".venv")), None);
+        set(&root.join(".venv"), 0o775);
+        assert!(
+            in_venv(&root.join(".venv")).is_some(),
+            "group write (umask 002) is fine"
+        );
+        // Another user's .venv (only root can make one here).
+        // SAFETY: geteuid(2) has no preconditions.
+        if unsafe { libc::geteuid() } == 0 {
+            let c =
+                std::ffi::CString::new(root.join(".venv").as_os_str().as_encoded_bytes()).unwrap();
+            // SAFETY: `c` is a valid NUL-terminated path for the duration of the call.
+            assert_eq!(unsafe { libc::chown(c.as_ptr(), 65534, 65534) }, 0);
+            assert_eq!(in_venv(&root.join(".venv")), None);
+        }
+        std::fs::remove_dir_all(&root).ok();
+    }
 }

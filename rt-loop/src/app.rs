@@ -144,6 +144,15 @@ impl RunSummary {
     }
 }
 
+/// Finishes the recording (as aborted) when dropped, also while a panic unwinds.
+struct FinishOnDrop<'a>(&'a RecorderControl);
+
+impl Drop for FinishOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.finish(Outcome::Aborted);
+    }
+}
+
 /// Runs the loop with `config` on the link `connect` opens, until it stops; `stop` (raised by
 /// ctrlc / SIGTERM) asks for a safe stop. The slow set-up (iceoryx2 services, the nudge
 /// socket) comes first and `connect` last: once the servo program runs, its watchdog stops it
@@ -160,8 +169,22 @@ pub fn run_with_link<L: RobotLink>(
         shm_types::services::scoped(&config.services.prefix, "flowcorrect")
     );
     let nudge = NudgeInput::bind(config.nudge_input.listen)
-        .map_err(|e| anyhow::anyhow!("nudge input {}: {e}", config.nudge_input.listen))?;
-    eprintln!("rt-loop: nudge packets on udp {}", nudge.local_addr()?);
+        .map_err(|e| anyhow::anyhow!("nudge input {}: {e}", config.nudge_input.listen))?
+        .only_from(config.nudge_input.device);
+    match config.nudge_input.device {
+        Some(d) => eprintln!(
+            "rt-loop: nudge packets on udp {}, only from {d}",
+            nudge.local_addr()?
+        ),
+        None => eprintln!("rt-loop: nudge packets on udp {}", nudge.local_addr()?),
+    }
+    if config.nudge_input.device.is_none() && !config.nudge_input.listen.ip().is_loopback() {
+        eprintln!(
+            "rt-loop: WARNING: nudge input listens on {} with no device address \
+             ([nudge_input] device): any host that reaches it can steer the arm",
+            config.nudge_input.listen
+        );
+    }
     let link = connect()?;
     let mut queue = new_queue();
     let (producer, consumer) = queue.split();
@@ -194,6 +217,9 @@ pub fn run_with_link<L: RobotLink>(
                 .expect("spawn recorder thread")
         });
         let sink = recording.then(|| RecordSink::new(producer));
+        // The recorder finishes its episode however this closure ends, a panic included:
+        // the scope below waits for the recorder thread, which waits for `finish`.
+        let _finish = FinishOnDrop(&control);
         let result = (|| -> anyhow::Result<RunSummary> {
             let mut lp = ControlLoop::new(
                 config.core(),
@@ -228,11 +254,11 @@ pub fn run_with_link<L: RobotLink>(
                 deadline_misses: lp.counters.deadline_misses,
                 envelope_clamps: lp.core().envelope().clamps,
                 recorder_drops: lp.recorder_drops(),
-                nudge_drops: lp.intake().dropped(),
+                nudge_drops: lp.intake().dropped() + lp.nudge_foreign(),
                 episode: None,
             })
         })();
-        control.finish(Outcome::Aborted);
+        drop(_finish);
         let mut summary = result?;
         if let Some(handle) = recorder {
             let report = handle

@@ -37,6 +37,11 @@ impl Default for RobotConfig {
 pub struct NudgeInputConfig {
     /// UDP address to listen on (loopback by default).
     pub listen: SocketAddr,
+    /// The nudge device's address: only its datagrams are taken (port 0: any port of that
+    /// host). Unset, any sender that reaches `listen` is taken; rt-loop warns when that is
+    /// not a loopback address.
+    #[serde(default)]
+    pub device: Option<SocketAddr>,
 }
 
 impl Default for NudgeInputConfig {
@@ -45,6 +50,7 @@ impl Default for NudgeInputConfig {
             listen: crate::nudge_input::DEFAULT_NUDGE_ADDR
                 .parse()
                 .expect("valid default"),
+            device: None,
         }
     }
 }

@@ -121,7 +121,12 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
         &mut self.link
     }
 
-    /// The nudge intake (counters).
+    /// Nudge datagrams dropped because another address than the device sent them.
+    pub fn nudge_foreign(&self) -> u64 {
+        self.nudge.as_ref().map_or(0, |n| n.foreign)
+    }
+
+    /// The nudge intake (packet order, drops).
     pub fn intake(&self) -> &NudgeIntake {
         &self.intake
     }
@@ -213,7 +218,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             deadline_misses: self.counters.deadline_misses,
             envelope_clamps: self.core.envelope().clamps,
             recorder_drops: self.recorder_drops(),
-            nudge_drops: self.intake.dropped(),
+            nudge_drops: self.intake.dropped() + self.nudge_foreign(),
             chunks_received: self.counters.chunks_received,
             chunk_seq: self.last_chunk_seq,
             adapter_id: self.last_adapter,

@@ -147,8 +147,17 @@ impl Envelope {
         &self.velocity
     }
 
-    /// Clamps an offset to the maximum size; returns whether it was cut (and counts it).
+    /// Clamps an offset to the maximum size; returns whether it was cut (and counts it). An
+    /// offset that is not finite is no correction at all: it becomes the identity.
     pub fn clamp_offset(&mut self, offset: &mut Offset) -> bool {
+        let finite = offset.translation.iter().all(|v| v.is_finite())
+            && offset.rotation.coords.iter().all(|v| v.is_finite())
+            && offset.gripper.is_none_or(|g| g.is_finite());
+        if !finite {
+            *offset = Offset::identity();
+            self.clamps += 1;
+            return true;
+        }
         let mut cut = false;
         let n = offset.translation.norm();
         if n > self.config.max_offset_translation {

@@ -98,6 +98,23 @@ impl NudgeFilterConfig {
         if self.max_rotation >= std::f64::consts::PI {
             return Err("nudge.max_rotation must be below π".into());
         }
+        // The filter ticks inside the 125 Hz loop: faster ticks never run, and a tick period
+        // of hours (a tiny rate) would overflow the nanosecond clock arithmetic.
+        if !(1.0..=125.0).contains(&self.rate_hz) {
+            return Err(format!(
+                "nudge.rate_hz must be in [1, 125] (the loop's rate), got {}",
+                self.rate_hz
+            ));
+        }
+        for (name, v) in [
+            ("tau_s", self.tau_s),
+            ("decay_tau_s", self.decay_tau_s),
+            ("stale_after_s", self.stale_after_s),
+        ] {
+            if v > 3600.0 {
+                return Err(format!("nudge.{name} must be at most 3600 s, got {v}"));
+            }
+        }
         Ok(())
     }
 
@@ -129,12 +146,18 @@ pub struct NudgeFilter {
     pub slew_limited: u64,
     /// Ticks whose offset was cut by the hard bound.
     pub bound_limited: u64,
+    /// Ticks whose step was not finite and was dropped.
+    pub rejected_steps: u64,
 }
 
-/// Caps a 3-vector's norm at `limit`; returns whether it was cut.
+/// Caps a 3-vector's norm at `limit`; returns whether it was cut. A vector that is not finite
+/// (an infinite displacement: ∞ · 0 would be NaN) becomes zero, and counts as cut.
 fn cap(v: &mut Vector3<f64>, limit: f64) -> bool {
     let n = v.norm();
-    if n > limit {
+    if !n.is_finite() {
+        *v = Vector3::zeros();
+        true
+    } else if n > limit {
         *v *= limit / n;
         true
     } else {
@@ -158,6 +181,7 @@ impl NudgeFilter {
             ticks: 0,
             slew_limited: 0,
             bound_limited: 0,
+            rejected_steps: 0,
         }
     }
 
@@ -279,11 +303,20 @@ impl NudgeFilter {
         if cut_bt || cut_br {
             self.bound_limited += 1;
         }
-        self.offset = Offset {
+        let next = Offset {
             translation,
             rotation: rotation_from_vector(&rv),
-            gripper,
+            gripper: gripper.filter(|g| g.is_finite()),
         };
+        // Never a non-finite offset: it would pass every bound (NaN compares false) and
+        // freeze the target while the loop reports Running. The step is dropped instead.
+        let finite = next.translation.iter().all(|v| v.is_finite())
+            && next.rotation.coords.iter().all(|v| v.is_finite());
+        if finite {
+            self.offset = next;
+        } else {
+            self.rejected_steps += 1;
+        }
     }
 
     /// Back to the identity, button released.

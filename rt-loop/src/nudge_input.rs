@@ -1,5 +1,6 @@
 //! The UDP edge of the nudge input: a non-blocking socket (loopback by default) drained every
-//! cycle into a [`NudgeIntake`].
+//! cycle into a [`NudgeIntake`]. With a device address set ([`NudgeInput::only_from`]),
+//! datagrams from any other sender are dropped and counted before they are decoded.
 
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
@@ -16,8 +17,11 @@ pub const MAX_DATAGRAMS_PER_CYCLE: usize = 64;
 pub struct NudgeInput {
     socket: UdpSocket,
     buffer: [u8; 2 * PACKET_LEN],
+    device: Option<SocketAddr>,
     /// Receive errors other than "would block".
     pub errors: u64,
+    /// Datagrams dropped because another address than the device sent them.
+    pub foreign: u64,
 }
 
 impl NudgeInput {
@@ -28,8 +32,23 @@ impl NudgeInput {
         Ok(Self {
             socket,
             buffer: [0; 2 * PACKET_LEN],
+            device: None,
             errors: 0,
+            foreign: 0,
         })
+    }
+
+    /// Takes datagrams only from `device`: its IP address, and its port unless that is 0.
+    /// Another local user's process on a shared loopback cannot bind the device's port while
+    /// the device holds it, so a fixed device port shuts such senders out too.
+    pub fn only_from(mut self, device: Option<SocketAddr>) -> Self {
+        self.device = device;
+        self
+    }
+
+    fn accepts(&self, from: SocketAddr) -> bool {
+        self.device
+            .is_none_or(|d| d.ip() == from.ip() && (d.port() == 0 || d.port() == from.port()))
     }
 
     /// The bound address.
@@ -42,8 +61,12 @@ impl NudgeInput {
     pub fn poll(&mut self, intake: &mut NudgeIntake, now_ns: u64) -> usize {
         let mut n = 0;
         while n < MAX_DATAGRAMS_PER_CYCLE {
-            match self.socket.recv(&mut self.buffer) {
-                Ok(len) => {
+            match self.socket.recv_from(&mut self.buffer) {
+                Ok((_, from)) if !self.accepts(from) => {
+                    self.foreign += 1;
+                    n += 1;
+                }
+                Ok((len, _)) => {
                     // A datagram longer than the buffer arrives truncated and fails the length
                     // check, as it should.
                     intake.offer(&self.buffer[..len], now_ns);

@@ -9,7 +9,7 @@
 //! | 6 | u16 | flags: bit 0 button held, bit 1 gripper override valid; other bits zero |
 //! | 8 | u32 | sequence (per sender, wrapping) |
 //! | 12 | u64 | sender monotonic stamp, ns |
-//! | 20 | f64 × 3 | device position, m |
+//! | 20 | f64 × 3 | device position, m, each within ±[`MAX_DEVICE_POSITION_M`] |
 //! | 44 | f64 × 4 | device orientation quaternion w, x, y, z (unit) |
 //! | 76 | f64 | gripper command, 0 closed … 1 open |
 
@@ -25,6 +25,10 @@ pub const VERSION: u16 = 1;
 pub const FLAG_BUTTON: u16 = 1 << 0;
 /// Flag: the gripper field carries an override.
 pub const FLAG_GRIPPER: u16 = 1 << 1;
+/// Largest |coordinate| of a device position, m. A VR tracking volume spans a few metres; far
+/// larger values are garbage or hostile, and two of them in a row (−1e308 then +1e308) would
+/// give an infinite displacement.
+pub const MAX_DEVICE_POSITION_M: f64 = 100.0;
 /// Largest deviation of the quaternion's norm from 1 that is accepted (then normalised).
 pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
 
@@ -65,6 +69,9 @@ pub enum PacketError {
     /// A number is NaN or infinite.
     #[error("nudge packet carries a non-finite number")]
     NonFinite,
+    /// A position coordinate is beyond ±[`MAX_DEVICE_POSITION_M`].
+    #[error("nudge packet position is beyond ±{MAX_DEVICE_POSITION_M} m")]
+    Position,
     /// The orientation is not a unit quaternion.
     #[error("nudge packet orientation is not a unit quaternion")]
     Quaternion,
@@ -134,6 +141,9 @@ impl NudgePacket {
         let gripper = f64_at(bytes, 76);
         if position.iter().chain(q.iter()).any(|v| !v.is_finite()) || !gripper.is_finite() {
             return Err(PacketError::NonFinite);
+        }
+        if position.iter().any(|v| v.abs() > MAX_DEVICE_POSITION_M) {
+            return Err(PacketError::Position);
         }
         let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {

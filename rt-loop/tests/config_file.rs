@@ -35,6 +35,18 @@ fn bad_values_are_refused() {
     )
     .unwrap_err();
     assert!(err.to_string().contains("workspace"), "{err}");
+    // A tiny rate would overflow the filter's nanosecond period; huge time constants are
+    // typos.
+    for bad in [
+        "rate_hz = 1e-300",
+        "rate_hz = 1000.0",
+        "stale_after_s = 1e300",
+    ] {
+        let err =
+            LoopConfig::from_toml(&format!("[nudge]\n{bad}\n"), Path::new("x.toml")).unwrap_err();
+        let name = bad.split(' ').next().unwrap();
+        assert!(err.to_string().contains(name), "{bad}: {err}");
+    }
     let err = LoopConfig::from_toml("[rt]\npriority = 120\n", Path::new("x.toml")).unwrap_err();
     assert!(err.to_string().contains("priority"), "{err}");
     let err = LoopConfig::load(Path::new("/nonexistent/rt-loop.toml")).unwrap_err();

@@ -395,3 +395,43 @@ fn rows_are_timed_from_the_start_even_near_clock_zero() {
     assert_eq!(c.end_ns(), 250_000_000 + (H_PRED as u64 - 4) * P);
     assert_eq!(c.index_at(c.end_ns() + 5 * P), H_PRED - 1);
 }
+
+#[test]
+fn a_non_finite_offset_becomes_no_correction_at_the_envelope() {
+    use rt_loop::envelope::Envelope;
+    use shm_types::{Offset, Pose};
+    let mut env = Envelope::new(CoreConfig::default().envelope, Pose::identity());
+    for bad in [
+        Offset {
+            translation: Vector3::new(f64::NAN, 0.0, 0.0),
+            ..Offset::identity()
+        },
+        Offset {
+            translation: Vector3::new(f64::INFINITY, 0.0, 0.0),
+            ..Offset::identity()
+        },
+        Offset {
+            rotation: UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+                f64::NAN,
+                0.0,
+                0.0,
+                0.0,
+            )),
+            ..Offset::identity()
+        },
+        Offset {
+            gripper: Some(f64::NAN),
+            ..Offset::identity()
+        },
+    ] {
+        let mut b = bad;
+        assert!(env.clamp_offset(&mut b), "{bad:?} passed");
+        assert_eq!(b, Offset::identity(), "{bad:?}");
+    }
+    assert_eq!(env.clamps, 4);
+    let mut fine = Offset {
+        translation: Vector3::new(0.01, 0.0, 0.0),
+        ..Offset::identity()
+    };
+    assert!(!env.clamp_offset(&mut fine));
+}

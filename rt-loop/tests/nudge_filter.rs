@@ -165,6 +165,31 @@ fn stale_device_counts_as_released() {
     assert!(f.offset().translation.x < 0.05);
 }
 
+#[test]
+fn an_infinite_displacement_never_makes_the_offset_nan() {
+    // Two finite device positions whose difference is infinite (the packet codec bounds
+    // positions; the filter must hold on its own): the offset stays finite and bounded, and
+    // the dropped step is counted.
+    let cfg = unlimited();
+    let mut f = NudgeFilter::new(cfg);
+    let q = UnitQuaternion::identity();
+    f.tick(Some(&sample(true, Vector3::new(-1e308, 0.0, 0.0), q)));
+    f.tick(Some(&sample(true, Vector3::new(1e308, 0.0, 0.0), q)));
+    f.tick(Some(&sample(true, Vector3::new(1e308, 0.0, 0.0), q)));
+    let b = f.offset();
+    assert!(
+        b.translation.iter().all(|v| v.is_finite())
+            && b.rotation.coords.iter().all(|v| v.is_finite()),
+        "offset {b:?}"
+    );
+    assert!(b.translation.norm() <= cfg.max_translation + 1e-12);
+    // Released: it decays back to the identity, as after any press.
+    for _ in 0..200 {
+        f.tick(None);
+    }
+    assert!(!f.mask(), "offset {:?} after the release", f.offset());
+}
+
 fn arb_pose() -> impl Strategy<Value = (Vector3<f64>, UnitQuaternion<f64>)> {
     (
         -0.5..0.5f64,

@@ -60,6 +60,15 @@ fn malformed_packets_are_refused_with_a_reason() {
     let mut b = good;
     b[20..28].copy_from_slice(&f64::NAN.to_le_bytes());
     assert_eq!(NudgePacket::decode(&b), Err(PacketError::NonFinite));
+    for huge in [-1e308, 1e308, 100.5] {
+        let mut b = good;
+        b[28..36].copy_from_slice(&f64::to_le_bytes(huge));
+        assert_eq!(
+            NudgePacket::decode(&b),
+            Err(PacketError::Position),
+            "{huge}"
+        );
+    }
     let mut b = good;
     b[44..52].copy_from_slice(&2.0f64.to_le_bytes());
     assert_eq!(NudgePacket::decode(&b), Err(PacketError::Quaternion));

@@ -146,3 +146,37 @@ fn silent_controller_times_out() {
     cfg.read_timeout = Duration::from_millis(300);
     assert!(matches!(RtdeClient::connect(&cfg), Err(RtdeError::Timeout)));
 }
+
+#[test]
+fn a_controller_that_talks_but_never_replies_times_out() {
+    // Answers the protocol version, then sends text messages every 10 ms and never the
+    // controller version: every read gets data, so only the request's deadline ends it.
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = l.local_addr().unwrap().port();
+    std::thread::spawn(move || {
+        let (mut s, _) = l.accept().unwrap();
+        let mut buf = [0u8; 4096];
+        if s.read(&mut buf).unwrap_or(0) == 0 || s.write_all(&version_ok()).is_err() {
+            return;
+        }
+        let text = pkg(|b| encode::text(b, "still here", "fake", 1));
+        let end = std::time::Instant::now() + Duration::from_secs(10);
+        while std::time::Instant::now() < end && s.write_all(&text).is_ok() {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    });
+    let cfg = RtdeConfig {
+        rtde_port: port,
+        read_timeout: Duration::from_millis(100),
+        upload_script: false,
+        ..Default::default()
+    };
+    let started = std::time::Instant::now();
+    let r = RtdeClient::connect(&cfg);
+    assert!(matches!(r, Err(RtdeError::Timeout)), "{r:?}");
+    assert!(
+        started.elapsed() < Duration::from_secs(8),
+        "gave up after {:?}",
+        started.elapsed()
+    );
+}

@@ -140,3 +140,14 @@ fn corrupt_files_give_clear_errors() {
     assert!(err.contains("/step"), "{err}");
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn a_crafted_point_count_is_an_error_not_a_panic() {
+    // 2^62 points would need 12 · 2^62 bytes: the product overflows a 64-bit count.
+    let json = format!(
+        r#"{{"stamp_ns":1,"point_count":{},"points":"AAAAAAAAAAAAAAAA","proprio":[0,0,0,0,0,0,0,0,0,0]}}"#,
+        1u64 << 62
+    );
+    let err = serde_json::from_str::<ObservationRecord>(&json).unwrap_err();
+    assert!(err.to_string().contains("point_count"), "{err}");
+}

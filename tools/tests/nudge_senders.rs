@@ -47,12 +47,50 @@ fn played_packets_reach_the_loop_input_in_order() {
     let segs = [parse_segment("0.2,button,dz=0.01").unwrap()];
     let sent = play(&mut sender, &segs, &DeviceState::default(), 100.0).unwrap();
     let mut intake = NudgeIntake::new();
-    std::thread::sleep(std::time::Duration::from_millis(20));
-    input.poll(&mut intake, 1);
+    // Loopback delivers at once; wait on the count, not on a fixed sleep.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while intake.accepted < sent && std::time::Instant::now() < deadline {
+        input.poll(&mut intake, 1);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
     assert_eq!(intake.accepted, sent);
     assert_eq!(intake.dropped(), 0);
     let last = intake.latest().unwrap();
     assert!(!last.button, "the script ends with a release");
+}
+
+#[test]
+fn with_a_device_address_another_sender_is_dropped_and_counted() {
+    let input = NudgeInput::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+    let to = input.local_addr().unwrap();
+    let mut device = NudgeSender::new(to).unwrap();
+    let device_addr: std::net::SocketAddr =
+        format!("127.0.0.1:{}", device.local_addr().unwrap().port())
+            .parse()
+            .unwrap();
+    let mut input = input.only_from(Some(device_addr));
+    let mut spoofer = NudgeSender::new(to).unwrap();
+    let pressed = DeviceState {
+        button: true,
+        ..DeviceState::default()
+    };
+    // The spoofer's valid packets, with sequence numbers far ahead, then the device's.
+    for _ in 0..3 {
+        spoofer.send(&pressed).unwrap();
+    }
+    device.send(&DeviceState::default()).unwrap();
+    let mut intake = NudgeIntake::new();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while (intake.accepted < 1 || input.foreign < 3) && std::time::Instant::now() < deadline {
+        input.poll(&mut intake, 1);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    assert_eq!(input.foreign, 3, "the spoofed packets are counted");
+    assert_eq!(intake.accepted, 1, "only the device's packet is taken");
+    assert!(
+        !intake.latest().unwrap().button,
+        "the spoofer pressed nothing"
+    );
 }
 
 #[test]

@@ -271,10 +271,18 @@ fn misstamped_steps_and_corrupt_files_are_reported() {
         set.skipped
     );
 
+    // A corrupt file costs that file, not the folder: it is listed with its reason and the
+    // readable episodes still load.
     std::fs::write(d.join("corrupt.mcap"), b"not an episode").unwrap();
-    let err = load_corrections(&d, &Selection::default())
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("corrupt.mcap"), "{err}");
+    let with_corrupt = load_corrections(&d, &Selection::default()).unwrap();
+    assert!(
+        with_corrupt
+            .skipped
+            .iter()
+            .any(|s| s.contains("corrupt.mcap") && s.contains("unreadable")),
+        "{:?}",
+        with_corrupt.skipped
+    );
+    assert_eq!(with_corrupt.uncorrected.len(), set.uncorrected.len());
     std::fs::remove_dir_all(&d).unwrap();
 }

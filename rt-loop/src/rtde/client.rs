@@ -20,6 +20,9 @@ use super::script::{self, RegisterRange, ScriptParams, ScriptState};
 use super::types::FieldType;
 use super::wire::{Framer, MAX_PACKAGE_LEN, PackageType};
 
+/// A set-up request's reply is due within this many read timeouts.
+const SETUP_REPLY_PERIODS: u32 = 10;
+
 /// Connection settings.
 #[derive(Clone, Debug)]
 pub struct RtdeConfig {
@@ -438,7 +441,14 @@ impl RtdeClient {
     /// noted and skipped).
     fn request(&mut self, pkg: &[u8], ty: PackageType) -> Result<Reply<'_>, RtdeError> {
         self.stream.write_all(pkg)?;
+        // A controller that keeps talking (state packages, text) but never answers must not
+        // hold the set-up forever: the reply is due within `SETUP_REPLY_PERIODS` read
+        // timeouts, however much else arrives meanwhile.
+        let deadline = Instant::now() + self.read_timeout * SETUP_REPLY_PERIODS;
         loop {
+            if Instant::now() > deadline {
+                return Err(RtdeError::Timeout);
+            }
             // Find the reply in what is buffered (the borrow checker wants the scan split from
             // the return).
             let mut found = false;

@@ -102,11 +102,11 @@ impl<'de> Deserialize<'de> for ObservationRecord {
         let bytes = STANDARD
             .decode(j.points.as_bytes())
             .map_err(D::Error::custom)?;
-        if bytes.len() != j.point_count * 12 {
+        // Checked: a crafted point_count must not overflow into a match.
+        if j.point_count.checked_mul(12) != Some(bytes.len()) {
             return Err(D::Error::custom(format!(
-                "point_count {} needs {} bytes, got {}",
+                "point_count {} does not match {} bytes of points (12 a point)",
                 j.point_count,
-                j.point_count * 12,
                 bytes.len()
             )));
         }

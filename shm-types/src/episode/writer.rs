@@ -25,6 +25,16 @@ pub struct EpisodeWriter {
 impl EpisodeWriter {
     /// Creates (or replaces) the episode file at `path` and writes its meta record.
     pub fn create(path: &Path, meta: &EpisodeMeta) -> Result<Self, EpisodeError> {
+        Self::open(path, meta, false)
+    }
+
+    /// Creates the episode file at `path`, which must not exist yet (an `Io` error of kind
+    /// `AlreadyExists` otherwise: nothing recorded earlier is replaced).
+    pub fn create_new(path: &Path, meta: &EpisodeMeta) -> Result<Self, EpisodeError> {
+        Self::open(path, meta, true)
+    }
+
+    fn open(path: &Path, meta: &EpisodeMeta, new: bool) -> Result<Self, EpisodeError> {
         let io = |source| EpisodeError::Io {
             path: path.to_path_buf(),
             source,
@@ -32,7 +42,15 @@ impl EpisodeWriter {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(io)?;
         }
-        let file = File::create(path).map_err(io)?;
+        let file = if new {
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(path)
+                .map_err(io)?
+        } else {
+            File::create(path).map_err(io)?
+        };
         let container = |e: mcap::McapError| EpisodeError::Container {
             path: path.to_path_buf(),
             message: e.to_string(),

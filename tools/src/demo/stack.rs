@@ -161,8 +161,7 @@ impl RunLayout {
     }
 
     /// The trainer: an adapter from the run's episodes, written to `out` with its progress
-    /// in [`Self::trainer_progress`]; the story announces it ([`Self::trainer_announce`]) once
-    /// a rollout is running.
+    /// in [`Self::trainer_progress`]; the story announces it once a rollout is running.
     pub fn trainer_correct(&self, policy: &Path, out: &Path) -> ProcessSpec {
         let mut spec = ProcessSpec::new(
             "trainer-correct",
@@ -183,30 +182,6 @@ impl RunLayout {
         );
         spec.nice = Some(TRAINER_NICE);
         spec
-    }
-
-    /// `trainer announce`: tells inference to load the adapter package at `adapter`.
-    pub fn trainer_announce(&self, adapter: &Path) -> ProcessSpec {
-        ProcessSpec::new(
-            "trainer-announce",
-            self.bin("trainer"),
-            &[
-                "announce",
-                "--adapter",
-                &adapter.display().to_string(),
-                "--service-prefix",
-                &self.prefix,
-            ],
-        )
-    }
-
-    /// `trainer announce --unload`: tells inference to serve the base policy again.
-    pub fn trainer_unload(&self) -> ProcessSpec {
-        ProcessSpec::new(
-            "trainer-unload",
-            self.bin("trainer"),
-            &["announce", "--unload", "--service-prefix", &self.prefix],
-        )
     }
 
     /// Anchor rollouts of `policy` (simulated clock) across the grid, away from `hard`.

@@ -68,6 +68,11 @@ impl NudgeSender {
         })
     }
 
+    /// The local address packets leave from (what rt-loop's `[nudge_input] device` names).
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.socket.local_addr()
+    }
+
     /// Sends one packet stamped now; returns its sequence number.
     pub fn send(&mut self, state: &DeviceState) -> std::io::Result<u32> {
         self.sequence = self.sequence.wrapping_add(1);

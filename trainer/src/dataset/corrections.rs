@@ -234,12 +234,22 @@ pub fn add_episode(set: &mut CorrectionSet, ep: &Episode) {
     }
 }
 
-/// Reads every selected episode in `dir` into a correction set. An unreadable episode is an
-/// error (nothing is silently dropped); a chunk that cannot be joined is listed in `skipped`.
+/// Reads every selected episode in `dir` into a correction set. An unreadable episode file and
+/// a chunk that cannot be joined are listed in `skipped` with the reason (the trainer prints
+/// them): one bad file does not cost the folder. A folder that cannot be listed is an error.
 pub fn load_corrections(dir: &Path, selection: &Selection) -> anyhow::Result<CorrectionSet> {
     let mut set = CorrectionSet::default();
     for path in list_episodes(dir)? {
-        let ep = Episode::read(&path)?;
+        // One unreadable file (cut short by a crash, written by another tool) costs that
+        // file, not the folder: it is skipped with its reason.
+        let ep = match Episode::read(&path) {
+            Ok(ep) => ep,
+            Err(e) => {
+                set.skipped
+                    .push(format!("{}: unreadable: {e}", path.display()));
+                continue;
+            }
+        };
         if selection.accepts(&path, &ep) {
             add_episode(&mut set, &ep);
         }

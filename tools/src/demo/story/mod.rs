@@ -235,6 +235,8 @@ struct Story<'a> {
     live: &'a mut Live,
     tap: Option<TelemetryTap>,
     inference: ChildId,
+    /// The demo's own publisher on the `adapter` service, open from the story's start.
+    announcer: inference::ipc::AdapterAnnouncer,
     out: &'a mut StoryOutcome,
     stop: &'a AtomicBool,
     /// Number of the next episode.
@@ -379,7 +381,7 @@ impl Story<'_> {
             xy: self.s.easy,
             teacher: false,
         };
-        let mut during = During::announcing(self.s.layout.trainer_announce(&adapter.path));
+        let mut during = During::announcing(adapter.clone());
         let Some(e) = self.rollout(&p, &mut during)? else {
             return Ok(false);
         };
@@ -482,6 +484,7 @@ fn story_body(
             None
         }
     };
+    let announcer = inference::ipc::AdapterAnnouncer::open(&s.layout.prefix)?;
     let mut story = Story {
         s,
         sup,
@@ -489,6 +492,7 @@ fn story_body(
         live,
         tap,
         inference,
+        announcer,
         out,
         stop,
         next: 1,

@@ -1,13 +1,14 @@
 //! One rollout of the story: a fresh simulator, an rt-loop run, the scene with or without the
 //! teacher, and the joined episode; what else goes on during it ([`During`]): the trainer
-//! beside it, or the adapter's announcement once it runs on base chunks.
+//! beside it, or the adapter's announcement once it runs on base chunks (sent by the demo's
+//! own publisher, open since the story began: nothing starts or ends near the swap).
 
 use super::super::episode_join::{EpisodeFacts, join_episode};
-use super::super::supervisor::{ChildId, ProcessSpec};
 use super::training::{Training, TrainingState};
 use super::{RolloutPlan, Story, tail};
 use crate::report::StoryEpisode;
 use shm_types::episode::{Outcome, list_episodes};
+use shm_types::trainer_progress::WrittenAdapter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -36,13 +37,12 @@ pub(super) struct During<'t> {
     pub training: Option<&'t mut Training>,
     /// The training's state when the rollout ended.
     pub training_state: Option<TrainingState>,
-    /// The announcement to start once the rollout runs on base chunks.
-    pub announce: Option<ProcessSpec>,
+    /// The adapter to announce once the rollout runs on base chunks.
+    pub announce: Option<WrittenAdapter>,
     /// Seconds into the rollout at which the announcement was started.
     pub announced_at_s: Option<f64>,
     /// Seconds from the announcement to rt-loop's first adapted chunk (from telemetry).
     pub adapted_after_s: Option<f64>,
-    announcer: Option<ChildId>,
     announced: Option<Instant>,
     adapted: Option<Instant>,
     /// Sequence numbers of the adapted chunks rt-loop ran (from telemetry).
@@ -58,8 +58,8 @@ impl<'t> During<'t> {
         }
     }
 
-    /// The swap rollout: `announce` starts once the rollout runs on base chunks.
-    pub fn announcing(announce: ProcessSpec) -> Self {
+    /// The swap rollout: `announce` is announced once the rollout runs on base chunks.
+    pub fn announcing(announce: WrittenAdapter) -> Self {
         Self {
             announce: Some(announce),
             ..Self::default()
@@ -92,9 +92,14 @@ impl<'t> During<'t> {
             && started.elapsed() >= ANNOUNCE_AFTER
             && fresh
                 .is_some_and(|t| t.chunks_received >= ANNOUNCE_AFTER_CHUNKS && t.adapter_id == 0)
-            && let Some(spec) = self.announce.take()
+            && let Some(a) = self.announce.take()
         {
-            self.announcer = Some(story.sup.spawn(&spec)?);
+            let reached = story.announcer.load(&a.path, a.version, &a.sha256)?;
+            anyhow::ensure!(
+                reached > 0,
+                "no inference process listens on {}",
+                story.announcer.service()
+            );
             self.announced = Some(Instant::now());
             self.announced_at_s = Some(started.elapsed().as_secs_f64());
             story.say(format!(
@@ -130,9 +135,8 @@ impl<'t> During<'t> {
 
     /// Made ready for a repeated try: an announcement already made is undone by the caller
     /// and made again.
-    fn reset_announcement(&mut self, spec: ProcessSpec) {
-        self.announce = Some(spec);
-        self.announcer = None;
+    fn reset_announcement(&mut self, adapter: WrittenAdapter) {
+        self.announce = Some(adapter);
         self.announced = None;
         self.adapted = None;
         self.adapted_seqs.clear();
@@ -174,20 +178,12 @@ impl Story<'_> {
                 ));
                 return Ok(None);
             }
-            if let Some(spec) = announce_spec.clone()
+            if let Some(adapter) = announce_spec.clone()
                 && during.announced.is_some()
             {
                 self.say("undoing the announcement before the rollout is repeated".into());
-                let id = self.sup.spawn(&self.s.layout.trainer_unload())?;
-                let exit = self.sup.wait(id, Duration::from_secs(10));
-                if !exit.as_ref().is_some_and(|e| e.clean()) {
-                    self.fail(format!(
-                        "the adapter could not be unloaded for the repeated swap rollout: {}",
-                        tail(&self.sup.log_text(id), 6)
-                    ));
-                    return Ok(None);
-                }
-                during.reset_announcement(spec);
+                self.announcer.unload()?;
+                during.reset_announcement(adapter);
             }
             self.say(format!(
                 "rollout {n} is repeated (try {} of {ROLLOUT_TRIES})",
@@ -272,16 +268,6 @@ impl Story<'_> {
         let rt_exit = self.sup.stop(rt, Duration::from_secs(5));
         if let Some(id) = sim {
             self.sup.stop(id, Duration::from_secs(3));
-        }
-        if let Some(id) = during.announcer.take()
-            && let Some(x) = self.sup.wait(id, Duration::from_secs(10))
-            && !x.clean()
-        {
-            fatal.get_or_insert(format!(
-                "the announcement failed ({}): {}",
-                x.describe(),
-                tail(&self.sup.log_text(id), 6)
-            ));
         }
         let outcome = self.world.end()?;
         let presses = self.world.presses();
