@@ -149,9 +149,27 @@ pub fn apply(config: &RtConfig) -> RtReport {
             },
         ));
     } else {
-        report
-            .steps
-            .push(("SCHED_FIFO", StepOutcome::Skipped("priority = 0".into())));
+        // Not changed here; say what the thread runs at (a parent may have set it).
+        let mut param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: pid 0 is the calling thread; both calls only read its scheduling settings
+        // into `param` (a valid sched_param) or return them.
+        let (policy, rc) = unsafe {
+            (
+                libc::sched_getscheduler(0),
+                libc::sched_getparam(0, &mut param),
+            )
+        };
+        let now = match policy {
+            libc::SCHED_FIFO if rc == 0 => {
+                format!("SCHED_FIFO {}, as started", param.sched_priority)
+            }
+            libc::SCHED_RR if rc == 0 => format!("SCHED_RR {}, as started", param.sched_priority),
+            _ => "normal scheduling".into(),
+        };
+        report.steps.push((
+            "SCHED_FIFO",
+            StepOutcome::Skipped(format!("priority = 0: {now}")),
+        ));
     }
     if config.prefault_stack_kib > 0 {
         prefault_stack(config.prefault_stack_kib);

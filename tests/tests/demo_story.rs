@@ -97,13 +97,13 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
         .unwrap_or_else(|e| panic!("{e} (demo exited with {status}) {kept}"));
     println!(
         "story: {wall:.0} s, {} rollouts beside the trainer, trainer {:?}",
-        story.training_rollouts,
-        story.trainer.as_ref().map(|t| t.elapsed_s)
+        story.facts.training_rollouts,
+        story.facts.trainer.as_ref().map(|t| t.elapsed_s)
     );
     assert!(
-        story.complete && status.success(),
+        story.facts.complete && status.success(),
         "story incomplete (exit {status}): {:?} {kept}",
-        story.failure
+        story.facts.failure
     );
 
     let episodes_dir = out.join("recordings/episodes");
@@ -143,7 +143,7 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
     // Trained from exactly those recordings: the manifest names the episodes it used; all the
     // corrected ones are among them, none recorded after the trainer started, and its
     // correction count is what the trainer's loader finds in the corrected episodes.
-    let written = story.adapter.as_ref().expect("the adapter written");
+    let written = story.facts.adapter.as_ref().expect("the adapter written");
     let pkg = AdapterPackage::load(&written.path).unwrap();
     assert_eq!(pkg.sha256, written.sha256, "the package announced {kept}");
     let used: BTreeSet<String> = pkg.manifest.training["episodes"]
@@ -215,9 +215,9 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
         chunks.windows(2).all(|w| w[1].seq == w[0].seq + 1),
         "a chunk was lost in the swap rollout {kept}"
     );
-    assert_eq!(story.swap_chunk_gaps, Some(0), "{kept}");
+    assert_eq!(story.facts.swap_chunk_gaps, Some(0), "{kept}");
     assert_eq!(
-        story.swap_deadline_misses,
+        story.facts.swap_deadline_misses,
         Some(0),
         "deadline misses within 1 s of the swap {kept}"
     );

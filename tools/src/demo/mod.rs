@@ -247,7 +247,7 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
         println!("flowcorrect-demo: stopped by the user; everything shut down");
         return Ok(ExitCode::from(130));
     }
-    match (&outcome.failure, outcome.complete) {
+    match (&outcome.facts.failure, outcome.facts.complete) {
         (_, true) => println!(
             "flowcorrect-demo: story complete in {:.0} s",
             t_all.elapsed().as_secs_f64()
@@ -262,7 +262,7 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
         ),
     }
     // A story that did not run to its end is no success, even with its report written.
-    Ok(if outcome.complete {
+    Ok(if outcome.facts.complete {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)

@@ -21,15 +21,13 @@ pub struct StoryFileEpisode {
     pub corrected_steps: usize,
 }
 
-/// The whole file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StoryFile {
-    /// Whether the story ran to its end.
+/// What the story states about its run: the part of `story.json` the story itself fills in.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StoryFacts {
+    /// Whether the story ran to its end (not stopped, no part missing or failed).
     pub complete: bool,
-    /// Why it did not, when it did not (and was not interrupted).
+    /// Why it did not, when it did not (and was not stopped by the user).
     pub failure: Option<String>,
-    /// Stopped by the user (Ctrl-C).
-    pub interrupted: bool,
     /// Whether rt-loop ran a chunk of the adapter.
     pub adapter_swapped: bool,
     /// The rollout in which the adapter was swapped in.
@@ -38,11 +36,11 @@ pub struct StoryFile {
     pub announced_at_s: Option<f64>,
     /// Seconds from the announcement to the first adapted chunk rt-loop ran.
     pub announce_to_adapted_s: Option<f64>,
-    /// Deadline misses within 1 s of the first adapted chunk.
+    /// Deadline misses from 1 s before to 1 s after the first adapted chunk.
     pub swap_deadline_misses: Option<u64>,
     /// Deadline misses in the whole swap rollout.
     pub swap_rollout_deadline_misses: Option<u64>,
-    /// Chunk sequence gaps in the swap rollout.
+    /// Chunk sequence gaps in the swap rollout (a chunk rt-loop requested but never ran).
     pub swap_chunk_gaps: Option<u64>,
     /// Rollouts run while the trainer trained.
     pub training_rollouts: usize,
@@ -50,6 +48,16 @@ pub struct StoryFile {
     pub trainer: Option<TrainerProgress>,
     /// The adapter package it wrote.
     pub adapter: Option<WrittenAdapter>,
+}
+
+/// The whole file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StoryFile {
+    /// What the story states about its run.
+    #[serde(flatten)]
+    pub facts: StoryFacts,
+    /// Stopped by the user (Ctrl-C).
+    pub interrupted: bool,
     /// Every episode, in story order.
     pub episodes: Vec<StoryFileEpisode>,
     /// Wall time of the whole demo, s.
@@ -60,19 +68,8 @@ impl StoryFile {
     /// The file for a story's outcome.
     pub fn of(outcome: &StoryOutcome, interrupted: bool, wall_s: f64) -> Self {
         Self {
-            complete: outcome.complete,
-            failure: outcome.failure.clone(),
+            facts: outcome.facts.clone(),
             interrupted,
-            adapter_swapped: outcome.adapter_swapped,
-            swap_episode: outcome.swap_episode.clone(),
-            announced_at_s: outcome.announced_at_s,
-            announce_to_adapted_s: outcome.announce_to_adapted_s,
-            swap_deadline_misses: outcome.swap_deadline_misses,
-            swap_rollout_deadline_misses: outcome.swap_rollout_deadline_misses,
-            swap_chunk_gaps: outcome.swap_chunk_gaps,
-            training_rollouts: outcome.training_rollouts,
-            trainer: outcome.trainer.clone(),
-            adapter: outcome.adapter.clone(),
             episodes: outcome
                 .report
                 .episodes

@@ -17,6 +17,7 @@ pub mod training;
 
 use super::stack::RunLayout;
 use super::status::{InferenceStatus, StatusLine};
+use super::story_file::StoryFacts;
 use super::supervisor::{ChildId, Supervisor};
 use super::telemetry_tap::TelemetryTap;
 use crate::report::{Phase, ReportInput, TelemetrySample};
@@ -24,7 +25,7 @@ use rollout::During;
 pub use rollout::find_inference_record;
 use shm_types::episode::Outcome;
 use shm_types::rt_to_tools::Telemetry;
-use shm_types::trainer_progress::{TrainerProgress, WrittenAdapter};
+use shm_types::trainer_progress::WrittenAdapter;
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -99,31 +100,8 @@ pub struct StorySettings {
 pub struct StoryOutcome {
     /// Report input (episodes, telemetry, log, timings).
     pub report: ReportInput,
-    /// Whether an adapter reached rt-loop (a chunk with its id arrived).
-    pub adapter_swapped: bool,
-    /// Deadline misses within 1 s of the swap (the first chunk from the adapter).
-    pub swap_deadline_misses: Option<u64>,
-    /// Deadline misses during the whole rollout in which the adapter was swapped in (the
-    /// trainer runs beside rt-loop for most of it).
-    pub swap_rollout_deadline_misses: Option<u64>,
-    /// Chunk sequence gaps in the swap rollout (a chunk rt-loop requested but never ran).
-    pub swap_chunk_gaps: Option<u64>,
-    /// Name of the rollout in which the adapter was swapped in.
-    pub swap_episode: Option<String>,
-    /// Seconds into the swap rollout at which the adapter was announced.
-    pub announced_at_s: Option<f64>,
-    /// Seconds from the announcement to the first adapted chunk rt-loop ran.
-    pub announce_to_adapted_s: Option<f64>,
-    /// The trainer's last progress report.
-    pub trainer: Option<TrainerProgress>,
-    /// The adapter package the trainer wrote.
-    pub adapter: Option<WrittenAdapter>,
-    /// Rollouts run while the trainer trained.
-    pub training_rollouts: usize,
-    /// Whether the story ran to its end (not stopped, no part missing or failed).
-    pub complete: bool,
-    /// Why it did not, when it did not (and was not stopped by the user).
-    pub failure: Option<String>,
+    /// What `story.json` states about the run.
+    pub facts: StoryFacts,
 }
 
 /// The story's plan for the settings: the rollouts before the corrected ones, and those after
@@ -255,7 +233,7 @@ impl Story<'_> {
     /// The story cannot go on: says why and keeps it for `story.json`.
     fn fail(&mut self, why: String) {
         self.say(why.clone());
-        self.out.failure.get_or_insert(why);
+        self.out.facts.failure.get_or_insert(why);
     }
 
     /// Runs the planned rollouts in order; false when the story cannot go on.
@@ -353,12 +331,12 @@ impl Story<'_> {
                 break None;
             };
             self.out.report.episodes.push(e);
-            self.out.training_rollouts += 1;
+            self.out.facts.training_rollouts += 1;
         };
         for l in training.take_lines() {
             self.say(l);
         }
-        self.out.trainer = training.last().cloned();
+        self.out.facts.trainer = training.last().cloned();
         self.live.status.trainer = None;
         self.out
             .report
@@ -367,7 +345,7 @@ impl Story<'_> {
         if done.is_none() && self.sup.alive(id) {
             self.sup.stop(id, Duration::from_secs(3));
         }
-        self.out.adapter.clone_from(&done);
+        self.out.facts.adapter.clone_from(&done);
         Ok(done)
     }
 
@@ -390,7 +368,7 @@ impl Story<'_> {
             self.fail("the swap rollout ended before the adapter could be announced".into());
             return Ok(false);
         };
-        self.out.announced_at_s = Some(announced);
+        self.out.facts.announced_at_s = Some(announced);
         let Some(first) = e.episode.chunks.iter().find(|c| c.adapter_id != 0) else {
             let why = format!(
                 "the adapter announced {announced:.1} s into rollout {} never reached rt-loop; inference's log tail:\n{}",
@@ -401,8 +379,8 @@ impl Story<'_> {
             self.fail(why);
             return Ok(false);
         };
-        self.out.adapter_swapped = true;
-        self.out.announce_to_adapted_s = during.adapted_after_s;
+        self.out.facts.adapter_swapped = true;
+        self.out.facts.announce_to_adapted_s = during.adapted_after_s;
         let gaps = e
             .episode
             .chunks
@@ -419,10 +397,10 @@ impl Story<'_> {
             at.saturating_sub(SWAP_WINDOW_NS),
             at + SWAP_WINDOW_NS,
         );
-        self.out.swap_chunk_gaps = Some(gaps);
-        self.out.swap_deadline_misses = Some(misses);
-        self.out.swap_rollout_deadline_misses = Some(rollout_misses);
-        self.out.swap_episode = Some(e.name.clone());
+        self.out.facts.swap_chunk_gaps = Some(gaps);
+        self.out.facts.swap_deadline_misses = Some(misses);
+        self.out.facts.swap_rollout_deadline_misses = Some(rollout_misses);
+        self.out.facts.swap_episode = Some(e.name.clone());
         let msg = format!(
             "adapter swapped in during rollout {}: announced {announced:.1} s in, first adapted chunk {} \
              (chunk seq {}), {misses} deadline misses within 1 s of the swap ({rollout_misses} in the \
@@ -467,7 +445,7 @@ fn story_body(
             sup.log_text(inference)
         );
         live.say(&mut out.report, why.clone());
-        out.failure = Some(why);
+        out.facts.failure = Some(why);
         return Ok(());
     }
     out.report
@@ -526,7 +504,7 @@ fn story_body(
         "rollouts with the adapter".into(),
         t.elapsed().as_secs_f64(),
     ));
-    story.out.complete = true;
+    story.out.facts.complete = true;
     Ok(())
 }
 
@@ -563,7 +541,7 @@ fn record_anchors(
     if !sup.exit_of(id).is_some_and(|e| e.clean()) {
         let why = format!("anchor rollouts failed: {}", tail(&log, 6));
         live.say(&mut out.report, why.clone());
-        out.failure = Some(why);
+        out.facts.failure = Some(why);
         return Ok(false);
     }
     live.say(&mut out.report, tail(&log, 1));
