@@ -16,27 +16,72 @@ use std::path::Path;
 /// straight flow from unit noise to a target in [−1, 1] needs a few units).
 pub const DEFAULT_MAX_PROBE_VELOCITY: f32 = 50.0;
 
-/// Checks every float initializer of an ONNX model is finite.
+/// Checks every float tensor an ONNX model carries is finite: initializers, `Constant` nodes
+/// and any tensor-valued node attribute, in f32, f64, f16 and bf16. A tensor whose data lives
+/// in an external file is refused outright: a package must hold all of its weights (and an
+/// outside file would escape this check and the package's hashes).
 pub fn check_onnx_finite(what: &str, bytes: &[u8]) -> anyhow::Result<()> {
     let model = ModelProto::parse_from_bytes(bytes)
         .map_err(|e| anyhow::anyhow!("{what}: not a valid ONNX model: {e}"))?;
-    for init in model.graph.initializer.iter() {
-        if init.data_type != onnx_protobuf::tensor_proto::DataType::FLOAT as i32 {
-            continue;
-        }
-        let bad_inline = init.float_data.iter().any(|v| !v.is_finite());
-        let bad_raw = init
-            .raw_data
-            .chunks_exact(4)
-            .any(|b| !f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite());
-        if bad_inline || bad_raw {
-            bail!(
-                "{what}: weight {:?} holds NaN or infinite values",
-                init.name
-            );
+    let g = &model.graph;
+    let in_nodes = g.node.iter().flat_map(|n| {
+        n.attribute.iter().flat_map(move |a| {
+            a.t.as_ref()
+                .into_iter()
+                .chain(a.tensors.iter())
+                .map(move |t| (n.name.as_str(), t))
+        })
+    });
+    let initializers = g.initializer.iter().map(|t| (t.name.as_str(), t));
+    for (owner, t) in initializers.chain(in_nodes) {
+        if let Err(why) = tensor_finite(t) {
+            bail!("{what}: tensor {:?} of {owner:?}: {why}", t.name);
         }
     }
     Ok(())
+}
+
+/// Whether one tensor's values are all finite (non-float tensors pass).
+fn tensor_finite(t: &onnx_protobuf::TensorProto) -> Result<(), &'static str> {
+    use onnx_protobuf::tensor_proto::{DataLocation, DataType};
+    if t.data_location.enum_value_or_default() == DataLocation::EXTERNAL
+        || !t.external_data.is_empty()
+    {
+        return Err("its data is in an external file");
+    }
+    let bad = match t.data_type {
+        x if x == DataType::FLOAT as i32 => {
+            t.float_data.iter().any(|v| !v.is_finite())
+                || t.raw_data
+                    .chunks_exact(4)
+                    .any(|b| !f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite())
+        }
+        x if x == DataType::DOUBLE as i32 => {
+            t.double_data.iter().any(|v| !v.is_finite())
+                || t.raw_data
+                    .chunks_exact(8)
+                    .any(|b| !f64::from_le_bytes(b.try_into().expect("8 bytes")).is_finite())
+        }
+        // Half floats: all exponent bits set is infinity or NaN. ONNX keeps them as 16-bit
+        // patterns in int32_data, or little-endian in raw_data.
+        x if x == DataType::FLOAT16 as i32 || x == DataType::BFLOAT16 as i32 => {
+            let exp: u16 = if x == DataType::FLOAT16 as i32 {
+                0x7C00
+            } else {
+                0x7F80
+            };
+            t.int32_data.iter().any(|v| (*v as u16) & exp == exp)
+                || t.raw_data
+                    .chunks_exact(2)
+                    .any(|b| u16::from_le_bytes([b[0], b[1]]) & exp == exp)
+        }
+        _ => false,
+    };
+    if bad {
+        Err("holds NaN or infinite values")
+    } else {
+        Ok(())
+    }
 }
 
 /// Checks every f32/f64 tensor of a safetensors file is finite.
@@ -140,4 +185,90 @@ pub fn load_adapter(
         out.max_abs_velocity
     );
     Ok(adapter)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use onnx_protobuf::tensor_proto::{DataLocation, DataType};
+    use onnx_protobuf::{AttributeProto, NodeProto, StringStringEntryProto, TensorProto};
+
+    fn model(edit: impl FnOnce(&mut onnx_protobuf::GraphProto)) -> Vec<u8> {
+        let mut m = ModelProto::new();
+        edit(m.graph.mut_or_insert_default());
+        m.write_to_bytes().unwrap()
+    }
+
+    fn tensor(name: &str, ty: DataType, raw: Vec<u8>) -> TensorProto {
+        let mut t = TensorProto::new();
+        t.name = name.into();
+        t.data_type = ty as i32;
+        t.raw_data = raw;
+        t
+    }
+
+    #[test]
+    fn every_kind_of_non_finite_weight_is_found() {
+        let ok = model(|g| {
+            g.initializer
+                .push(tensor("w", DataType::FLOAT, 1.5f32.to_le_bytes().to_vec()));
+            g.initializer.push(tensor(
+                "h",
+                DataType::FLOAT16,
+                0x3C00u16.to_le_bytes().to_vec(),
+            ));
+        });
+        check_onnx_finite("ok", &ok).unwrap();
+        let f16_nan = model(|g| {
+            g.initializer.push(tensor(
+                "h",
+                DataType::FLOAT16,
+                0x7E00u16.to_le_bytes().to_vec(),
+            ))
+        });
+        let bf16_inf = model(|g| {
+            let mut t = tensor("b", DataType::BFLOAT16, Vec::new());
+            t.int32_data = vec![0x7F80];
+            g.initializer.push(t)
+        });
+        let f64_nan = model(|g| {
+            let mut t = tensor("d", DataType::DOUBLE, Vec::new());
+            t.double_data = vec![f64::NAN];
+            g.initializer.push(t)
+        });
+        let constant_nan = model(|g| {
+            let mut n = NodeProto::new();
+            n.name = "c".into();
+            n.op_type = "Constant".into();
+            let mut a = AttributeProto::new();
+            a.name = "value".into();
+            a.t = Some(tensor(
+                "v",
+                DataType::FLOAT,
+                f32::NAN.to_le_bytes().to_vec(),
+            ))
+            .into();
+            n.attribute.push(a);
+            g.node.push(n);
+        });
+        let external = model(|g| {
+            let mut t = tensor("x", DataType::FLOAT, Vec::new());
+            t.data_location = DataLocation::EXTERNAL.into();
+            let mut e = StringStringEntryProto::new();
+            e.key = "location".into();
+            e.value = "/somewhere/else.bin".into();
+            t.external_data.push(e);
+            g.initializer.push(t)
+        });
+        for (name, bytes, why) in [
+            ("f16", f16_nan, "NaN"),
+            ("bf16", bf16_inf, "NaN"),
+            ("f64", f64_nan, "NaN"),
+            ("constant", constant_nan, "NaN"),
+            ("external", external, "external file"),
+        ] {
+            let err = check_onnx_finite(name, &bytes).unwrap_err().to_string();
+            assert!(err.contains(why), "{name}: {err}");
+        }
+    }
 }

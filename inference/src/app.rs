@@ -168,16 +168,20 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                 continue;
             }
             match AdapterAction::from_u32(cmd.action) {
+                // An announcement must name the hash of the manifest it means: without one,
+                // anything at that path would be loaded.
+                Some(AdapterAction::Load) if cmd.sha256.iter().all(|b| *b == 0) => {
+                    eprintln!(
+                        "inference: adapter command rejected: {} announced without a sha256",
+                        cmd.path_str().unwrap_or("<not UTF-8>")
+                    );
+                    dropped_inputs += 1;
+                }
                 Some(AdapterAction::Load) => match cmd.path_str() {
                     Some(p) => {
-                        let sha = cmd
-                            .sha256
-                            .iter()
-                            .any(|b| *b != 0)
-                            .then(|| hex::encode(cmd.sha256));
                         loader.request(LoadJob {
                             path: PathBuf::from(p),
-                            sha256: sha,
+                            sha256: Some(hex::encode(cmd.sha256)),
                         });
                     }
                     None => {

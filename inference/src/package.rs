@@ -418,10 +418,13 @@ impl AdapterPackage {
     }
 }
 
-/// Writes a package folder atomically: files and manifest go to a temporary sibling folder that
-/// is renamed onto `dir` (replacing an older package there). `files` are (name, bytes); the
-/// manifest is produced by `manifest(hash_of)` where `hash_of(name)` gives each file's entry.
-/// Returns the sha256 of the manifest written.
+/// Writes a package folder atomically: files and manifest go to a temporary sibling folder,
+/// each file and the folder are flushed to disk, and the folder then takes `dir`'s place. An
+/// older package there is swapped out in one step (`renameat2` with `RENAME_EXCHANGE`), so the
+/// path always holds a whole package, the old one or the new one; where the file system cannot
+/// exchange, it is moved aside first. `files` are (name, bytes); the manifest is produced by
+/// `manifest(hash_of)` where `hash_of(name)` gives each file's entry. Returns the sha256 of the
+/// manifest written.
 pub fn write_package(
     dir: &Path,
     manifest_name: &str,
@@ -447,7 +450,7 @@ pub fn write_package(
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     for (name, bytes) in files {
-        std::fs::write(tmp.join(name), bytes).map_err(io(&tmp.join(name)))?;
+        write_synced(&tmp.join(name), bytes).map_err(io(&tmp.join(name)))?;
     }
     let entry = |name: &str| FileEntry {
         file: name.to_owned(),
@@ -458,16 +461,129 @@ pub fn write_package(
             .unwrap_or_default(),
     };
     let text = manifest(&entry);
-    std::fs::write(tmp.join(manifest_name), text.as_bytes())
+    write_synced(&tmp.join(manifest_name), text.as_bytes())
         .map_err(io(&tmp.join(manifest_name)))?;
+    sync_dir(&tmp).map_err(io(&tmp))?;
     if dir.exists() {
-        let old = parent.join(format!(".old-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&old);
-        std::fs::rename(dir, &old).map_err(io(dir))?;
-        std::fs::rename(&tmp, dir).map_err(io(dir))?;
-        let _ = std::fs::remove_dir_all(&old);
+        match exchange(&tmp, dir) {
+            // `tmp` now holds the old package.
+            Ok(()) => {
+                let _ = std::fs::remove_dir_all(&tmp);
+            }
+            Err(_) => {
+                let old = parent.join(format!(".old-{}", std::process::id()));
+                let _ = std::fs::remove_dir_all(&old);
+                std::fs::rename(dir, &old).map_err(io(dir))?;
+                std::fs::rename(&tmp, dir).map_err(io(dir))?;
+                let _ = std::fs::remove_dir_all(&old);
+            }
+        }
     } else {
         std::fs::rename(&tmp, dir).map_err(io(dir))?;
     }
+    sync_dir(parent).map_err(io(parent))?;
     Ok(sha256_hex(text.as_bytes()))
+}
+
+/// Writes `bytes` to a new file at `path` and flushes it to disk.
+fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut f = std::fs::File::create(path)?;
+    f.write_all(bytes)?;
+    f.sync_all()
+}
+
+/// Flushes a folder's entries to disk.
+fn sync_dir(dir: &Path) -> std::io::Result<()> {
+    std::fs::File::open(dir)?.sync_all()
+}
+
+/// Swaps the two paths in one step (Linux `renameat2` with `RENAME_EXCHANGE`).
+fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| {
+        std::ffi::CString::new(p.as_os_str().as_bytes())
+            .map_err(|_| std::io::Error::other("path with a NUL byte"))
+    };
+    let (ca, cb) = (c(a)?, c(b)?);
+    // SAFETY: both are valid NUL-terminated paths that live across the call; AT_FDCWD makes
+    // them relative to the working directory, as `std::fs::rename` does.
+    let rc = unsafe {
+        libc::renameat2(
+            libc::AT_FDCWD,
+            ca.as_ptr(),
+            libc::AT_FDCWD,
+            cb.as_ptr(),
+            libc::RENAME_EXCHANGE,
+        )
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+    #[test]
+    fn a_replaced_package_is_never_missing() {
+        let root = std::env::temp_dir().join(format!(
+            "fc-package-swap-{}-{}",
+            std::process::id(),
+            shm_types::clock::monotonic_now_ns()
+        ));
+        let dir = root.join("adapter");
+        let write = |k: u32| {
+            let body = format!("version {k}");
+            write_package(&dir, "m.toml", &[("data.bin", body.as_bytes())], |e| {
+                format!("{k} {}", e("data.bin").sha256)
+            })
+            .unwrap()
+        };
+        write(0);
+        let (stop, missing, seen) = (
+            Arc::new(AtomicBool::new(false)),
+            Arc::new(AtomicU64::new(0)),
+            Arc::new(AtomicU64::new(0)),
+        );
+        let reader = {
+            let (stop, missing, seen, dir) =
+                (stop.clone(), missing.clone(), seen.clone(), dir.clone());
+            std::thread::spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    for f in ["m.toml", "data.bin"] {
+                        seen.fetch_add(1, Ordering::Relaxed);
+                        if !dir.join(f).is_file() {
+                            missing.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+            })
+        };
+        for k in 1..=30 {
+            write(k);
+        }
+        stop.store(true, Ordering::Relaxed);
+        reader.join().unwrap();
+        assert!(seen.load(Ordering::Relaxed) > 0);
+        assert_eq!(
+            missing.load(Ordering::Relaxed),
+            0,
+            "the path held no package"
+        );
+        assert!(
+            std::fs::read_to_string(dir.join("m.toml"))
+                .unwrap()
+                .starts_with("30 ")
+        );
+        // Nothing left beside it.
+        let left: Vec<_> = std::fs::read_dir(&root).unwrap().collect();
+        assert_eq!(left.len(), 1, "{left:?}");
+        std::fs::remove_dir_all(&root).ok();
+    }
 }

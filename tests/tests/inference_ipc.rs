@@ -450,7 +450,34 @@ fn adapters_swap_while_chunks_stream_and_corrupt_ones_are_rejected() {
         .join()
         .unwrap()
         .expect("the trainer's announcement");
+    // A good package announced without its hash is refused: serving stays on the base policy.
+    let mut unhashed = load_cmd(&a_dir, 1, &a_sha);
+    unhashed.sha256 = [0; 32];
+    stack.peer.adapter(&unhashed).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !stack.log().contains("announced without a sha256") && Instant::now() < deadline {
+        let (_, chunk, _) = tick(&stack.peer, &mut hist, k);
+        k += 1;
+        assert_eq!(
+            chunk.map(|c| c.adapter_id),
+            Some(0),
+            "an unhashed adapter served"
+        );
+    }
+    for _ in 0..5 {
+        let (_, chunk, _) = tick(&stack.peer, &mut hist, k);
+        k += 1;
+        assert_eq!(
+            chunk.map(|c| c.adapter_id),
+            Some(0),
+            "an unhashed adapter served"
+        );
+    }
     let log = stack.log();
+    assert!(
+        log.contains("announced without a sha256"),
+        "no rejection of the unhashed announcement: {log}"
+    );
     assert!(lost.is_empty(), "lost chunks for requests {lost:?}: {log}");
     took_all.sort();
     println!(
