@@ -151,3 +151,30 @@ fn a_crafted_point_count_is_an_error_not_a_panic() {
     let err = serde_json::from_str::<ObservationRecord>(&json).unwrap_err();
     assert!(err.to_string().contains("point_count"), "{err}");
 }
+
+#[test]
+fn a_crafted_record_length_is_a_truncated_tail_not_a_panic() {
+    // Found by the episode_reader fuzz target: a record claiming a length near 2^64 made the
+    // MCAP reader's length arithmetic overflow.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/crafted-record-length.mcap");
+    let bytes = std::fs::read(&path).unwrap();
+    match Episode::from_bytes(&path, &bytes) {
+        Ok(ep) => assert!(ep.truncated, "read as whole"),
+        Err(e) => assert!(e.to_string().contains("crafted-record-length"), "{e}"),
+    }
+    // Every prefix of a good file reads (a killed writer) or is refused, never panics.
+    let d = dir("prefixes");
+    let good = d.join("good.mcap");
+    let mut w = EpisodeWriter::create(&good, &meta()).unwrap();
+    for i in 0..3 {
+        w.observation(&observation(i)).unwrap();
+        w.step(&step(i)).unwrap();
+    }
+    w.finish(Outcome::Success).unwrap();
+    let bytes = std::fs::read(&good).unwrap();
+    for n in 0..bytes.len() {
+        let _ = Episode::from_bytes(&good, &bytes[..n]);
+    }
+    std::fs::remove_dir_all(&d).ok();
+}

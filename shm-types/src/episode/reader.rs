@@ -52,6 +52,7 @@ impl Episode {
             path: path.to_path_buf(),
             message,
         };
+        let (bytes, cut) = checked_records(bytes).map_err(container)?;
         let stream = mcap::MessageStream::new_with_options(
             bytes,
             mcap::read::Options::IgnoreEndMagic.into(),
@@ -59,7 +60,7 @@ impl Episode {
         .map_err(|e| container(e.to_string()))?;
         let mut meta = None;
         let (mut observations, mut steps, mut chunks) = (Vec::new(), Vec::new(), Vec::new());
-        let mut truncated = false;
+        let mut truncated = cut;
         for msg in stream {
             let msg = match msg {
                 Ok(m) => m,
@@ -112,4 +113,36 @@ pub fn list_episodes(dir: &Path) -> Result<Vec<PathBuf>, EpisodeError> {
         .collect();
     v.sort();
     Ok(v)
+}
+
+/// MCAP's file magic.
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+/// Opcode of an MCAP chunk record.
+const OP_CHUNK: u8 = 0x06;
+
+/// Walks the file's top-level records before the MCAP reader sees them: a record whose length
+/// runs past the end is a truncated tail (the prefix before it is returned, and `true`); a
+/// chunk record is refused (episode files are written without chunks). The mcap crate adds a
+/// record's length to its header size unchecked, so a crafted length near 2^64 would
+/// otherwise overflow inside it.
+fn checked_records(bytes: &[u8]) -> Result<(&[u8], bool), String> {
+    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+        return Err("no MCAP magic at the start".into());
+    }
+    let mut pos = MAGIC.len();
+    while bytes.len() - pos >= 9 {
+        let op = bytes[pos];
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().expect("8 bytes"));
+        let left = (bytes.len() - pos - 9) as u64;
+        if len > left {
+            return Ok((&bytes[..pos], true));
+        }
+        if op == OP_CHUNK {
+            return Err(format!(
+                "chunk record at byte {pos}: episode files have none"
+            ));
+        }
+        pos += 9 + len as usize;
+    }
+    Ok((bytes, false))
 }
