@@ -454,8 +454,10 @@ fn adapters_swap_while_chunks_stream_and_corrupt_ones_are_rejected() {
     let mut unhashed = load_cmd(&a_dir, 1, &a_sha);
     unhashed.sha256 = [0; 32];
     stack.peer.adapter(&unhashed).unwrap();
+    // Chunks go on, base only, until the refusal is logged and for 5 ticks after it.
     let deadline = Instant::now() + Duration::from_secs(10);
-    while !stack.log().contains("announced without a sha256") && Instant::now() < deadline {
+    let mut after = 0;
+    while after < 5 && Instant::now() < deadline {
         let (_, chunk, _) = tick(&stack.peer, &mut hist, k);
         k += 1;
         assert_eq!(
@@ -463,15 +465,7 @@ fn adapters_swap_while_chunks_stream_and_corrupt_ones_are_rejected() {
             Some(0),
             "an unhashed adapter served"
         );
-    }
-    for _ in 0..5 {
-        let (_, chunk, _) = tick(&stack.peer, &mut hist, k);
-        k += 1;
-        assert_eq!(
-            chunk.map(|c| c.adapter_id),
-            Some(0),
-            "an unhashed adapter served"
-        );
+        after += stack.log().contains("announced without a sha256") as usize;
     }
     let log = stack.log();
     assert!(
