@@ -153,15 +153,19 @@ fn a_crafted_point_count_is_an_error_not_a_panic() {
 }
 
 #[test]
-fn a_crafted_record_length_is_a_truncated_tail_not_a_panic() {
+fn crafted_record_lengths_are_errors_or_a_truncated_tail_never_a_panic() {
     // Found by the episode_reader fuzz target: a record claiming a length near 2^64 made the
-    // MCAP reader's length arithmetic overflow.
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/crafted-record-length.mcap");
-    let bytes = std::fs::read(&path).unwrap();
-    match Episode::from_bytes(&path, &bytes) {
-        Ok(ep) => assert!(ep.truncated, "read as whole"),
-        Err(e) => assert!(e.to_string().contains("crafted-record-length"), "{e}"),
+    // MCAP reader's length arithmetic overflow; a channel record whose topic claimed 4 GiB
+    // made it allocate that much.
+    for name in ["crafted-record-length.mcap", "crafted-string-length.mcap"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data")
+            .join(name);
+        let bytes = std::fs::read(&path).unwrap();
+        match Episode::from_bytes(&path, &bytes) {
+            Ok(ep) => assert!(ep.truncated, "{name} read as whole"),
+            Err(e) => assert!(e.to_string().contains(name), "{e}"),
+        }
     }
     // Every prefix of a good file reads (a killed writer) or is refused, never panics.
     let d = dir("prefixes");

@@ -117,14 +117,20 @@ pub fn list_episodes(dir: &Path) -> Result<Vec<PathBuf>, EpisodeError> {
 
 /// MCAP's file magic.
 const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
-/// Opcode of an MCAP chunk record.
-const OP_CHUNK: u8 = 0x06;
 
-/// Walks the file's top-level records before the MCAP reader sees them: a record whose length
-/// runs past the end is a truncated tail (the prefix before it is returned, and `true`); a
-/// chunk record is refused (episode files are written without chunks). The mcap crate adds a
-/// record's length to its header size unchecked, so a crafted length near 2^64 would
-/// otherwise overflow inside it.
+/// The record opcodes an episode file holds (header, footer, schema, channel, message,
+/// statistics, summary offset, data end): what [`super::EpisodeWriter`] writes.
+const OPCODES: [u8; 8] = [0x01, 0x02, 0x03, 0x04, 0x05, 0x0B, 0x0E, 0x0F];
+
+/// Walks the file's top-level records before the MCAP reader sees them, so that a crafted file
+/// is an error or a truncated tail, never a panic or a huge allocation inside the mcap crate
+/// (which adds a record's length to its header size unchecked, and allocates a string by its
+/// length prefix before it checks the record holds it):
+/// - a record whose length runs past the end is a truncated tail: the prefix before it is
+///   returned, with `true`;
+/// - a record of another kind than [`OPCODES`] (chunks, attachments, indexes) is refused;
+/// - in header, schema, channel and statistics records every length-prefixed field must lie
+///   inside its record.
 fn checked_records(bytes: &[u8]) -> Result<(&[u8], bool), String> {
     if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
         return Err("no MCAP magic at the start".into());
@@ -137,12 +143,76 @@ fn checked_records(bytes: &[u8]) -> Result<(&[u8], bool), String> {
         if len > left {
             return Ok((&bytes[..pos], true));
         }
-        if op == OP_CHUNK {
+        if !OPCODES.contains(&op) {
             return Err(format!(
-                "chunk record at byte {pos}: episode files have none"
+                "record of kind {op:#04x} at byte {pos}: episode files have none"
             ));
         }
+        let body = &bytes[pos + 9..pos + 9 + len as usize];
+        fields_inside(op, body).map_err(|what| format!("record at byte {pos}: {what}"))?;
         pos += 9 + len as usize;
     }
     Ok((bytes, false))
+}
+
+/// Checks the length-prefixed fields of one record body lie inside it.
+fn fields_inside(op: u8, body: &[u8]) -> Result<(), &'static str> {
+    let mut c = Cursor { body, at: 0 };
+    match op {
+        // Header: profile, library.
+        0x01 => {
+            c.prefixed()?;
+            c.prefixed()?;
+        }
+        // Schema: id, name, encoding, data.
+        0x03 => {
+            c.skip(2)?;
+            c.prefixed()?;
+            c.prefixed()?;
+            c.prefixed()?;
+        }
+        // Channel: id, schema id, topic, message encoding, metadata map of string pairs.
+        0x04 => {
+            c.skip(4)?;
+            c.prefixed()?;
+            c.prefixed()?;
+            let map = c.prefixed()?;
+            let mut m = Cursor { body: map, at: 0 };
+            while m.at < map.len() {
+                m.prefixed()?;
+                m.prefixed()?;
+            }
+        }
+        // Statistics: counts and times, then the per-channel message counts.
+        0x0B => {
+            c.skip(8 + 2 + 4 + 4 + 4 + 4 + 8 + 8)?;
+            c.prefixed()?;
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+/// Reads through a record body, checking every length against what is left.
+struct Cursor<'a> {
+    body: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Cursor<'a> {
+    fn skip(&mut self, n: usize) -> Result<&'a [u8], &'static str> {
+        if self.body.len() - self.at < n {
+            return Err("a field runs past its record");
+        }
+        let field = &self.body[self.at..self.at + n];
+        self.at += n;
+        Ok(field)
+    }
+
+    /// A u32 length and that many bytes (returned).
+    fn prefixed(&mut self) -> Result<&'a [u8], &'static str> {
+        let n = self.skip(4)?;
+        let n = u32::from_le_bytes(n.try_into().expect("4 bytes"));
+        self.skip(n as usize)
+    }
 }
