@@ -532,11 +532,8 @@ mod tests {
 
     #[test]
     fn a_replaced_package_is_never_missing() {
-        let root = std::env::temp_dir().join(format!(
-            "fc-package-swap-{}-{}",
-            std::process::id(),
-            shm_types::clock::monotonic_now_ns()
-        ));
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path().to_path_buf();
         let dir = root.join("adapter");
         let write = |k: u32| {
             let body = format!("version {k}");
@@ -584,6 +581,5 @@ mod tests {
         // Nothing left beside it.
         let left: Vec<_> = std::fs::read_dir(&root).unwrap().collect();
         assert_eq!(left.len(), 1, "{left:?}");
-        std::fs::remove_dir_all(&root).ok();
     }
 }

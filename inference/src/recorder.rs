@@ -240,11 +240,8 @@ mod tests {
 
     #[test]
     fn an_episode_number_used_again_gets_a_new_file_and_the_first_is_kept() {
-        let dir = std::env::temp_dir().join(format!(
-            "fc-inference-records-{}-{}",
-            std::process::id(),
-            shm_types::clock::monotonic_now_ns()
-        ));
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().to_path_buf();
         let meta = |seed| EpisodeMeta {
             task: "pick-place".into(),
             seed,
@@ -271,6 +268,5 @@ mod tests {
             11,
             "the first recording is intact"
         );
-        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -162,11 +162,8 @@ mod tests {
 
     #[test]
     fn a_venv_others_may_write_is_not_searched() {
-        let root = std::env::temp_dir().join(format!(
-            "fc-ort-search-{}-{}",
-            std::process::id(),
-            shm_types::clock::monotonic_now_ns()
-        ));
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path().to_path_buf();
         let capi = venv(&root);
         let set = |p: &Path, mode| {
             std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode)).unwrap()
@@ -196,6 +193,5 @@ mod tests {
             assert_eq!(unsafe { libc::chown(c.as_ptr(), 65534, 65534) }, 0);
             assert_eq!(in_venv(&root.join(".venv")), None);
         }
-        std::fs::remove_dir_all(&root).ok();
     }
 }

@@ -12,21 +12,23 @@
 //! starts from the controller's home pose); inference and the trainer live across rollouts
 //! ([`rollout`]). The scene and the scripted teacher are an [`EpisodeWorld`].
 
+mod anchors;
+mod live;
 mod rollout;
 pub mod training;
 
 use super::stack::RunLayout;
-use super::status::{InferenceStatus, StatusLine};
+use super::status::StatusLine;
 use super::story_file::StoryFacts;
 use super::supervisor::{ChildId, Supervisor};
 use super::telemetry_tap::TelemetryTap;
 use crate::report::{Phase, ReportInput, TelemetrySample};
+use anchors::record_anchors;
+use live::Live;
 use rollout::During;
 pub use rollout::find_inference_record;
 use shm_types::episode::Outcome;
-use shm_types::rt_to_tools::Telemetry;
 use shm_types::trainer_progress::WrittenAdapter;
-use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -127,61 +129,6 @@ pub fn plan(s: &StorySettings) -> (Vec<RolloutPlan>, Vec<RolloutPlan>) {
         after.push(mk(Phase::After, "easy", s.easy, false));
     }
     (before, after)
-}
-
-struct Live {
-    started: Instant,
-    status: StatusLine,
-    telemetry: Vec<TelemetrySample>,
-    /// The newest telemetry sample and when it arrived.
-    latest: Option<(Telemetry, Instant)>,
-    last_draw: Instant,
-    live_line: bool,
-}
-
-impl Live {
-    fn tick(
-        &mut self,
-        tap: &mut Option<TelemetryTap>,
-        sup: &Supervisor,
-        inference: Option<ChildId>,
-    ) {
-        if let Some(t) = tap.as_mut() {
-            for s in t.drain() {
-                self.telemetry.push(TelemetrySample::from_payload(&s));
-                self.status.telemetry = Some(s);
-                self.latest = Some((s, Instant::now()));
-            }
-        }
-        if self.last_draw.elapsed() < Duration::from_millis(if self.live_line { 200 } else { 1000 })
-        {
-            return;
-        }
-        self.last_draw = Instant::now();
-        if let Some(id) = inference
-            && let Some(s) = InferenceStatus::parse_latest(&sup.log_text(id))
-        {
-            self.status.inference = Some(s);
-        }
-        self.status.elapsed_s = self.started.elapsed().as_secs_f64();
-        let line = self.status.render();
-        let mut out = std::io::stdout().lock();
-        if self.live_line {
-            let _ = write!(out, "\r\x1b[2K{line}");
-        } else {
-            let _ = writeln!(out, "{line}");
-        }
-        let _ = out.flush();
-    }
-
-    fn say(&mut self, report: &mut ReportInput, msg: String) {
-        let mut out = std::io::stdout().lock();
-        if self.live_line {
-            let _ = write!(out, "\r\x1b[2K");
-        }
-        let _ = writeln!(out, "demo: {msg}");
-        report.log.push(msg);
-    }
 }
 
 /// Runs the story on `world` with the processes under `sup` until done or `stop` is raised.
@@ -506,49 +453,6 @@ fn story_body(
     ));
     story.out.facts.complete = true;
     Ok(())
-}
-
-/// Records the anchor rollouts into the episodes folder (the trainer's data); false when that
-/// failed or was stopped (the reason logged).
-fn record_anchors(
-    s: &StorySettings,
-    sup: &mut Supervisor,
-    live: &mut Live,
-    out: &mut StoryOutcome,
-    stopped: &dyn Fn() -> bool,
-) -> anyhow::Result<bool> {
-    let t = Instant::now();
-    live.say(
-        &mut out.report,
-        format!(
-            "recording {} anchor rollouts of the base policy across the grid (simulated clock)",
-            s.anchors
-        ),
-    );
-    let id = sup.spawn(&s.layout.scene_anchors(
-        &s.policy,
-        s.anchors,
-        s.hard,
-        s.seed,
-        &s.layout.episodes(),
-    ))?;
-    while sup.wait(id, Duration::from_millis(200)).is_none() {
-        if stopped() {
-            return Ok(false);
-        }
-    }
-    let log = sup.log_text(id);
-    if !sup.exit_of(id).is_some_and(|e| e.clean()) {
-        let why = format!("anchor rollouts failed: {}", tail(&log, 6));
-        live.say(&mut out.report, why.clone());
-        out.facts.failure = Some(why);
-        return Ok(false);
-    }
-    live.say(&mut out.report, tail(&log, 1));
-    out.report
-        .timings
-        .push(("anchor rollouts".into(), t.elapsed().as_secs_f64()));
-    Ok(true)
 }
 
 /// Half-width of the window around the swap in which deadline misses are counted, ns.
