@@ -49,6 +49,9 @@ pub struct TrainerProgress {
     pub total_epochs: usize,
     /// Seconds since the trainer started.
     pub elapsed_s: f64,
+    /// Seconds after the start at which the epochs began (loading and conditioning the
+    /// samples came before); `None` while loading.
+    pub epochs_started_s: Option<f64>,
     /// Mean loss of the last epoch (`None` before the first, or when not finite).
     pub loss: Option<f64>,
     /// The package, once written.
@@ -56,12 +59,14 @@ pub struct TrainerProgress {
 }
 
 impl TrainerProgress {
-    /// Seconds the training still needs at its pace so far (`None` before the first epoch).
-    pub fn remaining_s(&self, training_started_s: f64) -> Option<f64> {
+    /// Seconds the training still needs at its pace so far, loading left out (`None` before
+    /// the first epoch).
+    pub fn remaining_s(&self) -> Option<f64> {
+        let began = self.epochs_started_s?;
         if self.done_epochs == 0 || self.total_epochs == 0 {
             return None;
         }
-        let spent = (self.elapsed_s - training_started_s).max(0.0);
+        let spent = (self.elapsed_s - began).max(0.0);
         let per_epoch = spent / self.done_epochs as f64;
         Some(per_epoch * self.total_epochs.saturating_sub(self.done_epochs) as f64)
     }
@@ -132,13 +137,19 @@ mod tests {
             done_epochs: 50,
             total_epochs: 500,
             elapsed_s: 12.0,
+            epochs_started_s: Some(2.0),
             loss: Some(0.25),
             adapter: None,
         };
         p.write(&path).unwrap();
         assert_eq!(TrainerProgress::read(&path).unwrap(), Some(p.clone()));
         // 10 s of training for 50 epochs: 450 left take 90 s.
-        assert_eq!(p.remaining_s(2.0), Some(90.0));
+        assert_eq!(p.remaining_s(), Some(90.0));
+        let loading = TrainerProgress {
+            epochs_started_s: None,
+            ..p.clone()
+        };
+        assert_eq!(loading.remaining_s(), None);
         std::fs::write(&path, b"{").unwrap();
         assert!(matches!(
             TrainerProgress::read(&path),

@@ -408,6 +408,7 @@ struct ProgressReport {
     last_write: Option<Instant>,
     total_epochs: usize,
     done_epochs: usize,
+    epochs_started_s: Option<f64>,
     now: Option<TrainerProgress>,
     adapter: Option<WrittenAdapter>,
 }
@@ -423,6 +424,7 @@ impl ProgressReport {
             last_write: None,
             total_epochs: 0,
             done_epochs: 0,
+            epochs_started_s: None,
             now: None,
             adapter: None,
         }
@@ -442,6 +444,7 @@ impl ProgressReport {
             done_epochs: self.done_epochs,
             total_epochs: self.total_epochs,
             elapsed_s: self.started.elapsed().as_secs_f64(),
+            epochs_started_s: self.epochs_started_s,
             loss: loss.filter(|l| l.is_finite()),
             adapter: self.adapter.clone(),
         }
@@ -449,6 +452,9 @@ impl ProgressReport {
 
     /// A new stage: written at once (an error to write it is the trainer's error).
     fn stage(&mut self, stage: TrainingStage, epochs: usize, epoch: usize) -> anyhow::Result<()> {
+        if stage == TrainingStage::FlowEdit {
+            self.epochs_started_s = Some(self.started.elapsed().as_secs_f64());
+        }
         let p = self.snapshot(stage, epochs, epoch, None);
         self.now = Some(p);
         self.flush()

@@ -145,6 +145,16 @@ impl<'t> During<'t> {
     }
 }
 
+/// How one try of a rollout ended.
+enum Try {
+    /// It ran; its joined episode.
+    Finished(Box<shm_types::episode::Episode>),
+    /// rt-loop stopped by itself (its recording, if any, kept aside): try again.
+    RtLoopStopped,
+    /// The story cannot go on (the reason said).
+    CannotGoOn,
+}
+
 impl Story<'_> {
     /// Runs the rollout planned as `p` as the next episode. When rt-loop stops the robot by
     /// itself (stale robot state after a stall of the machine, a protective stop) the rollout
@@ -161,16 +171,17 @@ impl Story<'_> {
         for attempt in 1..=ROLLOUT_TRIES {
             let n = self.next;
             self.next += 1;
-            let Some((episode, died)) = self.one_try(n, p, during)? else {
-                return Ok(None);
-            };
-            if !died {
-                return Ok(episode.map(|episode| StoryEpisode {
-                    name: format!("{n:02}-{}-{}", p.phase.name(), p.position),
-                    phase: p.phase,
-                    position: p.position.clone(),
-                    episode,
-                }));
+            match self.one_try(n, p, during)? {
+                Try::Finished(episode) => {
+                    return Ok(Some(StoryEpisode {
+                        name: format!("{n:02}-{}-{}", p.phase.name(), p.position),
+                        phase: p.phase,
+                        position: p.position.clone(),
+                        episode: *episode,
+                    }));
+                }
+                Try::CannotGoOn => return Ok(None),
+                Try::RtLoopStopped => {}
             }
             if attempt >= ROLLOUT_TRIES || self.stopped() {
                 self.fail(format!(
@@ -193,15 +204,8 @@ impl Story<'_> {
         Ok(None)
     }
 
-    /// One try of a rollout as episode `n`: the joined episode (`None` when rt-loop recorded
-    /// nothing) and whether rt-loop stopped by itself; `None` when the story cannot go on.
-    #[allow(clippy::type_complexity)]
-    fn one_try(
-        &mut self,
-        n: u64,
-        p: &RolloutPlan,
-        during: &mut During<'_>,
-    ) -> anyhow::Result<Option<(Option<shm_types::episode::Episode>, bool)>> {
+    /// One try of a rollout as episode `n`.
+    fn one_try(&mut self, n: u64, p: &RolloutPlan, during: &mut During<'_>) -> anyhow::Result<Try> {
         let s = self.s;
         let name = format!("{n:02}-{}-{}", p.phase.name(), p.position);
         self.live.status.phase = format!("{} {} #{n}", p.phase.name(), p.position);
@@ -218,7 +222,7 @@ impl Story<'_> {
                     tail(&self.sup.log_text(id), 10)
                 );
                 self.fail(why);
-                return Ok(None);
+                return Ok(Try::CannotGoOn);
             }
             Some(id)
         } else {
@@ -294,10 +298,10 @@ impl Story<'_> {
         let Some(rt_file) = rt_files.last() else {
             self.say(format!("rollout {n}: rt-loop recorded nothing"));
             if died && fatal.is_none() {
-                return Ok(Some((None, true)));
+                return Ok(Try::RtLoopStopped);
             }
             self.fail(fatal.unwrap_or_else(|| format!("rollout {n}: rt-loop recorded nothing")));
-            return Ok(None);
+            return Ok(Try::CannotGoOn);
         };
         let inf_file = find_inference_record(&s.layout.inference_records(), n);
         let facts = EpisodeFacts {
@@ -329,13 +333,17 @@ impl Story<'_> {
         ));
         if let Some(why) = fatal {
             self.fail(why);
-            return Ok(None);
+            return Ok(Try::CannotGoOn);
         }
         if let Some(TrainingState::Failed(why)) = &during.training_state {
             self.fail(why.clone());
-            return Ok(None);
+            return Ok(Try::CannotGoOn);
         }
-        Ok(Some((Some(episode), died)))
+        Ok(if died {
+            Try::RtLoopStopped
+        } else {
+            Try::Finished(Box::new(episode))
+        })
     }
 
     /// One tick of the live status.

@@ -40,8 +40,6 @@ pub struct Training {
     last_change: Instant,
     deadline: Option<Instant>,
     last_said: Option<Instant>,
-    /// The trainer's clock when its epochs began (its report at the start of stage 1).
-    loading_s: Option<f64>,
     /// The state once the training is over.
     finished: Option<TrainingState>,
     /// Lines the story should say (progress, deadline), taken by [`Self::take_lines`].
@@ -60,7 +58,6 @@ impl Training {
             last_change: now,
             deadline: None,
             last_said: None,
-            loading_s: None,
             finished: None,
             lines: Vec::new(),
         }
@@ -92,7 +89,7 @@ impl Training {
             Some(p) if p.stage == TrainingStage::Done => "trained".into(),
             Some(p) if p.total_epochs > 0 && p.done_epochs > 0 => {
                 let left = p
-                    .remaining_s(self.training_started_s())
+                    .remaining_s()
                     .map(|s| format!(" ~{s:.0}s"))
                     .unwrap_or_default();
                 format!("train {}/{}{left}", p.done_epochs, p.total_epochs)
@@ -186,13 +183,10 @@ impl Training {
     }
 
     fn on_change(&mut self, p: &TrainerProgress) {
-        if self.loading_s.is_none() && p.stage == TrainingStage::FlowEdit {
-            self.loading_s = Some(p.elapsed_s);
-        }
         if self.deadline.is_none()
             && p.total_epochs > 0
             && p.done_epochs * 10 >= p.total_epochs
-            && let Some(left) = p.remaining_s(self.training_started_s())
+            && let Some(left) = p.remaining_s()
         {
             let d = Duration::from_secs_f64(left * PACE_MARGIN) + DEADLINE_SLACK;
             self.deadline = Some(Instant::now() + d);
@@ -204,11 +198,6 @@ impl Training {
                 d.as_secs_f64()
             ));
         }
-    }
-
-    /// When the epochs began on the trainer's clock: loading is not part of the pace.
-    fn training_started_s(&self) -> f64 {
-        self.loading_s.unwrap_or(0.0)
     }
 
     fn describe(&self) -> String {
