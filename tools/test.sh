@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The whole test suite: set-up (idempotent), then every test of the workspace. Every test
-# binary runs even when one fails (--no-fail-fast); the total of passed and failed tests is
+# The whole test suite: set-up (idempotent), then every library's unit tests and every
+# integration-test binary of the workspace (the binaries they start are built with them; the
+# binaries themselves hold no tests). Every test binary runs even when one fails (--no-fail-fast); the total of passed and failed tests is
 # printed at the end, and the exit code is cargo's (non-zero when any test failed).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -9,7 +10,7 @@ bash tools/setup.sh
 log="$(mktemp)"
 trap 'rm -f "$log"' EXIT
 set +e
-cargo test --workspace --all-targets --no-fail-fast "$@" 2>&1 | tee "$log"
+cargo test --workspace --lib --test '*' --no-fail-fast "$@" 2>&1 | tee "$log"
 rc="${PIPESTATUS[0]}"
 set -e
 # Totals over every "test result:" line (one per test binary).

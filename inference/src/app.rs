@@ -1,12 +1,12 @@
 //! The inference process: command-line settings and the serving loop over the iceoryx2 ports.
 
-use crate::adapter_check::{DEFAULT_MAX_PROBE_VELOCITY, load_adapter};
 use crate::ipc::Ports;
 use crate::loader::{LoadJob, Loader, LoaderConfig, LoaderEvent};
-use crate::package::PolicyPackage;
 use crate::recorder::Recorder;
-use crate::runner::PolicyRunner;
 use crate::server::Server;
+use policy::adapter_check::{DEFAULT_MAX_PROBE_VELOCITY, load_adapter};
+use policy::package::PolicyPackage;
+use policy::runner::PolicyRunner;
 use shm_types::clock::MonotonicClock;
 use shm_types::inference_to_rt::ActionChunk;
 use shm_types::trainer_to_inference::AdapterAction;

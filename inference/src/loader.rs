@@ -2,9 +2,9 @@
 //! folder) on its own copy of the base policy, hands ready adapters to the serving thread, and
 //! drops the adapters the serving thread retires. Serving never waits for it.
 
-use crate::adapter_check::load_adapter;
-use crate::package::{ADAPTER_MANIFEST, PolicyPackage};
-use crate::runner::{Adapter, PolicyRunner};
+use policy::adapter_check::load_adapter;
+use policy::package::{ADAPTER_MANIFEST, PolicyPackage};
+use policy::runner::{Adapter, PolicyRunner};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};

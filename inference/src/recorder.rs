@@ -7,7 +7,7 @@
 //! the record is dropped and counted, never waited for. Chunks of episode 0 (none running)
 //! are not recorded.
 
-use crate::runner::ChunkMatrix;
+use policy::runner::ChunkMatrix;
 use shm_types::camera_to_inference::PointCloud;
 use shm_types::dims::{K_OBS, PROPRIO_DIM};
 use shm_types::episode::{ChunkRecord, EpisodeKind, EpisodeMeta, EpisodeWriter, ObservationRecord};

@@ -4,8 +4,8 @@
 
 use crate::observation::{ObservationError, ObservationHistory};
 use crate::recorder::Recorder;
-use crate::runner::{Adapter, ChunkMatrix, Observation, PolicyRunner, Sample};
 use crate::status::Stats;
+use policy::runner::{Adapter, ChunkMatrix, Observation, PolicyRunner, Sample};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};

@@ -17,8 +17,8 @@ use crate::nudge_input::NudgeInput;
 use crate::ports::LoopPorts;
 use crate::recorder::{RecordSink, RecorderControl, new_queue, run_recorder};
 use crate::robot_link::RobotLink;
-use crate::rtde::{RtdeClient, RtdeConfig};
 use crate::rtde_link::RtdeLink;
+use rtde::{RtdeClient, RtdeConfig};
 
 /// rt-loop's command line.
 #[derive(Clone, Debug, clap::Parser)]

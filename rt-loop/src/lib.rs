@@ -2,7 +2,7 @@
 //!
 //! - Core (no IO, clock passed in): [`control_core`] over [`chunk_schedule`], [`nudge_filter`],
 //!   [`envelope`]; the nudge packet codec [`nudge_packet`].
-//! - Edges: [`robot_link`] (the robot as the loop sees it), [`rtde`] (RTDE codec, client, control script), [`rtde_link`] (the loop's robot over RTDE), [`nudge_input`] (UDP), [`ports`]
+//! - Edges: [`robot_link`] (the robot as the loop sees it), [`rtde_link`] (the loop's robot over RTDE), [`nudge_input`] (UDP), [`ports`]
 //!   (iceoryx2), [`recorder`] (SPSC queue and episode writer thread), [`rt_setup`]
 //!   (SCHED_FIFO, mlockall, affinity, stack), [`control_loop`] (one cycle and the 125 Hz pacing),
 //!   [`config`] (TOML file).
@@ -13,7 +13,6 @@ pub mod config;
 pub mod control_core;
 pub mod control_loop;
 pub mod envelope;
-pub mod jitter_bench;
 pub mod latency_stats;
 pub mod nudge_filter;
 pub mod nudge_input;
@@ -22,5 +21,4 @@ pub mod ports;
 pub mod recorder;
 pub mod robot_link;
 pub mod rt_setup;
-pub mod rtde;
 pub mod rtde_link;

@@ -9,7 +9,7 @@ use shm_types::rt_to_inference::{FLAG_SCRIPT_RUNNING, RobotState};
 
 use crate::control_core::Command;
 use crate::robot_link::{LinkError, RobotLink};
-use crate::rtde::{RobotStateSample, RtdeClient, RtdeError, ScriptState, ServoCommand};
+use rtde::{RobotStateSample, RtdeClient, RtdeError, ScriptState, ServoCommand};
 
 /// A started RTDE session with the servo program running, as the loop's robot.
 #[derive(Debug)]

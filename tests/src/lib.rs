@@ -38,3 +38,11 @@ impl Drop for ChildGuard {
         let _ = self.0.wait();
     }
 }
+
+/// Serialises the tests that run real-time processes (simulator, loop, inference): several
+/// 125 Hz stacks at once on a small shared machine starve each other. Hold the guard for the
+/// whole test.
+pub fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}

@@ -24,12 +24,12 @@
 //! It uses the stack's binaries of its own build profile (`cargo test` builds them with
 //! `--all-targets`), else the release ones.
 
-use inference::package::AdapterPackage;
+use demo::story_file::StoryFile;
+use policy::package::AdapterPackage;
 use shm_types::episode::{Episode, EpisodeKind, list_episodes};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use tools::demo::story_file::StoryFile;
 use trainer::dataset::corrections::{Selection, load_corrections};
 
 fn workspace_root() -> PathBuf {
@@ -50,7 +50,7 @@ fn bin_dir() -> Option<PathBuf> {
         .unwrap_or_else(|| workspace_root().join("target"));
     own.into_iter().chain([target.join("release")]).find(|d| {
         std::iter::once(&"flowcorrect-demo")
-            .chain(&tools::demo::stack::STACK_BINARIES)
+            .chain(&demo::stack::STACK_BINARIES)
             .all(|b| d.join(b).is_file())
     })
 }

@@ -99,7 +99,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }) => {
             // The package is verified here (every file against its hash) and announced with
             // the hash of its manifest, which inference checks again before it loads it.
-            let pkg = inference::package::AdapterPackage::load(&adapter)?;
+            let pkg = policy::package::AdapterPackage::load(&adapter)?;
             let abs = std::fs::canonicalize(&adapter)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", adapter.display()))?;
             crate::flowcorrect::announce::announce_adapter(

@@ -127,7 +127,7 @@ pub fn run_retrain(
         args.data.display()
     );
     let samples = retrain_samples(&set, !args.no_anchors);
-    let name = inference::package::PolicyPackage::load(&args.base)?
+    let name = policy::package::PolicyPackage::load(&args.base)?
         .manifest
         .name;
     let (trainer, norm, summary) = retrain(&args.base, &samples, &args.train_config(), progress)?;

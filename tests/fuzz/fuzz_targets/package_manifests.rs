@@ -2,7 +2,7 @@
 //! validates, or gives an error; nothing panics.
 #![no_main]
 
-use inference::package::{AdapterManifest, PolicyManifest};
+use policy::package::{AdapterManifest, PolicyManifest};
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 

@@ -4,10 +4,10 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use rt_loop::rtde::RobotStateSample;
-use rt_loop::rtde::client::ClientCodec;
-use rt_loop::rtde::messages::Reply;
-use rt_loop::rtde::wire::{Framer, PackageType};
+use rtde::RobotStateSample;
+use rtde::client::ClientCodec;
+use rtde::messages::Reply;
+use rtde::wire::{Framer, PackageType};
 
 fuzz_target!(|data: &[u8]| {
     let codec = ClientCodec::new(1, 2);

@@ -10,6 +10,6 @@
 pub fn farthest_point_sample(points: &[[f32; 3]], m: usize) -> Vec<[f32; 3]> {
     let mut out = vec![[0.0; 3]; m];
     let mut dist = vec![0.0; points.len()];
-    inference::observation::farthest_point_sample(points, &mut out, &mut dist);
+    policy::downsample::farthest_point_sample(points, &mut out, &mut dist);
     out
 }

@@ -13,7 +13,7 @@ pub mod demonstrations;
 pub mod downsample;
 
 use downsample::farthest_point_sample;
-use inference::package::NormalizationStats;
+use policy::package::NormalizationStats;
 use shm_types::dims::{ACTION_DIM, H_PRED, K_OBS, PROPRIO_DIM};
 use shm_types::normalization::Normalizer;
 

@@ -4,8 +4,8 @@
 use super::ops::{layer_norm, linear};
 use crate::policy::config::PolicyConfig;
 use crate::policy::encoder::PointEncoder;
-use inference::onnx_graph::{Attr, Dim, GraphBuilder};
 use onnx_protobuf::ModelProto;
+use policy::onnx_graph::{Attr, Dim, GraphBuilder};
 
 /// Builds `encoder.onnx` from the trained layers.
 pub fn encoder_graph(enc: &PointEncoder, cfg: &PolicyConfig) -> candle_core::Result<ModelProto> {

@@ -2,7 +2,7 @@
 //! [`crate::policy::layers`].
 
 use crate::policy::layers::{self, Attention, LayerNorm, Linear};
-use inference::onnx_graph::{Attr, GraphBuilder};
+use policy::onnx_graph::{Attr, GraphBuilder};
 
 /// A [`Linear`] over the last dimension.
 pub fn linear(

@@ -3,9 +3,9 @@
 use super::{encoder_graph, trunk_graph};
 use crate::dataset::Normalization;
 use crate::policy::{PolicyConfig, PolicyModel};
-use inference::graphs::head_graph;
-use inference::onnx_graph::to_bytes;
-use inference::package::{
+use policy::graphs::head_graph;
+use policy::onnx_graph::to_bytes;
+use policy::package::{
     POLICY_FORMAT, POLICY_MANIFEST, PolicyDims, PolicyFiles, PolicyManifest, PolicyPackage,
     sha256_hex, write_package,
 };

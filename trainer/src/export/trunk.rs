@@ -5,8 +5,8 @@
 use super::ops::{attention, linear, mish, plain_layer_norm, silu, sinusoidal};
 use crate::policy::config::PolicyConfig;
 use crate::policy::trunk::{DitxBlock, TimeEmbedding, Trunk};
-use inference::onnx_graph::{Attr, Dim, GraphBuilder};
 use onnx_protobuf::ModelProto;
+use policy::onnx_graph::{Attr, Dim, GraphBuilder};
 
 fn time_embedding(
     g: &mut GraphBuilder,
@@ -59,7 +59,7 @@ fn block(
     let h = plain_layer_norm(g, &x, d);
     let h = modulate(g, &h, &parts[6], &parts[7]);
     let y = linear(g, &format!("{name}.mlp1"), &h, &b.mlp1)?;
-    let y = inference::graphs::gelu_tanh_node(g, &y);
+    let y = policy::graphs::gelu_tanh_node(g, &y);
     let y = linear(g, &format!("{name}.mlp2"), &y, &b.mlp2)?;
     let y = g.op("Mul", &[&y, &parts[8]], &[]);
     Ok(g.op("Add", &[&x, &y], &[]))

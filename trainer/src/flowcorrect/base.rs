@@ -3,9 +3,9 @@
 
 use super::lora::HeadMats;
 use super::trunk::OrtTrunk;
-use inference::graphs::HeadWeights;
-use inference::package::PolicyPackage;
 use onnx_protobuf::ModelProto;
+use policy::graphs::HeadWeights;
+use policy::package::PolicyPackage;
 use protobuf::Message;
 use shm_types::dims::ACTION_DIM;
 use shm_types::normalization::Normalizer;
@@ -56,7 +56,7 @@ fn untranspose(wt: &[f32], inp: usize, out: usize) -> Vec<f32> {
     w
 }
 
-/// The head's weights from a `head.onnx` written by `inference::graphs::head_graph`
+/// The head's weights from a `head.onnx` written by `policy::graphs::head_graph`
 /// (initializers `rms_weight`, `linear{1,2}.weight_t` (in × out), `linear{1,2}.bias`).
 pub fn head_from_onnx(bytes: &[u8]) -> anyhow::Result<HeadWeights> {
     let model = ModelProto::parse_from_bytes(bytes)

@@ -254,7 +254,7 @@ pub fn run_correct(
     let gate_only = edit_samples(&set.uncorrected, base, &mut conditioner)?;
     drop(conditioner);
     let (start, version) = if args.resume {
-        let old = inference::package::AdapterPackage::load(&args.out)?;
+        let old = policy::package::AdapterPackage::load(&args.out)?;
         anyhow::ensure!(
             old.manifest.base_policy_sha256 == base.package.sha256,
             "{}: adapter was trained for another base policy",

@@ -4,9 +4,9 @@
 
 use super::command::Conditioner;
 use crate::dataset::{Frame, Normalization, RawSample, TrainingSet};
-use inference::package::{PolicyDims, PolicyPackage};
 use ort::session::Session;
 use ort::value::Tensor;
+use policy::package::{PolicyDims, PolicyPackage};
 use shm_types::dims::H_PRED;
 use shm_types::episode::ObservationRecord;
 
@@ -27,7 +27,7 @@ impl OrtConditioner {
             )
         })?;
         Ok(Self {
-            session: inference::runtime::session_from_memory(&package.encoder, threads)?,
+            session: policy::runtime::session_from_memory(&package.encoder, threads)?,
             norm,
             dims: package.manifest.dims,
         })

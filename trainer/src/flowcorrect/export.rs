@@ -5,9 +5,9 @@
 use super::gate::Gate;
 use super::lora::{HeadMats, Lora, mat_from_row_major, mat_to_row_major};
 use faer::Mat;
-use inference::graphs::{GATE_HIDDEN_DIM, GATE_TOKEN_DIM, gate_graph, head_graph};
-use inference::onnx_graph::to_bytes;
-use inference::package::{
+use policy::graphs::{GATE_HIDDEN_DIM, GATE_TOKEN_DIM, gate_graph, head_graph};
+use policy::onnx_graph::to_bytes;
+use policy::package::{
     ADAPTER_FORMAT, ADAPTER_MANIFEST, AdapterFiles, AdapterManifest, FileEntry, LoraSettings,
     sha256_hex, write_package,
 };

@@ -1,13 +1,13 @@
 //! Stage 2, the gate (paper §IV-D): with the adapter frozen, `α = g_ψ(c)` learns to open where
 //! corrections were, with `BCE(α, y) + λ·α(1 − α)` (the ambiguity penalty pushes α to 0 or 1).
 //!
-//! The gate is the shared definition of `inference::graphs::GateWeights`: `Linear(D_c, 16)` →
+//! The gate is the shared definition of `policy::graphs::GateWeights`: `Linear(D_c, 16)` →
 //! ReLU per token, mean over tokens, `Linear(16, 32)` → ReLU, `Linear(32, 1)` → sigmoid.
 
 use super::adam::{Adam, AdamConfig};
 use super::lora::{mat_from_row_major, mat_to_row_major};
 use faer::{Mat, Scale};
-use inference::graphs::{GATE_HIDDEN_DIM, GATE_TOKEN_DIM, GateWeights};
+use policy::graphs::{GATE_HIDDEN_DIM, GATE_TOKEN_DIM, GateWeights};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 

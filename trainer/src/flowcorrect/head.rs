@@ -11,7 +11,7 @@
 
 use super::lora::{HeadMats, Lora, LoraGrads};
 use faer::{Mat, Scale};
-use inference::graphs::RMS_EPS;
+use policy::graphs::RMS_EPS;
 
 const GELU_C: f64 = 0.797_884_560_802_865_4; // sqrt(2/π)
 const GELU_K: f64 = 0.044715;

@@ -4,7 +4,7 @@
 //! `W[out][in]`). `B` starts at zero, so a fresh adapter is exactly the base head.
 
 use faer::Mat;
-use inference::graphs::HeadWeights;
+use policy::graphs::HeadWeights;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 

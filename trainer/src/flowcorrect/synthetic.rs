@@ -9,9 +9,9 @@
 use super::flow_edit::{EditSample, integrate};
 use super::lora::HeadMats;
 use super::trunk::{OrtTrunk, Trunk};
-use inference::graphs::HeadWeights;
-use inference::onnx_graph::{Attr, Dim, GraphBuilder, to_bytes};
-use inference::package::PolicyDims;
+use policy::graphs::HeadWeights;
+use policy::onnx_graph::{Attr, Dim, GraphBuilder, to_bytes};
+use policy::package::PolicyDims;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};

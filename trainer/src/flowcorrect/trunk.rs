@@ -48,7 +48,7 @@ pub const CALL_TOKEN_VALUES: usize = 1 << 21;
 /// Samples per trunk call for a policy of these sizes: as many as keep T·d per call within
 /// [`CALL_TOKEN_VALUES`], at least one (512 for the bundled policy, so its batches run whole;
 /// 4 for a d = 512 trunk over 2 × 512 points).
-pub fn auto_rows(dims: &inference::package::PolicyDims) -> usize {
+pub fn auto_rows(dims: &policy::package::PolicyDims) -> usize {
     (CALL_TOKEN_VALUES / (dims.cond_tokens * dims.hidden_dim).max(1)).max(1)
 }
 
@@ -71,12 +71,12 @@ impl OrtTrunk {
     /// `max_rows` rows per call (0 is taken as 1).
     pub fn new(
         onnx: &[u8],
-        dims: &inference::package::PolicyDims,
+        dims: &policy::package::PolicyDims,
         threads: usize,
         max_rows: usize,
     ) -> anyhow::Result<Self> {
         Ok(Self {
-            session: inference::runtime::session_from_memory(onnx, threads)?,
+            session: policy::runtime::session_from_memory(onnx, threads)?,
             max_rows: max_rows.max(1),
             horizon: dims.horizon,
             action_dim: dims.action_dim,

@@ -1,10 +1,10 @@
 //! The MLP head, where FlowCorrect's LoRA attaches: `RMSNorm → Linear(d,d) → GELU(tanh) →
-//! Linear(d,A)`, exactly `inference::graphs::head_graph` (same ε, same GELU approximation).
+//! Linear(d,A)`, exactly `policy::graphs::head_graph` (same ε, same GELU approximation).
 
 use super::layers::{Linear, rms_norm};
 use candle_core::{Result, Tensor};
 use candle_nn::{Init, VarBuilder};
-use inference::graphs::{HeadWeights, RMS_EPS};
+use policy::graphs::{HeadWeights, RMS_EPS};
 
 /// The head's layers.
 #[derive(Clone, Debug)]
@@ -33,7 +33,7 @@ impl Head {
         self.linear2.forward(&self.linear1.forward(&r)?.gelu()?)
     }
 
-    /// The weights in the layout of `inference::graphs::HeadWeights`.
+    /// The weights in the layout of `policy::graphs::HeadWeights`.
     pub fn weights(&self) -> Result<HeadWeights> {
         let (d, _) = self.linear1.dims();
         let (_, out) = self.linear2.dims();

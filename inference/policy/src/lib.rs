@@ -1,0 +1,26 @@
+//! Policy and adapter packages and the code that runs them, shared by the inference process,
+//! the trainer and the evaluation (none of it serves or trains):
+//!
+//! - [`package`]: the package formats (manifests, normalisation, weights), reading with every
+//!   error naming its file, and atomic writing.
+//! - [`onnx_graph`], [`graphs`]: building ONNX graphs (the LoRA-merged head, the gate).
+//! - [`runtime`]: finding and loading ONNX Runtime's shared library.
+//! - [`bound_session`], [`runner`]: the in-process runner (encoder, trunk, heads, gate, the
+//!   N-step ODE).
+//! - [`adapter_check`]: validating an adapter package before it may serve.
+//! - [`downsample`]: farthest-point sampling of a point cloud to the policy's M points.
+//! - `fixture` (feature `testing`): packages from random weights with the policy's ONNX
+//!   contract, for tests and benchmarks.
+
+pub mod adapter_check;
+pub mod bound_session;
+pub mod downsample;
+#[cfg(feature = "testing")]
+pub mod fixture;
+pub mod graphs;
+pub mod onnx_graph;
+pub mod package;
+pub mod runner;
+pub mod runtime;
+
+pub use runner::{Adapter, ChunkMatrix, GateMode, Observation, PolicyRunner, Sample};

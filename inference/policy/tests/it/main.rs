@@ -1,0 +1,6 @@
+//! The policy crate's integration tests, one binary: packages, adapter validation, graphs against reference arithmetic, the runner in ONNX Runtime.
+
+mod adapter_validation;
+mod graphs_match_reference;
+mod onnx_runtime_round_trip;
+mod runner;

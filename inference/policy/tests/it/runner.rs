@@ -1,0 +1,196 @@
+//! The in-process runner: the N-step ODE equals its parts composed by hand, the head in ONNX
+//! Runtime equals the reference forward pass, a closed gate gives the base policy's output
+//! bit for bit, and graphs that break the contract are refused.
+
+use policy::adapter_check::{probe_observation, probe_x0};
+use policy::fixture::{FixtureSize, PolicyFixture, adapter_parts, write_policy};
+use policy::package::{AdapterPackage, PolicyPackage};
+use policy::{Adapter, ChunkMatrix, GateMode, PolicyRunner, Sample};
+use shm_types::dims::{ACTION_DIM, H_PRED};
+use std::path::{Path, PathBuf};
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fc-inference-runner-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+const SIZE: FixtureSize = FixtureSize {
+    points_per_frame: 32,
+    cond_dim: 32,
+    hidden_dim: 48,
+    trunk_blocks: 1,
+};
+
+fn policy(name: &str) -> (PathBuf, PolicyFixture, PolicyPackage) {
+    let dir = temp(name);
+    let fx = write_policy(&dir.join("policy"), 7, SIZE).unwrap();
+    let pkg = PolicyPackage::load(&dir.join("policy")).unwrap();
+    (dir, fx, pkg)
+}
+
+fn adapter(dir: &Path, fx: &PolicyFixture, pkg: &PolicyPackage, gate_bias: f32) -> Adapter {
+    let path = dir.join(format!("adapter-{gate_bias}"));
+    adapter_parts(fx, 11, 1, gate_bias).write(&path).unwrap();
+    Adapter::new(&AdapterPackage::load(&path).unwrap(), &pkg.manifest.dims, 1).unwrap()
+}
+
+/// The ODE by hand from the runner's parts, with the base or the adapter head.
+fn manual(
+    r: &mut PolicyRunner,
+    pkg: &PolicyPackage,
+    x0: &ChunkMatrix,
+    adapted: bool,
+) -> ChunkMatrix {
+    let cond = r.encode(&probe_observation(pkg)).unwrap().to_vec();
+    let n = r.ode_steps();
+    let dt = 1.0 / n as f32;
+    let mut x = *x0;
+    for step in 0..n {
+        let hidden = r.trunk(&x, step as f32 * dt, dt, &cond).unwrap().to_vec();
+        let v = if adapted {
+            r.adapter_head(&hidden).unwrap().unwrap().to_vec()
+        } else {
+            r.head(&hidden).unwrap().to_vec()
+        };
+        for (i, row) in x.iter_mut().enumerate() {
+            for (j, xv) in row.iter_mut().enumerate() {
+                *xv += dt * v[i * ACTION_DIM + j];
+            }
+        }
+    }
+    x
+}
+
+#[test]
+fn sample_equals_the_ode_composed_by_hand_and_head_matches_reference() {
+    let (dir, fx, pkg) = policy("compose");
+    let mut r = PolicyRunner::new(&pkg, 1).unwrap();
+    let x0 = probe_x0();
+    let mut s = Sample::default();
+    r.sample(&probe_observation(&pkg), &x0, &mut s).unwrap();
+    assert_eq!(s.x_final, manual(&mut r, &pkg, &x0, false));
+    assert_eq!((s.alpha, s.gate_open, s.adapter_id), (0.0, false, 0));
+    assert!(s.x_final != x0, "the ODE moved x");
+    for (a, x) in s.actions.iter().zip(s.x_final.iter()) {
+        assert_eq!(*a, r.action_normalizer().denormalize(x));
+    }
+
+    // Head in ONNX Runtime vs the reference forward pass on the trunk's real hidden states.
+    let cond = r.encode(&probe_observation(&pkg)).unwrap().to_vec();
+    let hidden = r.trunk(&x0, 0.25, 0.25, &cond).unwrap().to_vec();
+    let v = r.head(&hidden).unwrap().to_vec();
+    let d = fx.dims.hidden_dim;
+    for h in 0..H_PRED {
+        let want = fx.head.forward_token(&hidden[h * d..(h + 1) * d]);
+        for (j, w) in want.iter().enumerate() {
+            let got = v[h * ACTION_DIM + j];
+            assert!((got - w).abs() < 1e-4, "token {h} dim {j}: {got} vs {w}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn closed_gate_gives_the_base_policy_exactly_and_open_gate_the_merged_head() {
+    let (dir, fx, pkg) = policy("gate");
+    let obs = probe_observation(&pkg);
+    let x0 = probe_x0();
+    let mut base = PolicyRunner::new(&pkg, 1).unwrap();
+    let mut sb = Sample::default();
+    base.sample(&obs, &x0, &mut sb).unwrap();
+
+    let mut gated = PolicyRunner::new(&pkg, 1).unwrap();
+    let closed = adapter(&dir, &fx, &pkg, -40.0);
+    let closed_id = closed.id;
+    gated.swap_adapter(Some(closed));
+    let mut sc = Sample::default();
+    gated.sample(&obs, &x0, &mut sc).unwrap();
+    assert!(sc.alpha < 0.5 && !sc.gate_open, "α = {}", sc.alpha);
+    assert_eq!(sc.adapter_id, closed_id);
+    assert_eq!(
+        sc.x_final, sb.x_final,
+        "closed gate must reproduce the base policy bit for bit"
+    );
+    assert_eq!(sc.actions, sb.actions);
+
+    // The same adapter forced open changes the output (so the equality above is not vacuous)
+    // and equals the ODE with the merged head composed by hand.
+    let mut so = Sample::default();
+    gated
+        .sample_with(&obs, &x0, GateMode::ForceOpen, &mut so)
+        .unwrap();
+    assert!(so.gate_open);
+    assert_ne!(so.x_final, sb.x_final);
+    assert_eq!(so.x_final, manual(&mut gated, &pkg, &x0, true));
+
+    // An adapter whose gate opens on its own.
+    gated.swap_adapter(Some(adapter(&dir, &fx, &pkg, 40.0)));
+    let mut sa = Sample::default();
+    gated.sample(&obs, &x0, &mut sa).unwrap();
+    assert!(sa.alpha > 0.5 && sa.gate_open, "α = {}", sa.alpha);
+    assert_eq!(sa.x_final, manual(&mut gated, &pkg, &x0, true));
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn graphs_that_break_the_contract_are_refused() {
+    let (dir, _fx, _pkg) = policy("contract");
+    // A policy whose trunk is 40 wide but whose manifest says 48.
+    let other = write_policy(
+        &dir.join("narrow"),
+        3,
+        FixtureSize {
+            hidden_dim: 40,
+            ..SIZE
+        },
+    )
+    .unwrap();
+    assert_eq!(other.dims.hidden_dim, 40);
+    let mut narrow = PolicyPackage::load(&dir.join("narrow")).unwrap();
+    narrow.manifest.dims.hidden_dim = 48;
+    let e = PolicyRunner::new(&narrow, 1)
+        .err()
+        .expect("shape mismatch must be refused")
+        .to_string();
+    assert!(e.contains("trunk.onnx") && e.contains("hidden"), "{e}");
+    // Truncated encoder bytes.
+    let mut broken = PolicyPackage::load(&dir.join("narrow")).unwrap();
+    broken.encoder.truncate(broken.encoder.len() / 2);
+    let e = PolicyRunner::new(&broken, 1)
+        .err()
+        .expect("truncated model must be refused")
+        .to_string();
+    assert!(e.contains("encoder.onnx"), "{e}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn the_bundled_policy_package_verifies_and_samples() {
+    // The package the demo ships with: hashes checked on load, shapes against the manifest,
+    // and one chunk from the probe observation lands inside the demonstrations' action range.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/pick-place/base");
+    let pkg = PolicyPackage::load(&dir).unwrap();
+    assert_eq!(pkg.manifest.name, "pick-place");
+    let mut runner = PolicyRunner::new(&pkg, 1).unwrap();
+    let obs = probe_observation(&pkg);
+    let mut s = Sample::default();
+    runner
+        .sample_with(&obs, &probe_x0(), GateMode::Auto, &mut s)
+        .unwrap();
+    let n = &pkg.manifest.normalization;
+    for a in &s.actions {
+        for (i, (v, (lo, hi))) in a
+            .iter()
+            .zip(n.action_min.iter().zip(&n.action_max))
+            .take(3)
+            .enumerate()
+        {
+            let span = hi - lo;
+            assert!(
+                *v > lo - span && *v < hi + span,
+                "position {i}: {v} outside [{lo}, {hi}] by more than its span"
+            );
+        }
+    }
+}

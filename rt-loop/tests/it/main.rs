@@ -1,0 +1,9 @@
+//! rt-loop's integration tests, one binary: the core against scripted robots and inference, the nudge codec and filter, the config file, the set-up order and the zero-allocation loop.
+
+mod common;
+mod config_file;
+mod control_core;
+mod nudge_filter;
+mod nudge_packet;
+mod setup_order;
+mod zero_alloc;

@@ -1,0 +1,498 @@
+//! The inference process and a scripted rt-loop peer over iceoryx2.
+//!
+//! - Chunks equal an in-process run of the same package on the same observation and x0, and
+//!   the per-chunk records (observations, x0, a_base, α, ids) land in the episode file.
+//! - Adapters swapped while chunks stream: no request is lost, every one is answered in order,
+//!   the switch is clean (old id, then the new id, never back), corrupt packages are rejected
+//!   with a log line while serving continues, and rollback / unload work by command. How fast
+//!   the chunks come is printed, not asserted (a loaded 2-core machine decides that; the
+//!   latency figures come from `inference-bench`).
+//!
+//! Needs the `inference` binary built (`cargo build -p inference`; `tools/test.sh` builds it).
+
+use inference::observation::ObservationHistory;
+use inference::peer::Peer;
+use inference::server::fill_chunk;
+use integration_tests::{ChildGuard, binary};
+use policy::fixture::{AdapterParts, FixtureSize, PolicyFixture, adapter_parts, write_policy};
+use policy::package::{AdapterPackage, PolicyPackage};
+use policy::{Adapter, Observation, PolicyRunner, Sample};
+use shm_types::camera_to_inference::PointCloud;
+use shm_types::clock::monotonic_now_ns;
+use shm_types::episode::Episode;
+use shm_types::header::Header;
+use shm_types::inference_to_rt::ActionChunk;
+use shm_types::rt_to_inference::{ChunkRequest, RobotState};
+use shm_types::trainer_to_inference::{AdapterAction, AdapterCommand};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const SIZE: FixtureSize = FixtureSize {
+    points_per_frame: 32,
+    cond_dim: 32,
+    hidden_dim: 48,
+    trunk_blocks: 1,
+};
+const TICK: Duration = Duration::from_millis(50);
+/// How long a request waits for its chunk before it counts as lost (and the chunk's start
+/// time after the request): far beyond any scheduling delay, so a lost chunk is a real one.
+const DEADLINE: Duration = Duration::from_secs(5);
+
+struct Stack {
+    root: PathBuf,
+    prefix: String,
+    stderr: PathBuf,
+    child: ChildGuard,
+    peer: Peer,
+    fx: PolicyFixture,
+}
+
+impl Stack {
+    fn start(name: &str, setup: impl FnOnce(&Path, &PolicyFixture) -> Vec<String>) -> Self {
+        let root =
+            std::env::temp_dir().join(format!("fc-inference-ipc-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(root.join("watch")).unwrap();
+        let fx = write_policy(&root.join("policy"), 21, SIZE).unwrap();
+        let extra = setup(&root, &fx);
+        let prefix = format!("fc-test-{name}-{}", std::process::id());
+        let bin = binary("inference");
+        assert!(
+            bin.is_file(),
+            "{} missing: build it first (cargo build -p inference)",
+            bin.display()
+        );
+        let stderr = root.join("stderr.log");
+        let mut cmd = Command::new(bin);
+        cmd.args([
+            "--policy",
+            root.join("policy").to_str().unwrap(),
+            "--prefix",
+            &prefix,
+        ])
+        .args([
+            "--record",
+            root.join("records").to_str().unwrap(),
+            "--status-every-s",
+            "0",
+            "--seed",
+            "5",
+        ])
+        .args(&extra)
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&stderr).unwrap());
+        let mut child = ChildGuard::spawn(&mut cmd).unwrap();
+        let mut line = String::new();
+        BufReader::new(child.0.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert_eq!(
+            line.trim(),
+            "inference: ready",
+            "inference did not start: {}",
+            std::fs::read_to_string(&stderr).unwrap_or_default()
+        );
+        let peer = Peer::open(&prefix).unwrap();
+        Self {
+            root,
+            prefix,
+            stderr,
+            child,
+            peer,
+            fx,
+        }
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.stderr).unwrap_or_default()
+    }
+
+    /// Stops the process with SIGTERM (a clean shutdown that closes the episode file).
+    fn stop(&mut self) {
+        let _ = Command::new("kill")
+            .arg("-TERM")
+            .arg(self.child.0.id().to_string())
+            .status();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!("inference did not stop on SIGTERM");
+    }
+}
+
+impl Drop for Stack {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.root);
+    }
+}
+
+/// The scene at tick `k`: one robot state and one cloud, stamped `t_ns`.
+fn scene(k: u64, t_ns: u64) -> (RobotState, Box<PointCloud>) {
+    let s = k as f64 * 0.01;
+    let state = RobotState {
+        header: Header::new(k + 1, t_ns),
+        tcp_pose: [
+            0.45 + 0.1 * s.sin(),
+            0.05 * s.cos(),
+            0.25,
+            3.0,
+            0.2 * s,
+            0.1,
+        ],
+        gripper: (0.5 + 0.3 * s.sin()).clamp(0.0, 1.0),
+        ..RobotState::default()
+    };
+    let mut cloud = Box::new(PointCloud {
+        header: Header::new(k + 1, t_ns),
+        count: 400 + (k % 50) as u32,
+        ..PointCloud::default()
+    });
+    for (i, p) in cloud
+        .points
+        .iter_mut()
+        .enumerate()
+        .take(cloud.count as usize)
+    {
+        let a = i as f32 * 0.37 + k as f32 * 0.05;
+        *p = [
+            0.5 + 0.15 * a.cos(),
+            0.2 * a.sin(),
+            0.02 + 0.001 * (i % 97) as f32,
+        ];
+    }
+    (state, cloud)
+}
+
+/// One tick: publish the scene, request a chunk due [`DEADLINE`] later, and wait for it.
+fn tick(
+    peer: &Peer,
+    hist: &mut ObservationHistory,
+    k: u64,
+) -> (ChunkRequest, Option<ActionChunk>, Duration) {
+    let t = monotonic_now_ns();
+    let (state, cloud) = scene(k, t);
+    hist.push_state(&state);
+    hist.push_cloud(&cloud);
+    peer.robot_state(&state).unwrap();
+    peer.point_cloud(&cloud).unwrap();
+    let req = ChunkRequest {
+        header: Header::new(k + 1, t),
+        request_seq: k + 1,
+        start_stamp_ns: t + DEADLINE.as_nanos() as u64,
+        observation_stamp_ns: t,
+        episode: 1,
+    };
+    let sent = Instant::now();
+    peer.request(&req).unwrap();
+    let chunk = peer.next_chunk(DEADLINE).unwrap();
+    (req, chunk, sent.elapsed())
+}
+
+fn load_cmd(dir: &Path, version: u32, sha_hex: &str) -> AdapterCommand {
+    let mut sha = [0u8; 32];
+    sha.copy_from_slice(&hex_decode(sha_hex));
+    AdapterCommand::load(dir.to_str().unwrap(), version, sha).unwrap()
+}
+
+fn hex_decode(s: &str) -> Vec<u8> {
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+#[test]
+fn chunks_over_iceoryx2_equal_an_in_process_run_and_are_recorded() {
+    let _serial = integration_tests::one_at_a_time();
+    let mut stack = Stack::start("equal", |root, fx| {
+        adapter_parts(fx, 4, 1, 0.0)
+            .write(&root.join("adapter"))
+            .unwrap();
+        vec![
+            "--adapter".into(),
+            root.join("adapter").to_str().unwrap().into(),
+        ]
+    });
+    let pkg = PolicyPackage::load(&stack.root.join("policy")).unwrap();
+    let apkg = AdapterPackage::load(&stack.root.join("adapter")).unwrap();
+    let mut local = PolicyRunner::new(&pkg, 1).unwrap();
+    local.swap_adapter(Some(Adapter::new(&apkg, &pkg.manifest.dims, 1).unwrap()));
+    let mut hist = ObservationHistory::new();
+    let mut obs = Observation::zeros(SIZE.points_per_frame);
+    let mut sample = Sample::default();
+    let mut received = Vec::new();
+    for k in 0..12 {
+        let (req, chunk, _) = tick(&stack.peer, &mut hist, k);
+        let chunk = chunk
+            .unwrap_or_else(|| panic!("no chunk for request {}: {}", req.request_seq, stack.log()));
+        assert_eq!(
+            (
+                chunk.request_seq,
+                chunk.start_stamp_ns,
+                chunk.observation_stamp_ns
+            ),
+            (
+                req.request_seq,
+                req.start_stamp_ns,
+                req.observation_stamp_ns
+            )
+        );
+        hist.build(chunk.observation_stamp_ns, &mut obs).unwrap();
+        local.sample(&obs, &chunk.x0, &mut sample).unwrap();
+        let mut want = ActionChunk::default();
+        fill_chunk(&sample, &chunk.x0, local.policy_id(), &mut want).unwrap();
+        assert_eq!(
+            chunk.actions, want.actions,
+            "chunk {k}: actions differ from the in-process run"
+        );
+        assert_eq!(
+            (chunk.gate_alpha, chunk.gate_open),
+            (want.gate_alpha, want.gate_open)
+        );
+        assert_eq!(
+            (chunk.policy_id, chunk.adapter_id, chunk.adapter_version),
+            (pkg.id(), apkg.id(), 1)
+        );
+        received.push((chunk, sample.actions));
+    }
+    stack.stop();
+    let ep = Episode::read(&inference::recorder::episode_path(
+        &stack.root.join("records"),
+        1,
+    ))
+    .unwrap();
+    assert_eq!(
+        ep.chunks.len(),
+        received.len(),
+        "one chunk record per chunk"
+    );
+    for (rec, (chunk, a_base)) in ep.chunks.iter().zip(received.iter()) {
+        assert_eq!(rec.seq, chunk.request_seq);
+        assert_eq!(rec.x0, chunk.x0.to_vec());
+        assert_eq!(rec.a_base, a_base.to_vec());
+        assert_eq!(
+            (rec.gate_alpha, rec.gate_open, rec.policy_id, rec.adapter_id),
+            (
+                chunk.gate_alpha,
+                chunk.gate_open == 1,
+                chunk.policy_id,
+                chunk.adapter_id
+            )
+        );
+        assert!(
+            ep.observations
+                .iter()
+                .any(|o| o.stamp_ns == rec.observation_stamp_ns),
+            "observation of chunk {} recorded",
+            rec.seq
+        );
+    }
+    let mut stamps: Vec<u64> = ep.observations.iter().map(|o| o.stamp_ns).collect();
+    stamps.sort_unstable();
+    stamps.dedup();
+    assert_eq!(
+        stamps.len(),
+        ep.observations.len(),
+        "each frame recorded once"
+    );
+    assert!(
+        ep.observations
+            .iter()
+            .all(|o| (400..450).contains(&o.points.len())),
+        "full clouds recorded"
+    );
+}
+
+#[test]
+fn adapters_swap_while_chunks_stream_and_corrupt_ones_are_rejected() {
+    let _serial = integration_tests::one_at_a_time();
+    let mut stack = Stack::start("swap", |root, _| {
+        vec![
+            "--watch".into(),
+            root.join("watch").to_str().unwrap().into(),
+        ]
+    });
+    let fx = stack.fx.clone();
+    let (a_dir, b_dir) = (stack.root.join("a"), stack.root.join("watch").join("b"));
+    let a = adapter_parts(&fx, 30, 1, 40.0);
+    let a_sha = a.write(&a_dir).unwrap();
+    let a_id = policy::package::id_from_sha256_hex(&a_sha);
+    let b = adapter_parts(&fx, 31, 2, 40.0);
+
+    // The corrupt packages: five announced, one appearing in the watched folder.
+    let corrupt = |name: &str, edit: &dyn Fn(&mut AdapterParts)| {
+        let mut p = a.clone();
+        edit(&mut p);
+        let dir = stack.root.join(name);
+        let sha = p.write(&dir).unwrap();
+        (dir, sha)
+    };
+    let mut bad = vec![
+        corrupt("truncated", &|p| p.head_onnx.truncate(100)),
+        corrupt("wrong-shapes", &|p| p.gate_onnx = p.head_onnx.clone()),
+        corrupt("nan", &|p| {
+            p.head.w2[3] = f32::NAN;
+            p.rebuild_graphs(fx.dims.cond_tokens);
+        }),
+        corrupt("wrong-base", &|p| p.base_policy_sha256 = "ab".repeat(32)),
+    ];
+    let (dir, _) = corrupt("hash-mismatch", &|p| p.version = 9);
+    bad.push((dir, "cd".repeat(32)));
+
+    let mut hist = ObservationHistory::new();
+    let mut phase = 0;
+    let mut sent_bad = 0;
+    let mut expected = (0u64, 0u64); // (current id, next id)
+    let mut announced_at = Instant::now();
+    let mut lost = Vec::new();
+    let mut took_all = Vec::new();
+    let mut k = 0u64;
+    let mut next_tick = Instant::now();
+    let mut announcer = None;
+    while phase < 6 {
+        assert!(k < 600, "script stuck in phase {phase}: {}", stack.log());
+        std::thread::sleep(next_tick.saturating_duration_since(Instant::now()));
+        next_tick += TICK;
+        let (req, chunk, took) = tick(&stack.peer, &mut hist, k);
+        k += 1;
+        let Some(chunk) = chunk else {
+            lost.push(req.request_seq);
+            continue;
+        };
+        assert_eq!(
+            chunk.request_seq, req.request_seq,
+            "chunks answer requests in order, none lost"
+        );
+        took_all.push(took);
+        if chunk.adapter_id == expected.1 && expected.1 != expected.0 {
+            println!(
+                "phase {phase}: first chunk with adapter {:016x} {} ms after the command (chunk took {took:?})",
+                expected.1,
+                announced_at.elapsed().as_millis()
+            );
+            expected.0 = expected.1;
+        }
+        assert_eq!(
+            chunk.adapter_id, expected.0,
+            "tick {k}: adapter id jumps only from the old to the new one"
+        );
+        let mut switch = |next: u64, cmd: Option<AdapterCommand>, expected: &mut (u64, u64)| {
+            expected.1 = next;
+            announced_at = Instant::now();
+            if let Some(c) = cmd {
+                stack.peer.adapter(&c).unwrap();
+            }
+        };
+        match phase {
+            // The first adapter arrives as `trainer correct --announce` sends it (its own
+            // short-lived publisher, on a thread: it lingers until inference has read it).
+            0 if k == 4 => {
+                switch(a_id, None, &mut expected);
+                let (prefix, dir, sha) = (stack.prefix.clone(), a_dir.clone(), a_sha.clone());
+                announcer = Some(std::thread::spawn(move || {
+                    trainer::flowcorrect::announce::announce_adapter(&prefix, &dir, 1, &sha)
+                }));
+                phase = 1;
+            }
+            // One announcement per tick: the adapter subscriber keeps the newest two commands
+            // between polls, and a trainer announces far more rarely than that.
+            1 if expected.0 == a_id && sent_bad < bad.len() => {
+                let (dir, sha) = &bad[sent_bad];
+                stack.peer.adapter(&load_cmd(dir, 1, sha)).unwrap();
+                sent_bad += 1;
+            }
+            1 if expected.0 == a_id => {
+                let mut p = a.clone();
+                p.lora_safetensors =
+                    policy::fixture::safetensors_bytes(&[("x", vec![1], &[f32::NAN])]);
+                p.write(&stack.root.join("watch").join("nan-lora")).unwrap();
+                phase = 2;
+            }
+            2 if stack.log().matches("adapter rejected").count() == bad.len() + 1 => {
+                assert_eq!(
+                    chunk.adapter_id, a_id,
+                    "serving continued with the good adapter"
+                );
+                let sha = b.write(&b_dir).unwrap();
+                switch(
+                    policy::package::id_from_sha256_hex(&sha),
+                    None,
+                    &mut expected,
+                );
+                phase = 3;
+            }
+            3 if expected.0 != a_id => {
+                switch(
+                    a_id,
+                    Some(AdapterCommand::simple(AdapterAction::Rollback)),
+                    &mut expected,
+                );
+                phase = 4;
+            }
+            4 if expected.0 == a_id => {
+                switch(
+                    0,
+                    Some(AdapterCommand::simple(AdapterAction::Unload)),
+                    &mut expected,
+                );
+                phase = 5;
+            }
+            5 if expected.0 == 0 => phase = 6,
+            _ => {}
+        }
+    }
+    announcer
+        .expect("the first adapter was announced")
+        .join()
+        .unwrap()
+        .expect("the trainer's announcement");
+    // A good package announced without its hash is refused: serving stays on the base policy.
+    let mut unhashed = load_cmd(&a_dir, 1, &a_sha);
+    unhashed.sha256 = [0; 32];
+    stack.peer.adapter(&unhashed).unwrap();
+    // Chunks go on, base only, until the refusal is logged and for 5 ticks after it.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut after = 0;
+    while after < 5 && Instant::now() < deadline {
+        let (_, chunk, _) = tick(&stack.peer, &mut hist, k);
+        k += 1;
+        assert_eq!(
+            chunk.map(|c| c.adapter_id),
+            Some(0),
+            "an unhashed adapter served"
+        );
+        after += stack.log().contains("announced without a sha256") as usize;
+    }
+    let log = stack.log();
+    assert!(
+        log.contains("announced without a sha256"),
+        "no rejection of the unhashed announcement: {log}"
+    );
+    assert!(lost.is_empty(), "lost chunks for requests {lost:?}: {log}");
+    took_all.sort();
+    println!(
+        "{} chunks during the swaps: median {:?}, max {:?} from request to chunk",
+        took_all.len(),
+        took_all[took_all.len() / 2],
+        took_all.last().unwrap()
+    );
+    for (dir, _) in &bad {
+        let name = dir.file_name().unwrap().to_str().unwrap();
+        assert!(
+            log.lines()
+                .any(|l| l.contains("adapter rejected") && l.contains(name)),
+            "no rejection line for {name}: {log}"
+        );
+    }
+    assert!(
+        log.contains("nan-lora"),
+        "watched-folder package rejected: {log}"
+    );
+    stack.stop();
+}

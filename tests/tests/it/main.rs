@@ -1,0 +1,6 @@
+//! Cross-process integration tests, one binary: inference over iceoryx2, rt-loop against the UR10 simulator, the reference RTDE client against the simulator.
+
+mod inference_ipc;
+mod rt_loop_sim;
+mod rt_loop_try_receive;
+mod ur_rtde_client;

@@ -1,0 +1,253 @@
+//! Jitter benchmark of the 125 Hz loop: the full process loop body (robot link, nudge socket,
+//! chunk port, core, publishing, record queue) paced by absolute-deadline sleeps at SCHED_FIFO,
+//! with the other core loaded, next to `cyclictest` at the same priority, period and time.
+//! Prints wake-up latency and cycle compute percentiles and deadline misses.
+//!
+//! The robot side is `bench::jitter::ModelRobotLink` (a first-order TCP tracker in
+//! process), or with `--sim` the UR10 simulator (`ur_sim`, started in process on free
+//! loopback ports) over the real RTDE link (`rt_loop::rtde_link::RtdeLink`: non-blocking
+//! receive, decode, encode, send every cycle). Chunks come from an in-process stand-in
+//! answering `chunk_request` over iceoryx2.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use bench::jitter::{
+    CpuLoad, LatencySummary, ModelRobotLink, TABLE_HEADER, parse_cyclictest, run_chunk_source,
+    serve_chunks, spawn_cyclictest,
+};
+use clap::Parser;
+use rt_loop::control_core::CoreConfig;
+use rt_loop::control_loop::ControlLoop;
+use rt_loop::nudge_input::NudgeInput;
+use rt_loop::ports::LoopPorts;
+use rt_loop::recorder::{RecordSink, new_queue};
+use rt_loop::robot_link::RobotLink;
+use rt_loop::rt_setup::{RtConfig, apply};
+use rt_loop::rtde_link::RtdeLink;
+use rtde::{RtdeClient, RtdeConfig};
+use shm_types::dims::CONTROL_PERIOD_NS;
+use ur_sim::{ServerConfig, UrSimServer};
+
+/// Measure the loop's wake-up jitter and compute time next to cyclictest.
+#[derive(Parser)]
+#[command(version)]
+struct Cli {
+    /// Length of the run, s.
+    #[arg(long, default_value_t = 60)]
+    duration_s: u64,
+    /// SCHED_FIFO priority of the loop and of cyclictest.
+    #[arg(long, default_value_t = 80)]
+    priority: i32,
+    /// CPU of the loop and of cyclictest.
+    #[arg(long, default_value_t = 0)]
+    cpu: usize,
+    /// CPU the load runs on (the other core).
+    #[arg(long, default_value_t = 1)]
+    load_cpu: usize,
+    /// Load threads (0: no load).
+    #[arg(long, default_value_t = 1)]
+    load_threads: usize,
+    /// Run without cyclictest.
+    #[arg(long)]
+    no_cyclictest: bool,
+    /// Drive the UR10 simulator over RTDE instead of the in-process robot model.
+    #[arg(long)]
+    sim: bool,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let prefix = format!("bench-jitter-{}", std::process::id());
+    let stop_source = Arc::new(AtomicBool::new(false));
+    let latency = Duration::from_millis(60);
+    if cli.sim {
+        let server = UrSimServer::start(ServerConfig::ephemeral())?;
+        let a = server.addrs();
+        let client = RtdeClient::connect(&RtdeConfig {
+            host: a.rtde.ip().to_string(),
+            rtde_port: a.rtde.port(),
+            script_port: a.primary.port(),
+            ..RtdeConfig::default()
+        })
+        .map_err(|e| anyhow::anyhow!("simulator RTDE set-up: {e}"))?;
+        let link = RtdeLink::new(client).map_err(|e| anyhow::anyhow!("simulator state: {e}"))?;
+        let start = link.sample().actual_tcp_pose;
+        let start = shm_types::Pose::from_rtde(&start);
+        let source = {
+            let (p, s) = (prefix.clone(), stop_source.clone());
+            std::thread::spawn(move || {
+                let t0 = shm_types::clock::monotonic_now_ns();
+                let answer = AtomicBool::new(true);
+                serve_chunks(&p, latency, &s, &answer, |t_ns| {
+                    let t = t_ns.saturating_sub(t0) as f64 * 1e-9;
+                    let w = 0.3;
+                    let d = nalgebra::Vector3::new(
+                        0.05 * (w * t).sin(),
+                        0.05 * ((w * t).cos() - 1.0),
+                        0.0,
+                    );
+                    shm_types::Action::new(
+                        shm_types::Pose::new(start.position + d, start.rotation),
+                        1.0,
+                    )
+                })
+            })
+        };
+        eprintln!(
+            "bench-jitter: robot = UR10 simulator over RTDE at {}",
+            a.rtde
+        );
+        measure(&cli, &prefix, link, source, stop_source)
+    } else {
+        let source = {
+            let (p, s) = (prefix.clone(), stop_source.clone());
+            std::thread::spawn(move || run_chunk_source(&p, [0.45, -0.15, 0.35], latency, s))
+        };
+        let start_pose = [0.45, -0.15, 0.35, std::f64::consts::PI, 0.0, 0.0];
+        eprintln!("bench-jitter: robot = in-process first-order model");
+        measure(
+            &cli,
+            &prefix,
+            ModelRobotLink::new(start_pose, 0.03),
+            source,
+            stop_source,
+        )
+    }
+}
+
+/// Runs the loop on `link` for the configured time and prints the figures.
+fn measure<L: RobotLink>(
+    cli: &Cli,
+    prefix: &str,
+    link: L,
+    source: std::thread::JoinHandle<anyhow::Result<u64>>,
+    stop_source: Arc<AtomicBool>,
+) -> anyhow::Result<()> {
+    let ports = LoopPorts::open(prefix)?;
+    let nudge = NudgeInput::bind("127.0.0.1:0".parse()?)?;
+    let mut queue = new_queue();
+    let (producer, mut consumer) = queue.split();
+    let cycles = (cli.duration_s * 1_000_000_000 / CONTROL_PERIOD_NS) as usize + 1_000;
+    let mut wake: Vec<u32> = Vec::with_capacity(cycles);
+    let mut compute: Vec<u32> = Vec::with_capacity(cycles);
+    let mut lp = ControlLoop::new(
+        CoreConfig::default(),
+        link,
+        Some(ports),
+        Some(nudge),
+        Some(RecordSink::new(producer)),
+        1,
+        2_000_000_000,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let _load =
+        (cli.load_threads > 0).then(|| CpuLoad::start(cli.load_threads, Some(cli.load_cpu)));
+    eprintln!(
+        "bench-jitter: {} s at 125 Hz, priority {}, CPU {}, load {} thread(s) on CPU {}",
+        cli.duration_s, cli.priority, cli.cpu, cli.load_threads, cli.load_cpu
+    );
+    let cyclictest = if cli.no_cyclictest {
+        None
+    } else {
+        match spawn_cyclictest(
+            cli.priority,
+            Some(cli.cpu),
+            CONTROL_PERIOD_NS / 1000,
+            cli.duration_s,
+            10_000,
+        ) {
+            Ok(c) => Some(c),
+            Err(e) => {
+                eprintln!("bench-jitter: WARNING: cyclictest not started ({e}); install rt-tests");
+                None
+            }
+        }
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let timer = {
+        let (s, d) = (stop.clone(), cli.duration_s);
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_secs(d));
+            s.store(true, Ordering::Relaxed);
+        })
+    };
+    let drain = std::thread::scope(|scope| {
+        let done = Arc::new(AtomicBool::new(false));
+        let d = done.clone();
+        let drainer = scope.spawn(move || {
+            let mut n = 0u64;
+            while !d.load(Ordering::Relaxed) {
+                while consumer.dequeue().is_some() {
+                    n += 1;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            n
+        });
+        let rt = apply(&RtConfig {
+            priority: cli.priority,
+            cpu: cli.cpu as i32,
+            lock_memory: true,
+            prefault_stack_kib: 256,
+        });
+        for line in rt.lines() {
+            eprintln!("{line}");
+        }
+        let reason = lp.run_observed(&stop, |w, c| {
+            if wake.len() < wake.capacity() {
+                wake.push(w.min(u32::MAX as u64) as u32);
+                compute.push(c.min(u32::MAX as u64) as u32);
+            }
+        });
+        done.store(true, Ordering::Relaxed);
+        eprintln!("bench-jitter: loop stopped: {reason:?}");
+        drainer.join().unwrap_or(0)
+    });
+    timer.join().ok();
+    stop_source.store(true, Ordering::Relaxed);
+    let answered = source
+        .join()
+        .map_err(|_| anyhow::anyhow!("chunk source panicked"))??;
+    let period = CONTROL_PERIOD_NS;
+    let wake_s = LatencySummary::from_ns(&mut wake, period);
+    let compute_s = LatencySummary::from_ns(&mut compute, period);
+    println!("{TABLE_HEADER}");
+    println!("{}", wake_s.row("rt-loop wake-up latency"));
+    println!("{}", compute_s.row("rt-loop cycle compute"));
+    let c = &lp.counters;
+    println!(
+        "\nrt-loop: {} cycles, {} deadline misses (work done after the next period began), {} chunks answered, {} records, {} envelope clamps",
+        c.cycles,
+        c.deadline_misses,
+        answered,
+        drain,
+        lp.core().envelope().clamps
+    );
+    if let Some(child) = cyclictest {
+        let out = child.wait_with_output()?;
+        match parse_cyclictest(&String::from_utf8_lossy(&out.stdout), period / 1000) {
+            Ok(ct) => {
+                println!("{TABLE_HEADER}");
+                println!("{}", ct.row("cyclictest latency"));
+                if ct.p99_us > 0.0 {
+                    println!(
+                        "\nwake-up p99 ratio rt-loop / cyclictest: {:.2} (target ≤ 1.5)",
+                        wake_s.p99_us / ct.p99_us
+                    );
+                }
+                println!("compute p99: {:.1} µs (target < 50 µs)", compute_s.p99_us);
+                println!(
+                    "deadline misses: rt-loop {}, cyclictest samples over 8 ms {}",
+                    c.deadline_misses, ct.misses
+                );
+            }
+            Err(e) => eprintln!(
+                "bench-jitter: cyclictest output unreadable: {e}\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            ),
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,331 @@
+//! Benchmark of the inference process's hot paths, every figure against a baseline measured in
+//! the same run:
+//! - chunk latency p50/p99, base policy vs base + adapter (gate open), the adapter's overhead;
+//! - chunk delivery latency over iceoryx2 vs a Unix-socket pair (one way, half the round trip);
+//! - time from an adapter announcement to the first chunk that uses it, chunks streaming.
+//!
+//! Chunk latency uses a real policy package and adapter package when given (`--policy`,
+//! `--adapter`), otherwise fixture packages of the design brief's starting size (M = 64,
+//! D_c = 64, d = 96, a trunk of 3 cross-attention + MLP blocks); delivery and swap times always
+//! use the fixture.
+
+use clap::Parser;
+use inference::loader::{LoadJob, Loader, LoaderConfig, LoaderEvent};
+use inference::server::{Server, draw_x0};
+use inference::status::quantile;
+use policy::adapter_check::{probe_observation, probe_x0};
+use policy::fixture::{FixtureSize, adapter_parts, write_policy};
+use policy::package::{AdapterPackage, PolicyPackage};
+use policy::runner::GateMode;
+use policy::{Adapter, PolicyRunner, Sample};
+use rand::SeedableRng;
+use shm_types::camera_to_inference::PointCloud;
+use shm_types::clock::MonotonicClock;
+use shm_types::header::Header;
+use shm_types::inference_to_rt::ActionChunk;
+use shm_types::rt_to_inference::{ChunkRequest, RobotState};
+use std::io::{Read, Write};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(
+    about = "Chunk latency (base vs adapter), iceoryx2 vs Unix-socket delivery, adapter swap time."
+)]
+struct Args {
+    /// Chunks timed per configuration.
+    #[arg(long, default_value_t = 300)]
+    chunks: usize,
+    /// Round trips timed per transport.
+    #[arg(long, default_value_t = 5000)]
+    round_trips: usize,
+    /// Adapter swaps timed.
+    #[arg(long, default_value_t = 5)]
+    swaps: usize,
+    /// Intra-op threads per session.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// Policy package to time (default: a fixture package).
+    #[arg(long)]
+    policy: Option<std::path::PathBuf>,
+    /// Adapter package for `--policy` (default: a fixture adapter when no policy is given).
+    #[arg(long, requires = "policy")]
+    adapter: Option<std::path::PathBuf>,
+}
+
+fn percentiles(mut v: Vec<u32>) -> (u32, u32) {
+    v.sort_unstable();
+    (quantile(&v, 0.5), quantile(&v, 0.99))
+}
+
+/// Chunk latencies, µs, of the base runner and the adapted one, alternating chunk by chunk so
+/// drift on a shared machine hits both alike. The adapted runner runs with the gate forced
+/// open (the merged head on every step, as where a correction applies; the gate runs once per
+/// chunk).
+fn chunk_latencies(
+    base: &mut PolicyRunner,
+    adapted: &mut PolicyRunner,
+    pkg: &PolicyPackage,
+    n: usize,
+) -> anyhow::Result<(Vec<u32>, Vec<u32>)> {
+    let obs = probe_observation(pkg);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    let mut x0 = probe_x0();
+    let mut s = Sample::default();
+    let (mut lb, mut la) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for i in 0..n + 20 {
+        draw_x0(&mut rng, &mut x0);
+        let t = Instant::now();
+        base.sample_with(&obs, &x0, GateMode::Auto, &mut s)?;
+        let tb = t.elapsed().as_micros() as u32;
+        let t = Instant::now();
+        adapted.sample_with(&obs, &x0, GateMode::ForceOpen, &mut s)?;
+        let ta = t.elapsed().as_micros() as u32;
+        if i >= 20 {
+            lb.push(tb);
+            la.push(ta);
+        }
+    }
+    Ok((lb, la))
+}
+
+fn iceoryx2_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
+    use iceoryx2::prelude::*;
+    let prefix = format!("fc-bench-{}", std::process::id());
+    let p2 = prefix.clone();
+    let ready = std::sync::Arc::new(std::sync::Barrier::new(2));
+    let r2 = ready.clone();
+    let echo = std::thread::spawn(move || -> anyhow::Result<()> {
+        let node = NodeBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let ping = inference::ipc::pubsub::<ActionChunk>(&node, &p2, "ping")?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let pong = inference::ipc::pubsub::<ActionChunk>(&node, &p2, "pong")?
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        r2.wait();
+        let mut left = n + 100;
+        while left > 0 {
+            if let Some(s) = ping.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
+                pong.send_copy(*s).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                left -= 1;
+            }
+        }
+        Ok(())
+    });
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let ping = inference::ipc::pubsub::<ActionChunk>(&node, &prefix, "ping")?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let pong = inference::ipc::pubsub::<ActionChunk>(&node, &prefix, "pong")?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    ready.wait();
+    let chunk = ActionChunk::default();
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n + 100 {
+        let t = Instant::now();
+        ping.send_copy(chunk)
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        loop {
+            if pong
+                .receive()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?
+                .is_some()
+            {
+                break;
+            }
+        }
+        if i >= 100 {
+            out.push((t.elapsed().as_nanos() / 2) as u32);
+        }
+    }
+    echo.join()
+        .map_err(|_| anyhow::anyhow!("echo thread panicked"))??;
+    Ok(out)
+}
+
+fn unix_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
+    let (mut a, mut b) = std::os::unix::net::UnixStream::pair()?;
+    let size = std::mem::size_of::<ActionChunk>();
+    let echo = std::thread::spawn(move || -> std::io::Result<()> {
+        let mut buf = vec![0u8; size];
+        for _ in 0..n + 100 {
+            b.read_exact(&mut buf)?;
+            b.write_all(&buf)?;
+        }
+        Ok(())
+    });
+    let mut buf = vec![0u8; size];
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n + 100 {
+        let t = Instant::now();
+        a.write_all(&buf)?;
+        a.read_exact(&mut buf)?;
+        if i >= 100 {
+            out.push((t.elapsed().as_nanos() / 2) as u32);
+        }
+    }
+    echo.join()
+        .map_err(|_| anyhow::anyhow!("echo thread panicked"))??;
+    Ok(out)
+}
+
+fn swap_times(
+    root: &Path,
+    pkg: &PolicyPackage,
+    fx: &policy::fixture::PolicyFixture,
+    threads: usize,
+    swaps: usize,
+) -> anyhow::Result<Vec<u32>> {
+    let runner = PolicyRunner::new(pkg, threads)?;
+    let mut server = Server::new(runner, 2);
+    let loader = Loader::start(
+        pkg.clone(),
+        LoaderConfig {
+            threads,
+            max_probe_velocity: 50.0,
+            watch: None,
+        },
+    )?;
+    server.set_retire(loader.retire_sender());
+    let obs = probe_observation(pkg);
+    let clock = MonotonicClock;
+    let mut chunk = ActionChunk::default();
+    let mut out = Vec::new();
+    let mut seq = 0u64;
+    for s in 0..swaps {
+        let dir = root.join(format!("swap-{s}"));
+        let sha = adapter_parts(fx, 100 + s as u64, s as u32 + 1, 40.0).write(&dir)?;
+        let id = policy::package::id_from_sha256_hex(&sha);
+        let announced = Instant::now();
+        loader.request(LoadJob {
+            path: dir,
+            sha256: Some(sha),
+        });
+        // Chunks stream every 10 ms (ten times the rate rt-loop asks for them).
+        loop {
+            let t = shm_types::clock::monotonic_now_ns();
+            let mut cloud = PointCloud {
+                header: Header::new(seq + 1, t),
+                count: obs.points.len() as u32,
+                ..PointCloud::default()
+            };
+            cloud.points[..obs.points.len()].copy_from_slice(&obs.points);
+            server.history_mut().push_cloud(&cloud);
+            server.history_mut().push_state(&RobotState {
+                header: Header::new(seq + 1, t),
+                tcp_pose: [0.5, 0.0, 0.3, 3.0, 0.0, 0.0],
+                ..Default::default()
+            });
+            while let Some(ev) = loader.poll() {
+                match ev {
+                    LoaderEvent::Ready { adapter, .. } => server.install(*adapter),
+                    LoaderEvent::Rejected { reason, .. } => {
+                        anyhow::bail!("bench adapter rejected: {reason}")
+                    }
+                }
+            }
+            seq += 1;
+            let req = ChunkRequest {
+                header: Header::new(seq, t),
+                request_seq: seq,
+                start_stamp_ns: t,
+                observation_stamp_ns: t,
+                episode: 0,
+            };
+            server.handle_request(&req, &clock, &mut chunk)?;
+            if chunk.adapter_id == id {
+                out.push(announced.elapsed().as_micros() as u32);
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    Ok(out)
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let root = std::env::temp_dir().join(format!("fc-inference-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let fx = write_policy(&root.join("policy"), 1, FixtureSize::default())?;
+    let fixture_pkg = PolicyPackage::load(&root.join("policy"))?;
+    adapter_parts(&fx, 2, 1, 40.0).write(&root.join("adapter"))?;
+    let (pkg, apkg, what) = match (&args.policy, &args.adapter) {
+        (Some(p), a) => {
+            let pkg = PolicyPackage::load(p)?;
+            let apkg = match a {
+                Some(a) => AdapterPackage::load(a)?,
+                None => {
+                    anyhow::bail!("--policy needs --adapter (an adapter package trained for it)")
+                }
+            };
+            (pkg, apkg, "policy package")
+        }
+        (None, _) => (
+            fixture_pkg.clone(),
+            AdapterPackage::load(&root.join("adapter"))?,
+            "policy fixture",
+        ),
+    };
+    let d = pkg.manifest.dims;
+    println!(
+        "{what}: M={} T={} D_c={} d={} N={} threads={}",
+        d.points_per_frame,
+        d.cond_tokens,
+        d.cond_dim,
+        d.hidden_dim,
+        pkg.manifest.ode_steps,
+        args.threads
+    );
+
+    let mut base = PolicyRunner::new(&pkg, args.threads)?;
+    let mut adapted = PolicyRunner::new(&pkg, args.threads)?;
+    adapted.swap_adapter(Some(Adapter::new(&apkg, &d, args.threads)?));
+    let (lb, la) = chunk_latencies(&mut base, &mut adapted, &pkg, args.chunks)?;
+    let (b50, b99) = percentiles(lb);
+    let (a50, a99) = percentiles(la);
+    println!("chunk latency, base only:        p50 {b50} us  p99 {b99} us");
+    println!(
+        "chunk latency, base + adapter:   p50 {a50} us  p99 {a99} us (gate open: merged head every step, gate once)"
+    );
+    println!(
+        "adapter overhead: p50 {:+} us = {:+.1} %  p99 {:+.1} %  (target: under 5 %)",
+        a50 as i64 - b50 as i64,
+        100.0 * (a50 as f64 / b50 as f64 - 1.0),
+        100.0 * (a99 as f64 / b99 as f64 - 1.0)
+    );
+
+    let (i50, i99) = percentiles(iceoryx2_one_way_ns(args.round_trips)?);
+    let (u50, u99) = percentiles(unix_one_way_ns(args.round_trips)?);
+    println!(
+        "ActionChunk ({} B) one-way delivery, iceoryx2:    p50 {i50} ns  p99 {i99} ns",
+        std::mem::size_of::<ActionChunk>()
+    );
+    println!("ActionChunk one-way delivery, Unix socket pair:  p50 {u50} ns  p99 {u99} ns");
+    println!(
+        "iceoryx2 / Unix socket: p50 {:.2}x  p99 {:.2}x",
+        i50 as f64 / u50 as f64,
+        i99 as f64 / u99 as f64
+    );
+
+    let swaps = swap_times(&root, &fixture_pkg, &fx, args.threads, args.swaps)?;
+    let (s50, _) = percentiles(swaps.clone());
+    println!(
+        "adapter announcement -> first chunk using it (validation incl. probe run, chunks every 10 ms): median {:.1} ms  max {:.1} ms over {} swaps",
+        s50 as f64 / 1000.0,
+        swaps.iter().max().copied().unwrap_or(0) as f64 / 1000.0,
+        swaps.len()
+    );
+    let _ = std::fs::remove_dir_all(&root);
+    Ok(())
+}

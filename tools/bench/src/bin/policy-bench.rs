@@ -1,0 +1,219 @@
+//! Benchmark of one action chunk (encoder + N = 4 trunk/head Euler steps) on one thread:
+//! ONNX Runtime running the exported package vs the same computation in candle, in the same run,
+//! next to the FLOP count divided by this core's measured peak.
+//!
+//! `cargo run --release -p trainer --bin policy-bench -- [--package DIR] [--iters N]`
+//! Without `--package`, a model of the default configuration with random weights is used.
+
+use candle_core::{Device, Tensor};
+use ort::value::Tensor as OrtTensor;
+use std::time::Instant;
+use trainer::export::{export_graphs, load_policy_model};
+use trainer::policy::flops::chunk_flops;
+use trainer::policy::{PolicyConfig, PolicyModel};
+
+fn percentiles(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let p = |q: f64| v[((v.len() as f64 - 1.0) * q).round() as usize];
+    (p(0.5), p(0.99))
+}
+
+/// Peak single-core f32 throughput, FLOP/s, of fused multiply-adds in registers: the best of
+/// many short trials, so a trial the scheduler interrupted does not lower it.
+fn measured_peak() -> f64 {
+    (0..40).map(|_| measured_peak_once()).fold(0.0, f64::max)
+}
+
+fn measured_peak_once() -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+        return unsafe { peak_avx2_fma() };
+    }
+    peak_portable()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn peak_avx2_fma() -> f64 {
+    use std::arch::x86_64::*;
+    const ACC: usize = 12;
+    let iters = 500_000u64;
+    let a = _mm256_set1_ps(0.999_999);
+    let b = _mm256_set1_ps(1e-7);
+    let mut acc = [_mm256_set1_ps(1.0); ACC];
+    let start = Instant::now();
+    for _ in 0..iters {
+        for x in acc.iter_mut() {
+            *x = _mm256_fmadd_ps(*x, a, b);
+        }
+    }
+    let s = start.elapsed().as_secs_f64();
+    let mut sum = _mm256_setzero_ps();
+    for x in acc {
+        sum = _mm256_add_ps(sum, x);
+    }
+    let mut out = [0f32; 8];
+    // SAFETY: `out` holds 8 f32, the unaligned store writes exactly 8.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum) };
+    std::hint::black_box(out);
+    (iters * ACC as u64 * 8 * 2) as f64 / s
+}
+
+fn peak_portable() -> f64 {
+    const ACC: usize = 32;
+    let iters = 500_000u64;
+    let mut acc = [1.0f32; ACC];
+    let (a, b) = (
+        std::hint::black_box(0.999_999f32),
+        std::hint::black_box(1e-7f32),
+    );
+    let start = Instant::now();
+    for _ in 0..iters {
+        for x in acc.iter_mut() {
+            *x = *x * a + b;
+        }
+    }
+    let s = start.elapsed().as_secs_f64();
+    std::hint::black_box(acc);
+    (iters * ACC as u64 * 2) as f64 / s
+}
+
+fn main() -> anyhow::Result<()> {
+    // candle reads its thread count from RAYON_NUM_THREADS: one thread, as ONNX Runtime gets.
+    // SAFETY: called first thing in main, before any other thread exists.
+    unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    let args: Vec<String> = std::env::args().collect();
+    let arg = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .cloned()
+    };
+    let iters: usize = arg("--iters")
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(300);
+    let model = match arg("--package") {
+        Some(dir) => load_policy_model(std::path::Path::new(&dir))?.0,
+        None => {
+            let m = PolicyModel::new(&PolicyConfig::default(), 1)?;
+            // Give the zero-initialised layers weights, so no path is trivially zero.
+            for (_, v) in m.named_vars() {
+                let r = (Tensor::randn(0f32, 0.05, v.shape(), &Device::Cpu)? + v.as_tensor())?;
+                v.set(&r)?;
+            }
+            m
+        }
+    };
+    let cfg = model.config.clone();
+    let steps = 4usize;
+    let (k, mp, h, a) = (
+        PolicyConfig::OBS_FRAMES,
+        cfg.points_per_frame,
+        PolicyConfig::HORIZON,
+        PolicyConfig::ACTION_DIM,
+    );
+    let (tn, dc, d) = (cfg.cond_tokens(), cfg.cond_dim(), cfg.hidden_dim);
+    let g = export_graphs(&model)?;
+    let mut enc = policy::runtime::session_from_memory(&g.encoder, 1)?;
+    let mut trunk = policy::runtime::session_from_memory(&g.trunk, 1)?;
+    let mut head = policy::runtime::session_from_memory(&g.head, 1)?;
+    let points: Vec<f32> = (0..k * mp * 3)
+        .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+        .collect();
+    let proprio: Vec<f32> = (0..k * 10).map(|i| (i as f32 / 10.0) - 1.0).collect();
+    let x0: Vec<f32> = (0..h * a)
+        .map(|i| ((i * 13 % 29) as f32 / 14.0) - 1.0)
+        .collect();
+    let dt = 1.0 / steps as f32;
+
+    let mut ort_chunk = || -> anyhow::Result<Vec<f32>> {
+        let out = enc.run(ort::inputs![
+            "points" => OrtTensor::from_array(([1, k, mp, 3], points.clone()))?,
+            "proprio" => OrtTensor::from_array(([1, k, 10], proprio.clone()))?,
+        ])?;
+        let cond = out["cond"].try_extract_tensor::<f32>()?.1.to_vec();
+        drop(out);
+        let mut x = x0.clone();
+        for n in 0..steps {
+            let out = trunk.run(ort::inputs![
+                "x" => OrtTensor::from_array(([1, h, a], x.clone()))?,
+                "t" => OrtTensor::from_array(([1], vec![n as f32 * dt]))?,
+                "dt" => OrtTensor::from_array(([1], vec![dt]))?,
+                "cond" => OrtTensor::from_array(([1, tn, dc], cond.clone()))?,
+            ])?;
+            let hid = out["hidden"].try_extract_tensor::<f32>()?.1.to_vec();
+            drop(out);
+            let out =
+                head.run(ort::inputs!["hidden" => OrtTensor::from_array(([1, h, d], hid))?])?;
+            let v = out["velocity"].try_extract_tensor::<f32>()?.1;
+            x.iter_mut().zip(v).for_each(|(x, v)| *x += dt * v);
+        }
+        Ok(x)
+    };
+    let dev = Device::Cpu;
+    let candle_chunk = || -> anyhow::Result<Vec<f32>> {
+        let cond = model.encode(
+            &Tensor::from_vec(points.clone(), (1, k, mp, 3), &dev)?,
+            &Tensor::from_vec(proprio.clone(), (1, k, 10), &dev)?,
+        )?;
+        let x = model.sample(
+            &cond,
+            &Tensor::from_vec(x0.clone(), (1, h, a), &dev)?,
+            steps,
+        )?;
+        Ok(x.flatten_all()?.to_vec1()?)
+    };
+    let a1 = ort_chunk()?;
+    let a2 = candle_chunk()?;
+    let diff = a1
+        .iter()
+        .zip(&a2)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    let time = |f: &mut dyn FnMut() -> anyhow::Result<Vec<f32>>| -> anyhow::Result<Vec<f64>> {
+        for _ in 0..iters / 10 + 3 {
+            std::hint::black_box(f()?);
+        }
+        (0..iters)
+            .map(|_| {
+                let s = Instant::now();
+                std::hint::black_box(f()?);
+                Ok(s.elapsed().as_secs_f64() * 1e3)
+            })
+            .collect()
+    };
+    let (o50, o99) = percentiles(time(&mut ort_chunk)?);
+    let mut cc = candle_chunk;
+    let (c50, c99) = percentiles(time(&mut cc)?);
+    let peak = measured_peak();
+    let flops = chunk_flops(&cfg, steps);
+    let bound_ms = flops as f64 / peak * 1e3;
+    println!(
+        "policy chunk benchmark: encoder + {steps} × (trunk + head), batch 1, one thread, {iters} runs"
+    );
+    println!(
+        "  model: M={mp} points/frame, d={d}, {} blocks, {} heads, {} parameters",
+        cfg.blocks,
+        cfg.heads,
+        model.parameter_count()
+    );
+    println!("  chunk FLOPs: {:.2} MFLOP", flops as f64 / 1e6);
+    println!(
+        "  measured peak of this core: {:.1} GFLOP/s (f32 FMA in registers)",
+        peak / 1e9
+    );
+    println!("  FLOPs / peak:         {bound_ms:8.3} ms");
+    println!(
+        "  ONNX Runtime:  p50 {o50:8.3} ms   p99 {o99:8.3} ms   ({:.1} % of peak at p50)",
+        bound_ms / o50 * 100.0
+    );
+    println!(
+        "  candle:        p50 {c50:8.3} ms   p99 {c99:8.3} ms   ({:.1} % of peak at p50)",
+        bound_ms / c50 * 100.0
+    );
+    println!("  candle / ONNX Runtime at p50: {:.2}×", c50 / o50);
+    println!("  max |ONNX Runtime − candle| over the chunk: {diff:.2e}");
+    Ok(())
+}

@@ -1,0 +1,3 @@
+//! The benchmark support's integration tests, one binary.
+
+mod jitter_summary;

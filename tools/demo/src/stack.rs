@@ -1,0 +1,264 @@
+//! The command lines of the stack's processes, as the demo starts them, and the binaries they
+//! need.
+
+use super::supervisor::ProcessSpec;
+use std::path::{Path, PathBuf};
+
+/// Ports and names of one run.
+#[derive(Clone, Debug)]
+pub struct RunLayout {
+    /// Folder of the binaries.
+    pub bin_dir: PathBuf,
+    /// Folder of the run.
+    pub run_dir: PathBuf,
+    /// iceoryx2 service prefix (unique per run).
+    pub prefix: String,
+    /// Added to the simulator's standard ports.
+    pub port_offset: u16,
+    /// UDP port rt-loop takes nudges on (loopback).
+    pub nudge_port: u16,
+    /// Task name.
+    pub task: String,
+}
+
+/// Nice value of the trainer beside the live stack: below inference and the scene, so chunks
+/// stay on time, yet a share it finishes on (SCHED_IDLE starved it on 2 cores).
+pub const TRAINER_NICE: i32 = 5;
+
+/// Binaries the whole story needs.
+pub const STACK_BINARIES: [&str; 6] = [
+    "ur-sim",
+    "rt-loop",
+    "inference",
+    "trainer",
+    "scene-demos",
+    "scene-anchors",
+];
+
+impl RunLayout {
+    /// Path of a binary.
+    pub fn bin(&self, name: &str) -> PathBuf {
+        self.bin_dir.join(name)
+    }
+
+    /// Binaries of `STACK_BINARIES` that are not built.
+    pub fn missing_binaries(&self) -> Vec<&'static str> {
+        self.missing(&STACK_BINARIES)
+    }
+
+    /// Those of `names` that are not built.
+    pub fn missing(&self, names: &[&'static str]) -> Vec<&'static str> {
+        names
+            .iter()
+            .copied()
+            .filter(|b| !self.bin(b).is_file())
+            .collect()
+    }
+
+    /// Where inference writes its per-chunk records.
+    pub fn inference_records(&self) -> PathBuf {
+        self.run_dir.join("recordings").join("inference")
+    }
+
+    /// Where rt-loop writes episode `n`.
+    pub fn rt_records(&self, n: u64) -> PathBuf {
+        self.run_dir
+            .join("recordings")
+            .join("rt-loop")
+            .join(format!("episode-{n}"))
+    }
+
+    /// The joined episodes (the trainer's data folder).
+    pub fn episodes(&self) -> PathBuf {
+        self.run_dir.join("recordings").join("episodes")
+    }
+
+    /// The folder of adapter packages.
+    pub fn adapters(&self) -> PathBuf {
+        self.run_dir.join("adapters")
+    }
+
+    /// The simulator, its arm at rest with the TCP at the scene's home pose (where every
+    /// demonstration starts).
+    pub fn ur_sim(&self) -> ProcessSpec {
+        let home = tabletop::expert::home_pose().to_rtde();
+        let mut spec = ProcessSpec::new(
+            "ur-sim",
+            self.bin("ur-sim"),
+            &[
+                "--port-offset",
+                &self.port_offset.to_string(),
+                "--lock-memory",
+                "--home-tcp",
+            ],
+        );
+        spec.args.extend(home.iter().map(|v| format!("{v}")));
+        // Just below rt-loop's default 80: the controller's 125 Hz stream must not stall
+        // behind builds or training on a small machine.
+        spec.realtime_priority = Some(70);
+        spec
+    }
+
+    /// rt-loop for episode `n` against `host` (the simulator's ports when `simulated`).
+    pub fn rt_loop(
+        &self,
+        n: u64,
+        host: &str,
+        simulated: bool,
+        config: Option<&Path>,
+    ) -> ProcessSpec {
+        let mut spec = ProcessSpec::new(&format!("rt-loop-{n}"), self.bin("rt-loop"), &[]);
+        let mut a: Vec<String> = Vec::new();
+        if let Some(c) = config {
+            a.extend(["--config".into(), c.display().to_string()]);
+        }
+        a.extend(["--robot-host".into(), host.into()]);
+        if simulated {
+            a.extend(["--rtde-port".into(), (30004 + self.port_offset).to_string()]);
+            a.extend([
+                "--script-port".into(),
+                (30002 + self.port_offset).to_string(),
+            ]);
+        }
+        a.extend([
+            "--nudge-listen".into(),
+            format!("127.0.0.1:{}", self.nudge_port),
+        ]);
+        a.extend(["--service-prefix".into(), self.prefix.clone()]);
+        a.extend([
+            "--record-dir".into(),
+            self.rt_records(n).display().to_string(),
+        ]);
+        a.extend(["--task".into(), self.task.clone()]);
+        a.extend(["--episode".into(), n.to_string()]);
+        spec.args = a;
+        spec
+    }
+
+    /// Inference serving `policy`.
+    pub fn inference(&self, policy: &Path, seed: u64) -> ProcessSpec {
+        ProcessSpec::new(
+            "inference",
+            self.bin("inference"),
+            &[
+                "--policy",
+                &policy.display().to_string(),
+                "--record",
+                &self.inference_records().display().to_string(),
+                "--prefix",
+                &self.prefix,
+                "--seed",
+                &seed.to_string(),
+                "--status-every-s",
+                "1",
+            ],
+        )
+    }
+
+    /// The trainer's progress file ([`shm_types::trainer_progress`]).
+    pub fn trainer_progress(&self) -> PathBuf {
+        self.run_dir.join("trainer-progress.json")
+    }
+
+    /// The trainer: an adapter from the run's episodes, written to `out` with its progress
+    /// in [`Self::trainer_progress`]; the story announces it once a rollout is running.
+    pub fn trainer_correct(&self, policy: &Path, out: &Path) -> ProcessSpec {
+        let mut spec = ProcessSpec::new(
+            "trainer-correct",
+            self.bin("trainer"),
+            &[
+                "correct",
+                "--data",
+                &self.episodes().display().to_string(),
+                "--base",
+                &policy.display().to_string(),
+                "--out",
+                &out.display().to_string(),
+                "--task",
+                &self.task,
+                "--progress",
+                &self.trainer_progress().display().to_string(),
+            ],
+        );
+        spec.nice = Some(TRAINER_NICE);
+        spec
+    }
+
+    /// Anchor rollouts of `policy` (simulated clock) across the grid, away from `hard`.
+    pub fn scene_anchors(
+        &self,
+        policy: &Path,
+        count: usize,
+        hard: [f64; 2],
+        seed: u64,
+        out: &Path,
+    ) -> ProcessSpec {
+        ProcessSpec::new(
+            "scene-anchors",
+            self.bin("scene-anchors"),
+            &[
+                "--policy",
+                &policy.display().to_string(),
+                "--task",
+                &self.task,
+                "--count",
+                &count.to_string(),
+                "--exclude-near",
+                &hard[0].to_string(),
+                &hard[1].to_string(),
+                "--seed",
+                &seed.to_string(),
+                "--out",
+                &out.display().to_string(),
+            ],
+        )
+    }
+
+    /// Expert demonstrations for training a base policy on the spot.
+    pub fn scene_demos(&self, count: usize, seed: u64, out: &Path) -> ProcessSpec {
+        ProcessSpec::new(
+            "scene-demos",
+            self.bin("scene-demos"),
+            &[
+                "--task",
+                &self.task,
+                "--count",
+                &count.to_string(),
+                "--seed",
+                &seed.to_string(),
+                "--out",
+                &out.display().to_string(),
+            ],
+        )
+    }
+
+    /// `trainer base` on the demonstrations in `demos`.
+    pub fn trainer_base(&self, demos: &Path, out: &Path, epochs: Option<usize>) -> ProcessSpec {
+        let mut spec = ProcessSpec::new(
+            "trainer-base",
+            self.bin("trainer"),
+            &[
+                "base",
+                "--task",
+                &self.task,
+                "--demos",
+                &demos.display().to_string(),
+                "--out",
+                &out.display().to_string(),
+            ],
+        );
+        if let Some(e) = epochs {
+            spec.args.extend(["--epochs".into(), e.to_string()]);
+        }
+        spec
+    }
+
+    /// The keyboard nudge tool, sending to rt-loop.
+    pub fn nudge_keyboard(&self) -> ProcessSpec {
+        ProcessSpec::new(
+            "nudge-keyboard",
+            self.bin("nudge-keyboard"),
+            &["--to", &format!("127.0.0.1:{}", self.nudge_port)],
+        )
+    }
+}

@@ -1,0 +1,79 @@
+//! Keyboard nudge tool: steer rt-loop's correction from a terminal (see `nudge::keyboard`
+//! for the keys).
+
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use nudge::keyboard::{KeyEffect, KeyStep, RawTerminal, apply_key};
+use nudge::{DeviceState, NudgeSender};
+
+/// Nudge rt-loop from the keyboard.
+#[derive(Parser)]
+#[command(version)]
+struct Cli {
+    /// rt-loop's nudge address.
+    #[arg(long, default_value = rt_loop::nudge_input::DEFAULT_NUDGE_ADDR)]
+    to: SocketAddr,
+    /// Packets per second.
+    #[arg(long, default_value_t = 60.0)]
+    rate_hz: f64,
+    /// Translation per key press, mm.
+    #[arg(long, default_value_t = 5.0)]
+    step_mm: f64,
+    /// Rotation per key press, degrees.
+    #[arg(long, default_value_t = 2.0)]
+    step_deg: f64,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    if !(cli.rate_hz.is_finite() && cli.rate_hz >= 1.0) {
+        anyhow::bail!("--rate-hz must be at least 1");
+    }
+    let step = KeyStep {
+        translation: cli.step_mm * 1e-3,
+        rotation: cli.step_deg.to_radians(),
+    };
+    let mut sender = NudgeSender::new(cli.to)?;
+    let mut state = DeviceState::default();
+    eprintln!(
+        "nudge-keyboard → {}\r\n  w/s a/d r/f: ±x ±y ±z   i/k j/l u/o: turn about x y z\r\n  space: hold/release correction   g: gripper close/open   c: clear gripper   0: origin   q: quit\r",
+        cli.to
+    );
+    let term = RawTerminal::enter()?;
+    let period = Duration::from_secs_f64(1.0 / cli.rate_hz);
+    let mut next = Instant::now();
+    loop {
+        let wait = next.saturating_duration_since(Instant::now()).as_millis() as i32;
+        if let Some(key) = term.key(wait)? {
+            match apply_key(&mut state, key, &step) {
+                KeyEffect::Quit => break,
+                KeyEffect::Changed => {
+                    let e = shm_types::pose::euler_xyz(&state.rotation);
+                    eprint!(
+                        "\r{} pos [{:+.3} {:+.3} {:+.3}] m  rot [{:+.1} {:+.1} {:+.1}]°  gripper {:?}      ",
+                        if state.button { "HOLD" } else { "free" },
+                        state.position.x,
+                        state.position.y,
+                        state.position.z,
+                        e.x.to_degrees(),
+                        e.y.to_degrees(),
+                        e.z.to_degrees(),
+                        state.gripper
+                    );
+                }
+                KeyEffect::Ignored => {}
+            }
+        }
+        if Instant::now() >= next {
+            sender.send(&state)?;
+            next += period;
+        }
+    }
+    state.button = false;
+    sender.send(&state)?;
+    drop(term);
+    eprintln!("\nnudge-keyboard: released and quit");
+    Ok(())
+}

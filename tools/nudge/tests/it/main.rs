@@ -1,0 +1,3 @@
+//! The nudge senders' integration tests, one binary.
+
+mod senders;

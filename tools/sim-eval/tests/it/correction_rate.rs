@@ -1,0 +1,89 @@
+//! Whether FlowCorrect improves success, measured where it is deterministic: on the simulated
+//! clock with fixed seeds, the bundled base policy, ONNX Runtime on one thread. At the hard
+//! cell (3, the workspace's far edge, where the base policy misses the grasp) the scripted
+//! teacher corrects 8 rollouts through the nudge path, 15 anchors are recorded elsewhere, the
+//! trainer's library trains the adapter, and the cell is evaluated again on the same 10
+//! trial seeds; an easy cell (the base policy's best of the ones tried) is evaluated with and
+//! without the adapter too.
+//!
+//! Every draw (placement noise, camera noise, the policy's x0, the teacher) follows from the
+//! seeds, so the counts are the same on every run on a given machine: the thresholds below
+//! are claims about this fixed experiment, not about a rate. The live stack's rate is the
+//! demo's (reported with its uncertainty), not a test's.
+
+use policy::package::AdapterPackage;
+use policy::runner::Adapter;
+use sim_eval::evaluation::correction::{collect, correct_args, train};
+use sim_eval::evaluation::{PolicyChunkSource, evaluate_cell};
+use std::path::{Path, PathBuf};
+use tabletop::task::{TaskGeometry, TaskKind, grid_placements};
+use tabletop::teacher::TeacherConfig;
+
+/// The hard cell (0.0375, −0.80) and an easy one (0.0, −0.76) of the bundled policy (its grid
+/// on seed 1: 0/10 and 9/10).
+const HARD: usize = 3;
+const EASY: usize = 9;
+const TRIALS: usize = 10;
+const SEED: u64 = 1;
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+#[test]
+fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
+    let root = workspace_root();
+    let policy = root.join("policies/pick-place/base");
+    let out = std::env::temp_dir().join(format!("fc-correction-rate-{}", std::process::id()));
+    std::fs::remove_dir_all(&out).ok();
+    let g = TaskGeometry::paper(TaskKind::PickPlace);
+    let cells = grid_placements();
+    let mut src = PolicyChunkSource::load(&policy, None, 1).unwrap();
+    let base_hard = evaluate_cell(g, cells[HARD], HARD, TRIALS, SEED, &mut src, None).unwrap();
+    let base_easy = evaluate_cell(g, cells[EASY], EASY, TRIALS, SEED, &mut src, None).unwrap();
+    let episodes = out.join("episodes");
+    let got = collect(
+        g,
+        HARD,
+        8,
+        15,
+        SEED,
+        TeacherConfig::default(),
+        &mut src,
+        &episodes,
+    )
+    .unwrap();
+    let rescued = got.corrected.iter().filter(|(r, _)| r.success()).count();
+    let adapter_dir = out.join("adapter");
+    let args = correct_args(&episodes, &policy, &adapter_dir).unwrap();
+    let summary = train(&args, src.runner_mut()).unwrap();
+    let pkg = AdapterPackage::load(&adapter_dir).unwrap();
+    let adapter = Adapter::new(&pkg, src.runner().dims(), 1).unwrap();
+    src.swap_adapter(Some(adapter));
+    let fixed_hard = evaluate_cell(g, cells[HARD], HARD, TRIALS, SEED, &mut src, None).unwrap();
+    let fixed_easy = evaluate_cell(g, cells[EASY], EASY, TRIALS, SEED, &mut src, None).unwrap();
+    println!(
+        "teacher rescued {rescued} of {}; {} anchors; {} corrections trained in {:.1} s",
+        got.corrected.len(),
+        got.anchors.len(),
+        summary.counts.0,
+        summary.train_seconds
+    );
+    println!(
+        "cell {HARD}: {}/{TRIALS} -> {}/{TRIALS}; cell {EASY}: {}/{TRIALS} -> {}/{TRIALS}",
+        base_hard.successes, fixed_hard.successes, base_easy.successes, fixed_easy.successes
+    );
+    assert!(
+        base_hard.successes <= 2,
+        "the hard cell is hard for the base policy"
+    );
+    assert!(
+        fixed_hard.successes >= base_hard.successes + 5,
+        "the adapter fixes the hard cell"
+    );
+    assert!(
+        fixed_easy.successes + 1 >= base_easy.successes,
+        "the adapter keeps the easy cell"
+    );
+    std::fs::remove_dir_all(&out).ok();
+}

@@ -1,0 +1,12 @@
+//! The simulated clock's integration tests, one binary: the scene's tasks, determinism, teacher and allocation; the world's arm; rollouts, grids and the correction rate.
+
+mod correction_rate;
+mod evaluation_grid;
+mod evaluation_policy;
+mod evaluation_rollout;
+mod scene_alloc;
+mod scene_demos;
+mod scene_determinism;
+mod scene_tasks;
+mod scene_teacher;
+mod sim_world_arm;

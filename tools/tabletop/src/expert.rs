@@ -1,0 +1,238 @@
+//! Scripted experts, one per task, standing in for a person teleoperating the robot: each plans
+//! a keyframe trajectory from the true object pose, with a person's variety drawn per run
+//! (overall speed, approach height and path, pauses, small aiming errors well inside the
+//! tolerances).
+
+use super::contact::{Body, compose, pour_lip, relative};
+use super::scene::initial_object;
+use super::task::{Placement, TARGET_POSITION, TaskGeometry, TaskKind};
+use super::trajectory::Trajectory;
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::Rng;
+use shm_types::pose::Pose;
+use std::f64::consts::{FRAC_PI_2, PI};
+
+/// Where every episode starts: above the workspace, gripper pointing down, open.
+pub fn home_pose() -> Pose {
+    Pose::new(Vector3::new(0.0, -0.62, 0.32), top_down(0.0))
+}
+
+/// Gripper pointing straight down (tool z = −world z), closing axis turned by `yaw` from world x.
+pub fn top_down(yaw: f64) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI)
+}
+
+/// The variety of one demonstration, drawn per run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Style {
+    /// Overall speed factor (1 = nominal).
+    pub speed: f64,
+    /// Height of the pre-grasp hover above the grasp, m.
+    pub approach: f64,
+    /// Height of the transport above the table, m.
+    pub transport: f64,
+    /// Sideways swing of the transport path at its middle (x, y), m.
+    pub swing: [f64; 2],
+    /// Pause before closing, s.
+    pub pause: f64,
+    /// Aiming error of the grasp point (along the closing axis, along the pads), m.
+    pub grasp_error: [f64; 2],
+    /// Aiming error of the placement (x, y), m.
+    pub place_error: [f64; 2],
+    /// How deep the fingertips go below the object's top, m.
+    pub depth: f64,
+    /// Rotation of the wrist about the vertical at the grasp (round objects only), rad.
+    pub wrist_yaw: f64,
+}
+
+impl Style {
+    /// A person's variety for `kind`; aiming errors are kept well inside the task's tolerance.
+    pub fn draw(kind: TaskKind, rng: &mut impl Rng) -> Self {
+        let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.random::<f64>();
+        let precise = kind == TaskKind::Insertion;
+        let aim = if precise { 0.0008 } else { 0.0015 };
+        Self {
+            speed: u(0.75, 1.3),
+            approach: u(0.07, 0.13),
+            transport: u(0.17, 0.23),
+            swing: [u(-0.03, 0.03), u(-0.03, 0.03)],
+            pause: u(0.1, 0.5),
+            grasp_error: [u(-aim, aim), u(-2.0 * aim, 2.0 * aim)],
+            place_error: [u(-aim, aim), u(-aim, aim)],
+            depth: u(0.030, 0.038),
+            wrist_yaw: if kind == TaskKind::PickPlace {
+                0.0
+            } else {
+                u(-0.15, 0.15)
+            },
+        }
+    }
+
+    /// The nominal style (no variety), for tests.
+    pub fn nominal() -> Self {
+        Self {
+            speed: 1.0,
+            approach: 0.10,
+            transport: 0.20,
+            swing: [0.0, 0.0],
+            pause: 0.3,
+            grasp_error: [0.0, 0.0],
+            place_error: [0.0, 0.0],
+            depth: 0.034,
+            wrist_yaw: 0.0,
+        }
+    }
+}
+
+/// Duration of a move of `dist` m at the style's speed (at least `min` s).
+fn move_time(s: &Style, dist: f64, v: f64, min: f64) -> f64 {
+    (dist / (v * s.speed)).max(min / s.speed)
+}
+
+/// Plan the expert's trajectory for the task with the object at `placement`, starting at `start`.
+pub fn plan(g: &TaskGeometry, placement: &Placement, start: &Pose, s: &Style) -> Trajectory {
+    let object = initial_object(g, placement);
+    let mut tr = Trajectory::start(*start, 1.0);
+    // Grasp point: on the object's axis for upright objects, at its middle for the lying cup.
+    let (grasp_xy, top, yaw) = match g.kind {
+        TaskKind::PickPlace => (placement.xy, g.cube, placement.yaw),
+        TaskKind::Pouring => (placement.xy, g.cup_height, s.wrist_yaw),
+        TaskKind::CupUpright => (placement.xy, 2.0 * g.cup_radius, placement.yaw),
+        TaskKind::Insertion => (placement.xy, g.part_height, s.wrist_yaw),
+    };
+    let rot = top_down(yaw);
+    let err = rot * Vector3::new(s.grasp_error[0], -s.grasp_error[1], 0.0);
+    let grasp = Pose::new(
+        Vector3::new(grasp_xy.x, grasp_xy.y, top - s.depth) + err,
+        rot,
+    );
+    let above = |p: &Pose, h: f64| Pose::new(p.position + Vector3::new(0.0, 0.0, h), p.rotation);
+    let pre = above(&grasp, s.approach);
+    tr.to(
+        pre,
+        1.0,
+        move_time(s, (pre.position - start.position).norm(), 0.25, 0.8),
+    );
+    tr.to(grasp, 1.0, move_time(s, s.approach, 0.10, 0.5));
+    tr.hold(1.0, s.pause / s.speed);
+    tr.hold(0.0, 0.6);
+    // The grasp the expert expects: the object centred in the pads.
+    let nominal_grasp = Pose::new(Vector3::new(grasp_xy.x, grasp_xy.y, top - s.depth), rot);
+    let rel = relative(&nominal_grasp, &object.pose);
+    let lift = Pose::new(
+        Vector3::new(grasp.position.x, grasp.position.y, s.transport),
+        grasp.rotation,
+    );
+    tr.to(
+        lift,
+        0.0,
+        move_time(s, s.transport - grasp.position.z, 0.15, 0.6),
+    );
+    let [tx, ty] = TARGET_POSITION;
+    let target_xy = Vector3::new(tx + s.place_error[0], ty + s.place_error[1], 0.0);
+    match g.kind {
+        TaskKind::PickPlace | TaskKind::Insertion => {
+            // Release with the object's base 15 mm above the box floor; the part with the
+            // fingertips just above the housing (the part already in the bore).
+            let tcp_above_base = top - s.depth;
+            let z = match g.kind {
+                TaskKind::PickPlace => 0.005 + 0.015 + tcp_above_base,
+                _ => g.housing_height + 0.004,
+            };
+            let place = Pose::new(target_xy + Vector3::new(0.0, 0.0, z), rot);
+            let over = Pose::new(
+                Vector3::new(place.position.x, place.position.y, s.transport),
+                rot,
+            );
+            transfer(&mut tr, s, &lift, &over);
+            let hover = above(
+                &place,
+                if g.kind == TaskKind::Insertion {
+                    0.05
+                } else {
+                    0.03
+                },
+            );
+            tr.to(
+                hover,
+                0.0,
+                move_time(s, over.position.z - hover.position.z, 0.12, 0.5),
+            );
+            let v = if g.kind == TaskKind::Insertion {
+                0.03
+            } else {
+                0.08
+            };
+            tr.to(
+                place,
+                0.0,
+                move_time(s, hover.position.z - place.position.z, v, 0.4),
+            );
+            tr.hold(0.0, 0.2 / s.speed);
+            tr.hold(1.0, 0.5);
+            let up = above(&place, 0.12);
+            tr.to(up, 1.0, move_time(s, 0.12, 0.15, 0.6));
+        }
+        TaskKind::Pouring => {
+            // Tilt about world y so the lip leads towards +x, lip above the target cup's rim.
+            let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.85);
+            let poured_rot = tilt * rot;
+            let lip_goal = target_xy + Vector3::new(-0.008, 0.0, g.target_cup_height + 0.035);
+            let at_origin = Body {
+                shape: object.shape,
+                pose: compose(&Pose::new(Vector3::zeros(), poured_rot), &rel),
+            };
+            let (lip, _) = pour_lip(&at_origin, g.cup_radius);
+            let pour = Pose::new(lip_goal - lip, poured_rot);
+            let over = Pose::new(
+                Vector3::new(
+                    pour.position.x - 0.05,
+                    pour.position.y,
+                    s.transport.max(pour.position.z + 0.06),
+                ),
+                rot,
+            );
+            transfer(&mut tr, s, &lift, &over);
+            // Slow enough that the UR10 wrist stays under its joint speed limit near the
+            // wrist singularity the tilt passes.
+            tr.to(pour, 0.0, 2.6 / s.speed);
+            tr.hold(0.0, 1.0 + 0.4 * s.pause);
+            tr.to(over, 0.0, 2.6 / s.speed);
+        }
+        TaskKind::CupUpright => {
+            // Turn the cup about world x by −90°: its axis from −y to up, the tool to −y.
+            let turn = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -FRAC_PI_2);
+            let turned = turn * rot;
+            let cup_goal = Pose::new(
+                target_xy + Vector3::new(0.0, 0.0, 0.004),
+                turn * object.pose.rotation,
+            );
+            let place = compose(&cup_goal, &relative(&rel, &Pose::identity()));
+            let up_turned = Pose::new(place.position + Vector3::new(0.0, 0.0, 0.06), turned);
+            let over = Pose::new(
+                Vector3::new(up_turned.position.x, up_turned.position.y, s.transport),
+                rot,
+            );
+            transfer(&mut tr, s, &lift, &over);
+            tr.to(up_turned, 0.0, 1.3 / s.speed);
+            tr.to(place, 0.0, move_time(s, 0.06, 0.06, 0.6));
+            tr.hold(0.0, 0.2 / s.speed);
+            tr.hold(1.0, 0.5);
+            // Back off along the tool axis (out of the pads), then up.
+            let back = Pose::new(place.position + Vector3::new(0.0, 0.08, 0.0), turned);
+            tr.to(back, 1.0, move_time(s, 0.08, 0.12, 0.6));
+            tr.to(above(&back, 0.1), 1.0, move_time(s, 0.1, 0.15, 0.5));
+        }
+    }
+    tr
+}
+
+/// Transport from `a` to `b` through a swung midpoint.
+fn transfer(tr: &mut Trajectory, s: &Style, a: &Pose, b: &Pose) {
+    let mid = (a.position + b.position) / 2.0 + Vector3::new(s.swing[0], s.swing[1], 0.02);
+    let d = (b.position - a.position).norm();
+    let rot = a.rotation.slerp(&b.rotation, 0.5);
+    tr.to(Pose::new(mid, rot), 0.0, move_time(s, d / 2.0, 0.25, 0.5));
+    tr.to(*b, 0.0, move_time(s, d / 2.0, 0.25, 0.5));
+}

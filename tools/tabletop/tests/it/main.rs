@@ -1,0 +1,3 @@
+//! The tabletop scene's integration tests, one binary.
+
+mod camera;
