@@ -8,8 +8,11 @@ use policy::adapter_check::{DEFAULT_MAX_PROBE_VELOCITY, load_adapter};
 use policy::package::PolicyPackage;
 use policy::runner::PolicyRunner;
 use shm_types::clock::MonotonicClock;
+use shm_types::clock::monotonic_now_ns;
+use shm_types::header::Header;
 use shm_types::inference_to_rt::ActionChunk;
-use shm_types::trainer_to_inference::AdapterAction;
+use shm_types::inference_to_tools::{InferenceStatus, ServingState};
+use shm_types::trainer_to_inference::{AdapterAction, AdapterCommand};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -36,7 +39,7 @@ pub struct Args {
     pub record: Option<PathBuf>,
     /// Service-name prefix (several stacks on one machine).
     #[arg(long, default_value = "")]
-    pub prefix: String,
+    pub service_prefix: String,
     /// Intra-op threads per ONNX Runtime session.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
@@ -73,19 +76,55 @@ fn adapter_label(server: &Server) -> String {
     }
 }
 
-fn status_line(server: &mut Server) -> String {
+/// Seconds between two status samples on `inference_status`.
+const STATUS_SAMPLE_PERIOD: Duration = Duration::from_secs(1);
+
+/// The serving statistics as the `inference_status` payload.
+fn status_sample(
+    server: &mut Server,
+    seq: u64,
+    state: ServingState,
+    inputs_dropped: u64,
+) -> InferenceStatus {
     let s = server.stats_mut().summary();
-    let adapter = adapter_label(server);
+    let (adapter_id, adapter_version) = server
+        .runner()
+        .adapter()
+        .map_or((0, 0), |a| (a.id, a.version));
+    InferenceStatus {
+        header: Header::new(seq, monotonic_now_ns()),
+        chunks: s.served,
+        failed: s.failed,
+        adapter_id,
+        inputs_dropped,
+        records_dropped: server.records_dropped(),
+        gate_open_rate: s.gate_open_rate,
+        p50_us: s.p50_us,
+        p99_us: s.p99_us,
+        max_us: s.max_us,
+        adapter_version,
+        state: state as u32,
+        reserved: 0,
+    }
+}
+
+/// The status as a log line, for people reading inference's output.
+fn status_line(s: &InferenceStatus) -> String {
+    let adapter = match s.adapter() {
+        Some(v) => format!("{:016x} v{v}", s.adapter_id),
+        None => "none".into(),
+    };
     format!(
-        "inference: status chunks={} failed={} p50={}us p99={}us max={}us adapter={} gate_open_rate={:.3} records_dropped={}",
-        s.served,
+        "inference: status chunks={} failed={} p50={}us p99={}us max={}us adapter={} gate_open_rate={:.3} records_dropped={} inputs_dropped={}",
+        s.chunks,
         s.failed,
         s.p50_us,
         s.p99_us,
         s.max_us,
         adapter,
         s.gate_open_rate,
-        server.records_dropped()
+        s.records_dropped,
+        s.inputs_dropped
     )
 }
 
@@ -106,8 +145,18 @@ fn drain_inputs(ports: &Ports, server: &mut Server, dropped: &mut u64) {
     }
 }
 
-/// Runs the process until `stop` is set. Prints `inference: ready` once every port is open.
-pub fn run(args: &Args, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+/// The serving state between two loop turns.
+struct Serving {
+    server: Server,
+    loader: Loader,
+    ports: Ports,
+    chunk: ActionChunk,
+    inputs_dropped: u64,
+    status_seq: u64,
+}
+
+/// Loads the policy (and the starting adapter), starts the loader and opens the ports.
+fn start(args: &Args) -> anyhow::Result<Serving> {
     let policy = PolicyPackage::load(&args.policy)?;
     let mut runner = PolicyRunner::new(&policy, args.threads)?;
     if let Some(n) = args.ode_steps {
@@ -142,75 +191,95 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     }
     let loader = Loader::start(policy, loader_cfg)?;
     server.set_retire(loader.retire_sender());
-    let ports = Ports::open(&args.prefix)?;
+    let ports = Ports::open(&args.service_prefix)?;
     eprintln!(
         "inference: policy {policy_id:016x} from {}",
         args.policy.display()
     );
-    println!("inference: ready");
-    let clock = MonotonicClock;
-    let mut chunk = ActionChunk::default();
-    let status_every = (args.status_every_s > 0.0)
-        .then(|| Duration::try_from_secs_f64(args.status_every_s).ok())
-        .flatten();
-    let mut last_status = Instant::now();
-    let mut dropped_inputs = 0u64;
-    while !stop.load(Ordering::Relaxed) {
-        ports.wait();
-        while let Ok(Some(cmd)) = ports.adapter.receive() {
+    Ok(Serving {
+        server,
+        loader,
+        ports,
+        chunk: ActionChunk::default(),
+        inputs_dropped: 0,
+        status_seq: 0,
+    })
+}
+
+impl Serving {
+    /// Publishes a status sample and returns it.
+    fn publish_status(&mut self, state: ServingState) -> InferenceStatus {
+        self.status_seq += 1;
+        let s = status_sample(
+            &mut self.server,
+            self.status_seq,
+            state,
+            self.inputs_dropped,
+        );
+        self.ports.publish_status(&s);
+        s
+    }
+
+    /// Acts on every adapter command received.
+    fn adapter_commands(&mut self) {
+        while let Ok(Some(cmd)) = self.ports.adapter.receive() {
             if !cmd.header.is_current() {
                 eprintln!(
                     "inference: adapter command dropped: layout version {} (this build reads {})",
                     cmd.header.layout_version,
                     shm_types::header::LAYOUT_VERSION
                 );
-                dropped_inputs += 1;
+                self.inputs_dropped += 1;
                 continue;
             }
-            match AdapterAction::from_u32(cmd.action) {
-                // An announcement must name the hash of the manifest it means: without one,
-                // anything at that path would be loaded.
-                Some(AdapterAction::Load) if cmd.sha256.iter().all(|b| *b == 0) => {
-                    eprintln!(
-                        "inference: adapter command rejected: {} announced without a sha256",
-                        cmd.path_str().unwrap_or("<not UTF-8>")
-                    );
-                    dropped_inputs += 1;
-                }
-                Some(AdapterAction::Load) => match cmd.path_str() {
-                    Some(p) => {
-                        loader.request(LoadJob {
-                            path: PathBuf::from(p),
-                            sha256: Some(hex::encode(cmd.sha256)),
-                        });
-                    }
-                    None => {
-                        eprintln!("inference: adapter command rejected: path is not valid UTF-8")
-                    }
-                },
-                Some(AdapterAction::Rollback) => {
-                    let changed = server.rollback();
-                    eprintln!(
-                        "inference: rollback {}; adapter now {}",
-                        if changed {
-                            "done"
-                        } else {
-                            "ignored (nothing to roll back to)"
-                        },
-                        adapter_label(&server)
-                    );
-                }
-                Some(AdapterAction::Unload) => {
-                    server.unload();
-                    eprintln!("inference: adapter unloaded; running the base policy");
-                }
-                None => eprintln!(
-                    "inference: adapter command rejected: unknown action {}",
-                    cmd.action
-                ),
-            }
+            self.adapter_command(&cmd);
         }
-        while let Some(ev) = loader.poll() {
+    }
+
+    fn adapter_command(&mut self, cmd: &AdapterCommand) {
+        match AdapterAction::from_u32(cmd.action) {
+            // An announcement must name the hash of the manifest it means: without one,
+            // anything at that path would be loaded.
+            Some(AdapterAction::Load) if cmd.sha256.iter().all(|b| *b == 0) => {
+                eprintln!(
+                    "inference: adapter command rejected: {} announced without a sha256",
+                    cmd.path_str().unwrap_or("<not UTF-8>")
+                );
+                self.inputs_dropped += 1;
+            }
+            Some(AdapterAction::Load) => match cmd.path_str() {
+                Some(p) => self.loader.request(LoadJob {
+                    path: PathBuf::from(p),
+                    sha256: Some(hex::encode(cmd.sha256)),
+                }),
+                None => eprintln!("inference: adapter command rejected: path is not valid UTF-8"),
+            },
+            Some(AdapterAction::Rollback) => {
+                let changed = self.server.rollback();
+                eprintln!(
+                    "inference: rollback {}; adapter now {}",
+                    if changed {
+                        "done"
+                    } else {
+                        "ignored (nothing to roll back to)"
+                    },
+                    adapter_label(&self.server)
+                );
+            }
+            Some(AdapterAction::Unload) => {
+                self.server.unload();
+                eprintln!("inference: adapter unloaded; running the base policy");
+            }
+            None => eprintln!(
+                "inference: adapter command rejected: unknown action {}",
+                cmd.action
+            ),
+        }
+    }
+
+    /// Installs the adapters the loader validated and reports the ones it refused.
+    fn loader_events(&mut self) {
+        while let Some(ev) = self.loader.poll() {
             match ev {
                 LoaderEvent::Ready {
                     adapter,
@@ -218,7 +287,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                     took,
                 } => {
                     let label = format!("{:016x} v{}", adapter.id, adapter.version);
-                    server.install(*adapter);
+                    self.server.install(*adapter);
                     eprintln!(
                         "inference: adapter {label} installed from {} (validated in {} ms)",
                         path.display(),
@@ -229,40 +298,65 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                     eprintln!(
                         "inference: adapter rejected: {} ({reason}); still serving adapter {}",
                         path.display(),
-                        adapter_label(&server)
+                        adapter_label(&self.server)
                     );
                 }
             }
         }
-        drain_inputs(&ports, &mut server, &mut dropped_inputs);
-        while let Ok(Some(req)) = ports.chunk_request.receive() {
+    }
+
+    /// Answers every chunk request received.
+    fn requests(&mut self, clock: &MonotonicClock) {
+        drain_inputs(&self.ports, &mut self.server, &mut self.inputs_dropped);
+        while let Ok(Some(req)) = self.ports.chunk_request.receive() {
             if !req.header.is_current() {
-                dropped_inputs += 1;
+                self.inputs_dropped += 1;
                 continue;
             }
             // Everything published before the request is in the history when it is answered.
-            drain_inputs(&ports, &mut server, &mut dropped_inputs);
-            match server.handle_request(&req, &clock, &mut chunk) {
+            drain_inputs(&self.ports, &mut self.server, &mut self.inputs_dropped);
+            match self.server.handle_request(&req, clock, &mut self.chunk) {
                 Ok(()) => {
-                    if let Err(e) = ports.publish(&chunk) {
+                    if let Err(e) = self.ports.publish(&self.chunk) {
                         eprintln!("inference: chunk {} not sent: {e}", req.request_seq);
                     }
                 }
                 Err(e) => eprintln!("inference: request {} got no chunk: {e}", req.request_seq),
             }
         }
-        if status_every.is_some_and(|p| last_status.elapsed() >= p) {
-            last_status = Instant::now();
-            eprintln!(
-                "{} inputs_dropped={dropped_inputs}",
-                status_line(&mut server)
-            );
+    }
+}
+
+/// Runs the process until `stop` is set. Once every port is open it publishes its first
+/// `inference_status` sample (its readiness, [`ServingState::Serving`]) and prints
+/// `inference: ready`; then a sample every second, a status line every
+/// `--status-every-s`, and a last sample ([`ServingState::Stopped`]) and line at exit.
+pub fn run(args: &Args, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+    let mut serving = start(args)?;
+    serving.publish_status(ServingState::Serving);
+    println!("inference: ready");
+    let clock = MonotonicClock;
+    let status_every = (args.status_every_s > 0.0)
+        .then(|| Duration::try_from_secs_f64(args.status_every_s).ok())
+        .flatten();
+    let (mut last_line, mut last_sample) = (Instant::now(), Instant::now());
+    while !stop.load(Ordering::Relaxed) {
+        serving.ports.wait();
+        serving.adapter_commands();
+        serving.loader_events();
+        serving.requests(&clock);
+        let line_due = status_every.is_some_and(|p| last_line.elapsed() >= p);
+        if line_due || last_sample.elapsed() >= STATUS_SAMPLE_PERIOD {
+            last_sample = Instant::now();
+            let s = serving.publish_status(ServingState::Serving);
+            if line_due {
+                last_line = last_sample;
+                eprintln!("{}", status_line(&s));
+            }
         }
     }
-    eprintln!(
-        "{} inputs_dropped={dropped_inputs}",
-        status_line(&mut server)
-    );
-    drop(ports);
+    let last = serving.publish_status(ServingState::Stopped);
+    eprintln!("{}", status_line(&last));
+    drop(serving);
     Ok(())
 }

@@ -1,34 +1,30 @@
 //! The other side of the inference process's ports, as rt-loop, the camera and the trainer
 //! use them: publishers of robot states, point clouds, chunk requests and adapter commands, and
-//! the action-chunk subscriber. For tests, benchmarks and tools.
+//! the action-chunk and status subscribers. For tests, benchmarks and tools.
 
-use crate::ipc::{event, pubsub};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
+use shm_types::bus::{self, BusNode, Listener, Notifier, Publisher, Signals, Subscriber};
 use shm_types::camera_to_inference::PointCloud;
 use shm_types::clock::monotonic_now_ns;
 use shm_types::header::Header;
 use shm_types::inference_to_rt::ActionChunk;
+use shm_types::inference_to_tools::InferenceStatus;
 use shm_types::rt_to_inference::{ChunkRequest, RobotState};
-use shm_types::services;
 use shm_types::trainer_to_inference::AdapterCommand;
 use std::cell::Cell;
 use std::time::{Duration, Instant};
 
 /// A scripted peer of the inference process.
 pub struct Peer {
-    _node: Node<ipc::Service>,
-    robot_state: Publisher<ipc::Service, RobotState, ()>,
-    point_cloud: Publisher<ipc::Service, PointCloud, ()>,
-    chunk_request: Publisher<ipc::Service, ChunkRequest, ()>,
-    adapter: Publisher<ipc::Service, AdapterCommand, ()>,
-    action_chunk: Subscriber<ipc::Service, ActionChunk, ()>,
-    request_notify: Notifier<ipc::Service>,
-    adapter_notify: Notifier<ipc::Service>,
-    chunk_wake: Listener<ipc::Service>,
+    _node: BusNode,
+    robot_state: Publisher<RobotState>,
+    point_cloud: Publisher<PointCloud>,
+    chunk_request: Publisher<ChunkRequest>,
+    adapter: Publisher<AdapterCommand>,
+    action_chunk: Subscriber<ActionChunk>,
+    status: Subscriber<InferenceStatus>,
+    request_notify: Notifier,
+    adapter_notify: Notifier,
+    chunk_wake: Listener,
     adapter_seq: Cell<u64>,
 }
 
@@ -39,59 +35,29 @@ fn port<T, E: std::fmt::Debug>(what: &str, r: Result<T, E>) -> anyhow::Result<T>
 impl Peer {
     /// Opens the peer's ports under `prefix`.
     pub fn open(prefix: &str) -> anyhow::Result<Self> {
-        let node = port("node", NodeBuilder::new().create::<ipc::Service>())?;
+        let node = bus::node(Signals::Handled)?;
         Ok(Self {
-            robot_state: port(
-                "robot_state",
-                pubsub::<RobotState>(&node, prefix, services::ROBOT_STATE)?
-                    .publisher_builder()
-                    .create(),
-            )?,
-            point_cloud: port(
-                "point_cloud",
-                pubsub::<PointCloud>(&node, prefix, services::POINT_CLOUD)?
-                    .publisher_builder()
-                    .create(),
-            )?,
-            chunk_request: port(
-                "chunk_request",
-                pubsub::<ChunkRequest>(&node, prefix, services::CHUNK_REQUEST)?
-                    .publisher_builder()
-                    .create(),
-            )?,
-            adapter: port(
-                "adapter",
-                pubsub::<AdapterCommand>(&node, prefix, services::ADAPTER)?
-                    .publisher_builder()
-                    .create(),
-            )?,
-            action_chunk: port(
-                "action_chunk",
-                pubsub::<ActionChunk>(&node, prefix, services::ACTION_CHUNK)?
-                    .subscriber_builder()
-                    .create(),
-            )?,
-            request_notify: port(
-                "chunk_request event",
-                event(&node, prefix, services::CHUNK_REQUEST)?
-                    .notifier_builder()
-                    .create(),
-            )?,
-            adapter_notify: port(
-                "adapter event",
-                event(&node, prefix, services::ADAPTER)?
-                    .notifier_builder()
-                    .create(),
-            )?,
-            chunk_wake: port(
-                "action_chunk event",
-                event(&node, prefix, services::ACTION_CHUNK)?
-                    .listener_builder()
-                    .create(),
-            )?,
+            robot_state: bus::ROBOT_STATE.publisher(&node, prefix)?,
+            point_cloud: bus::POINT_CLOUD.publisher(&node, prefix)?,
+            chunk_request: bus::CHUNK_REQUEST.publisher(&node, prefix)?,
+            adapter: bus::ADAPTER.publisher(&node, prefix)?,
+            action_chunk: bus::ACTION_CHUNK.subscriber(&node, prefix)?,
+            status: bus::INFERENCE_STATUS.subscriber(&node, prefix)?,
+            request_notify: bus::CHUNK_REQUEST_WAKE.notifier(&node, prefix)?,
+            adapter_notify: bus::ADAPTER_WAKE.notifier(&node, prefix)?,
+            chunk_wake: bus::ACTION_CHUNK_WAKE.listener(&node, prefix)?,
             adapter_seq: Cell::new(0),
             _node: node,
         })
+    }
+
+    /// The newest status sample inference published since the last call, if any.
+    pub fn latest_status(&self) -> anyhow::Result<Option<InferenceStatus>> {
+        let mut newest = None;
+        while let Some(s) = port("inference_status receive", self.status.receive())? {
+            newest = Some(*s);
+        }
+        Ok(newest)
     }
 
     /// Publishes a robot state.

@@ -36,13 +36,9 @@ pub struct Summary {
     pub gate_open_rate: f64,
 }
 
-/// The `q`-quantile (0..=1) of sorted values, nearest rank.
+/// The `q`-quantile (0..=1) of sorted values, nearest rank (0 when empty).
 pub fn quantile(sorted: &[u32], q: f64) -> u32 {
-    if sorted.is_empty() {
-        return 0;
-    }
-    let idx = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[idx]
+    shm_types::stats::nearest_rank(sorted, q).unwrap_or(0)
 }
 
 impl Stats {

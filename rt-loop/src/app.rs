@@ -6,17 +6,23 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::ScopedJoinHandle;
+
+use heapless::spsc::Consumer;
 
 use shm_types::clock::monotonic_now_ns;
 use shm_types::episode::{EpisodeKind, EpisodeMeta, Outcome};
 
-use crate::config::LoopConfig;
+use crate::config::{LoopConfig, NudgeInputConfig, RecorderConfig, ServicesConfig};
 use crate::control_core::StopReason;
 use crate::control_loop::ControlLoop;
 use crate::nudge_input::NudgeInput;
 use crate::ports::LoopPorts;
-use crate::recorder::{RecordSink, RecorderControl, new_queue, run_recorder};
+use crate::recorder::{
+    RecordItem, RecordSink, RecorderControl, RecorderReport, new_queue, run_recorder,
+};
 use crate::robot_link::RobotLink;
+use crate::rt_setup::RtConfig;
 use crate::rtde_link::RtdeLink;
 use rtde::{RtdeClient, RtdeConfig};
 
@@ -163,118 +169,173 @@ pub fn run_with_link<L: RobotLink>(
     episode: u64,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<RunSummary> {
-    let ports = LoopPorts::open(&config.services.prefix)?;
-    eprintln!(
-        "rt-loop: iceoryx2 services under {:?}",
-        shm_types::services::scoped(&config.services.prefix, "flowcorrect")
-    );
-    let nudge = NudgeInput::bind(config.nudge_input.listen)
-        .map_err(|e| anyhow::anyhow!("nudge input {}: {e}", config.nudge_input.listen))?
-        .only_from(config.nudge_input.device);
-    match config.nudge_input.device {
-        Some(d) => eprintln!(
-            "rt-loop: nudge packets on udp {}, only from {d}",
-            nudge.local_addr()?
-        ),
-        None => eprintln!("rt-loop: nudge packets on udp {}", nudge.local_addr()?),
-    }
-    if config.nudge_input.device.is_none() && !config.nudge_input.listen.ip().is_loopback() {
-        eprintln!(
-            "rt-loop: WARNING: nudge input listens on {} with no device address \
-             ([nudge_input] device): any host that reaches it can steer the arm",
-            config.nudge_input.listen
-        );
-    }
+    let ports = open_ports(&config.services)?;
+    let nudge = open_nudge_input(&config.nudge_input)?;
     let link = connect()?;
     let mut queue = new_queue();
     let (producer, consumer) = queue.split();
     let recording = !config.recorder.directory.as_os_str().is_empty();
     let control = RecorderControl::new();
     std::thread::scope(|scope| {
-        let recorder = recording.then(|| {
-            let dir = config.recorder.directory.clone();
-            let meta = EpisodeMeta {
-                task: config.recorder.task.clone(),
-                seed: config.recorder.seed,
-                kind: EpisodeKind::Rollout,
-                outcome: None,
-                policy_id: 0,
-                adapter_id: 0,
-                config_hash: String::new(),
-                labels: vec![format!("episode-{episode}")],
-            };
-            let control = control.clone();
-            std::fs::create_dir_all(&dir).ok();
-            let path = dir.join(format!(
-                "rollout-{}-{}.{}",
-                episode,
-                monotonic_now_ns(),
-                shm_types::episode::EXTENSION
-            ));
-            std::thread::Builder::new()
-                .name("recorder".into())
-                .spawn_scoped(scope, move || run_recorder(consumer, path, meta, control))
-                .expect("spawn recorder thread")
-        });
+        let recorder =
+            recording.then(|| spawn_recorder(scope, &config.recorder, episode, consumer, &control));
         let sink = recording.then(|| RecordSink::new(producer));
-        // The recorder finishes its episode however this closure ends, a panic included:
-        // the scope below waits for the recorder thread, which waits for `finish`.
-        let _finish = FinishOnDrop(&control);
-        let result = (|| -> anyhow::Result<RunSummary> {
-            let mut lp = ControlLoop::new(
-                config.core(),
-                link,
-                Some(ports),
-                Some(nudge),
-                sink,
-                episode,
-                5_000_000_000,
-            )
-            .map_err(|e| anyhow::anyhow!("no robot state: {e}"))?;
-            let report = crate::rt_setup::apply(&config.rt);
-            for line in report.lines() {
-                eprintln!("{line}");
-            }
-            if report.degraded() {
-                eprintln!("rt-loop: WARNING: running without full real-time set-up (see above)");
-            }
-            eprintln!("rt-loop: running at 125 Hz");
-            // The one line a parent process waits for (stdout, flushed).
-            {
-                use std::io::Write;
-                let mut out = std::io::stdout().lock();
-                writeln!(out, "{READY_LINE}").ok();
-                out.flush().ok();
-            }
-            let reason = lp.run(&stop);
-            lp.link_mut().finish();
-            Ok(RunSummary {
-                reason,
-                cycles: lp.counters.cycles,
-                deadline_misses: lp.counters.deadline_misses,
-                envelope_clamps: lp.core().envelope().clamps,
-                recorder_drops: lp.recorder_drops(),
-                nudge_drops: lp.intake().dropped() + lp.nudge_foreign(),
-                episode: None,
-            })
-        })();
-        drop(_finish);
+        // The recorder finishes its episode however the loop ends, a panic included: the
+        // scope waits for the recorder thread, which waits for `finish`.
+        let finish = FinishOnDrop(&control);
+        let result = run_loop(config, link, ports, nudge, sink, episode, &stop);
+        drop(finish);
         let mut summary = result?;
         if let Some(handle) = recorder {
-            let report = handle
-                .join()
-                .map_err(|_| anyhow::anyhow!("recorder thread panicked"))?;
-            if let Some(e) = report.error {
-                eprintln!("rt-loop: recorder error: {e}");
-            }
-            eprintln!(
-                "rt-loop: recorded {} steps, {} chunks",
-                report.steps, report.chunks
-            );
-            summary.episode = report.path;
+            summary.episode = join_recorder(handle)?;
         }
         Ok(summary)
     })
+}
+
+/// Opens the loop's iceoryx2 services under the configured prefix.
+fn open_ports(services: &ServicesConfig) -> anyhow::Result<LoopPorts> {
+    let ports = LoopPorts::open(&services.prefix)?;
+    eprintln!(
+        "rt-loop: iceoryx2 services under {:?}",
+        shm_types::services::scoped(&services.prefix, "flowcorrect")
+    );
+    Ok(ports)
+}
+
+/// Binds the nudge socket (taking only the configured device's datagrams, if one is set) and
+/// warns when any host that reaches it could steer the arm.
+fn open_nudge_input(cfg: &NudgeInputConfig) -> anyhow::Result<NudgeInput> {
+    let nudge = NudgeInput::bind(cfg.listen)
+        .map_err(|e| anyhow::anyhow!("nudge input {}: {e}", cfg.listen))?
+        .only_from(cfg.device);
+    match cfg.device {
+        Some(d) => eprintln!(
+            "rt-loop: nudge packets on udp {}, only from {d}",
+            nudge.local_addr()?
+        ),
+        None => eprintln!("rt-loop: nudge packets on udp {}", nudge.local_addr()?),
+    }
+    if cfg.device.is_none() && !cfg.listen.ip().is_loopback() {
+        eprintln!(
+            "rt-loop: WARNING: nudge input listens on {} with no device address \
+             ([nudge_input] device): any host that reaches it can steer the arm",
+            cfg.listen
+        );
+    }
+    Ok(nudge)
+}
+
+/// The meta of the episode `episode` records (a rollout of the configured task).
+fn episode_meta(recorder: &RecorderConfig, episode: u64) -> EpisodeMeta {
+    EpisodeMeta {
+        task: recorder.task.clone(),
+        seed: recorder.seed,
+        kind: EpisodeKind::Rollout,
+        outcome: None,
+        policy_id: 0,
+        adapter_id: 0,
+        config_hash: String::new(),
+        labels: vec![format!("episode-{episode}")],
+    }
+}
+
+/// Starts the recorder thread on `consumer`, writing a new rollout file in the configured
+/// directory (created if missing) until `control` says finish.
+fn spawn_recorder<'scope, 'q: 'scope>(
+    scope: &'scope std::thread::Scope<'scope, '_>,
+    recorder: &RecorderConfig,
+    episode: u64,
+    consumer: Consumer<'q, RecordItem>,
+    control: &RecorderControl,
+) -> ScopedJoinHandle<'scope, RecorderReport> {
+    let dir = recorder.directory.clone();
+    let meta = episode_meta(recorder, episode);
+    let control = control.clone();
+    std::fs::create_dir_all(&dir).ok();
+    let path = dir.join(format!(
+        "rollout-{}-{}.{}",
+        episode,
+        monotonic_now_ns(),
+        shm_types::episode::EXTENSION
+    ));
+    std::thread::Builder::new()
+        .name("recorder".into())
+        .spawn_scoped(scope, move || run_recorder(consumer, path, meta, control))
+        .expect("spawn recorder thread")
+}
+
+/// Builds the loop on `link` (waiting for the first robot state), applies the real-time
+/// set-up, announces readiness and runs until the loop stops; then finishes the link.
+fn run_loop<L: RobotLink>(
+    config: &LoopConfig,
+    link: L,
+    ports: LoopPorts,
+    nudge: NudgeInput,
+    sink: Option<RecordSink<'_>>,
+    episode: u64,
+    stop: &AtomicBool,
+) -> anyhow::Result<RunSummary> {
+    let mut lp = ControlLoop::new(
+        config.core(),
+        link,
+        Some(ports),
+        Some(nudge),
+        sink,
+        episode,
+        5_000_000_000,
+    )
+    .map_err(|e| anyhow::anyhow!("no robot state: {e}"))?;
+    apply_rt_setup(&config.rt);
+    eprintln!("rt-loop: running at 125 Hz");
+    print_ready_line();
+    let reason = lp.run(stop);
+    lp.link_mut().finish();
+    Ok(RunSummary {
+        reason,
+        cycles: lp.counters.cycles,
+        deadline_misses: lp.counters.deadline_misses,
+        envelope_clamps: lp.core().envelope().clamps,
+        recorder_drops: lp.recorder_drops(),
+        nudge_drops: lp.intake().dropped() + lp.nudge_foreign(),
+        episode: None,
+    })
+}
+
+/// Applies the real-time set-up to the calling (loop) thread and prints its report, warning
+/// when any step was refused.
+fn apply_rt_setup(rt: &RtConfig) {
+    let report = crate::rt_setup::apply(rt);
+    for line in report.lines() {
+        eprintln!("{line}");
+    }
+    if report.degraded() {
+        eprintln!("rt-loop: WARNING: running without full real-time set-up (see above)");
+    }
+}
+
+/// Prints [`READY_LINE`], the one line a parent process waits for (stdout, flushed).
+fn print_ready_line() {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{READY_LINE}").ok();
+    out.flush().ok();
+}
+
+/// Waits for the recorder thread and prints what it wrote; returns the episode file, if one
+/// was written.
+fn join_recorder(handle: ScopedJoinHandle<'_, RecorderReport>) -> anyhow::Result<Option<PathBuf>> {
+    let report = handle
+        .join()
+        .map_err(|_| anyhow::anyhow!("recorder thread panicked"))?;
+    if let Some(e) = report.error {
+        eprintln!("rt-loop: recorder error: {e}");
+    }
+    eprintln!(
+        "rt-loop: recorded {} steps, {} chunks",
+        report.steps, report.chunks
+    );
+    Ok(report.path)
 }
 
 /// The RTDE connection settings of a configuration.

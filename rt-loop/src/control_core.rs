@@ -10,7 +10,7 @@ use shm_types::inference_to_rt::ActionChunk;
 use shm_types::rt_to_inference::ChunkRequest;
 use shm_types::{Action, Offset, Pose};
 
-use crate::chunk_schedule::{ChunkSchedule, Drive, ScheduleConfig};
+use crate::chunk_schedule::{ChunkSchedule, Drive, ScheduleConfig, Target};
 use crate::envelope::{Envelope, EnvelopeConfig};
 use crate::nudge_filter::{NudgeFilter, NudgeFilterConfig};
 use crate::nudge_packet::NudgeSample;
@@ -291,8 +291,34 @@ impl ControlCore {
     pub fn step(&mut self, input: &CycleInput<'_>) -> CycleOutput {
         self.cycles += 1;
         let now = input.now_ns;
-        let robot = input.robot;
-        let mut out = CycleOutput {
+        let mut out = self.idle_output();
+        self.check_watchdogs(now, input.robot);
+        if self.state == LoopState::Stopped {
+            // Sent once: the first stopped cycle after commanding.
+            if self.commanding {
+                self.commanding = false;
+                out.command = Command::Stop;
+            }
+            return self.stopped_output(out);
+        }
+        self.exchange_chunks(input, &mut out);
+        let target = self.schedule.target(now);
+        self.state = self.state_for(target.drive);
+        if self.state == LoopState::Stopped {
+            // Starved (held longer than allowed): the robot must stop.
+            self.commanding = false;
+            out.command = Command::Stop;
+            return self.stopped_output(out);
+        }
+        self.servo(input, &target, &mut out);
+        out
+    }
+
+    /// This cycle's output before anything is decided: no command, the state and offset as
+    /// they stand.
+    #[inline]
+    fn idle_output(&self) -> CycleOutput {
+        CycleOutput {
             command: Command::Idle,
             request: None,
             step: None,
@@ -301,39 +327,57 @@ impl ControlCore {
             offset: *self.filter.offset(),
             nudge_active: self.filter.is_active(),
             chunk_accepted: false,
-        };
-        if self.state != LoopState::Stopped {
-            let timeout_ns = (self.config.watchdog.state_timeout_s * 1e9) as u64;
-            if self.stop_requested {
-                self.stop(StopReason::Requested);
-            } else if !robot.is_normal() {
-                self.commanding = false; // the controller has already stopped the robot
-                self.stop(StopReason::RobotNotNormal {
-                    robot_mode: robot.robot_mode,
-                    safety_mode: robot.safety_mode,
-                });
-            } else if now.saturating_sub(robot.received_ns) > timeout_ns {
-                self.commanding = false; // commands could not be checked against the robot
-                self.stop(StopReason::StaleState);
-            }
         }
+    }
+
+    /// The watchdogs, unless already stopped: a requested stop, a robot out of normal mode or
+    /// a stale robot state stops the loop. In the last two cases the loop no longer counts as
+    /// commanding, so no stop command follows.
+    #[inline]
+    fn check_watchdogs(&mut self, now: u64, robot: &RobotFeedback) {
         if self.state == LoopState::Stopped {
-            if self.commanding {
-                self.commanding = false;
-                out.command = Command::Stop;
-            }
-            out.state = self.state;
-            out.stop_reason = self.stop_reason;
-            return out;
+            return;
         }
+        let timeout_ns = (self.config.watchdog.state_timeout_s * 1e9) as u64;
+        if self.stop_requested {
+            self.stop(StopReason::Requested);
+        } else if !robot.is_normal() {
+            self.commanding = false; // the controller has already stopped the robot
+            self.stop(StopReason::RobotNotNormal {
+                robot_mode: robot.robot_mode,
+                safety_mode: robot.safety_mode,
+            });
+        } else if now.saturating_sub(robot.received_ns) > timeout_ns {
+            self.commanding = false; // commands could not be checked against the robot
+            self.stop(StopReason::StaleState);
+        }
+    }
+
+    /// `out` with the stopped state and its reason filled in.
+    #[inline]
+    fn stopped_output(&self, mut out: CycleOutput) -> CycleOutput {
+        out.state = self.state;
+        out.stop_reason = self.stop_reason;
+        out
+    }
+
+    /// Chunk intake: offers this cycle's chunk to the schedule and polls it for the next
+    /// chunk request.
+    #[inline]
+    fn exchange_chunks(&mut self, input: &CycleInput<'_>, out: &mut CycleOutput) {
+        let now = input.now_ns;
         if let Some(chunk) = input.chunk {
             out.chunk_accepted = self.schedule.offer(chunk, now).is_ok();
         }
         out.request = self
             .schedule
-            .poll_request(now, robot.received_ns, self.episode);
-        let target = self.schedule.target(now);
-        self.state = match target.drive {
+            .poll_request(now, input.robot.received_ns, self.episode);
+    }
+
+    /// The loop state for what drives the target; a starved schedule stops the loop.
+    #[inline]
+    fn state_for(&mut self, drive: Drive) -> LoopState {
+        match drive {
             Drive::WaitingForFirstChunk => LoopState::WaitingForChunk,
             Drive::Chunk => LoopState::Running,
             Drive::Holding => LoopState::Holding,
@@ -341,18 +385,17 @@ impl ControlCore {
                 self.stop(StopReason::Starved);
                 LoopState::Stopped
             }
-        };
-        if self.state == LoopState::Stopped {
-            self.commanding = false;
-            out.command = Command::Stop;
-            out.state = self.state;
-            out.stop_reason = self.stop_reason;
-            return out;
         }
+    }
+
+    /// Commands the corrected, enveloped target and, on a new action step, the record of it.
+    #[inline]
+    fn servo(&mut self, input: &CycleInput<'_>, target: &Target, out: &mut CycleOutput) {
+        let now = input.now_ns;
+        let robot = input.robot;
         let mut offset = *self.filter.update(now, input.nudge);
         self.envelope.clamp_offset(&mut offset);
-        let a_base = target.action;
-        let a_corr = offset.apply(&a_base);
+        let a_corr = offset.apply(&target.action);
         let dt_s = CONTROL_PERIOD_NS as f64 * 1e-9;
         let pose = self.envelope.limit(&a_corr.pose, dt_s);
         let gripper = if a_corr.gripper.is_finite() {
@@ -365,25 +408,36 @@ impl ControlCore {
         out.offset = offset;
         out.nudge_active = self.filter.is_active();
         out.state = self.state;
+        out.step = self.step_sample(now, robot, target, &offset, Action::new(pose, gripper));
+    }
+
+    /// The record of the step `target` entered this cycle (none when it entered none or no
+    /// chunk is current): the chunk's own action for the step (not the interpolated target of
+    /// this cycle), corrected by the offset in effect, and what was commanded.
+    #[inline]
+    fn step_sample(
+        &self,
+        now: u64,
+        robot: &RobotFeedback,
+        target: &Target,
+        offset: &Offset,
+        executed: Action,
+    ) -> Option<StepSample> {
         let chunk_action = self
             .schedule
             .current()
             .map(|c| c.actions[target.index_in_chunk as usize]);
-        if let (true, Some(step_base)) = (target.new_step, chunk_action) {
-            // The record carries the chunk's own action for the step (not the interpolated
-            // target of this cycle), corrected by the offset in effect.
-            out.step = Some(StepSample {
-                stamp_ns: now,
-                chunk_seq: target.chunk_seq,
-                index_in_chunk: target.index_in_chunk,
-                a_base: step_base,
-                offset,
-                a_corr: offset.apply(&step_base),
-                executed: Action::new(pose, gripper),
-                mask: self.filter.mask(),
-                measured: robot.measured(),
-            });
-        }
-        out
+        let step_base = chunk_action.filter(|_| target.new_step)?;
+        Some(StepSample {
+            stamp_ns: now,
+            chunk_seq: target.chunk_seq,
+            index_in_chunk: target.index_in_chunk,
+            a_base: step_base,
+            offset: *offset,
+            a_corr: offset.apply(&step_base),
+            executed,
+            mask: self.filter.mask(),
+            measured: robot.measured(),
+        })
     }
 }

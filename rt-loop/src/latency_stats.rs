@@ -37,10 +37,7 @@ pub fn percentiles_of_sorted(sorted: &[u32]) -> Percentiles {
     if sorted.is_empty() {
         return Percentiles::default();
     }
-    let rank = |q: f64| {
-        let i = (q * sorted.len() as f64).ceil() as usize;
-        sorted[i.clamp(1, sorted.len()) - 1]
-    };
+    let rank = |q: f64| shm_types::stats::nearest_rank(sorted, q).unwrap_or(0);
     Percentiles {
         p50: rank(0.50),
         p99: rank(0.99),

@@ -1,6 +1,6 @@
 //! The loop's iceoryx2 ports: `robot_state` (every cycle), `chunk_request`, `telemetry`
-//! published; `action_chunk` subscribed. Service names come from `shm_types::services`, with
-//! an optional prefix. All ports are created before the first cycle.
+//! published; `action_chunk` subscribed, each opened through the registry `shm_types::bus`
+//! under an optional prefix. All ports are created before the first cycle.
 //!
 //! Receiving a chunk does not allocate, so the subscriber is polled in the loop itself. An
 //! iceoryx2 0.10 publisher allocates a reference-counted handle for every sample it loans,
@@ -14,14 +14,10 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use heapless::spsc::{Consumer, Producer, Queue};
-use iceoryx2::node::Node;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
+use shm_types::bus::{self, BusNode, Signals, Subscriber};
 use shm_types::inference_to_rt::ActionChunk;
 use shm_types::rt_to_inference::{ChunkRequest, RobotState};
 use shm_types::rt_to_tools::Telemetry;
-use shm_types::services;
 
 /// Capacity of the robot-state queue to the publisher thread.
 pub const STATE_QUEUE: usize = 64;
@@ -32,8 +28,8 @@ pub const PUBLISH_POLL: Duration = Duration::from_micros(500);
 
 /// The loop's ports.
 pub struct LoopPorts {
-    _node: Node<ipc::Service>,
-    action_chunk: Subscriber<ipc::Service, ActionChunk, ()>,
+    _node: BusNode,
+    action_chunk: Subscriber<ActionChunk>,
     robot_state: Producer<'static, RobotState>,
     chunk_request: Producer<'static, ChunkRequest>,
     telemetry: Producer<'static, Telemetry>,
@@ -45,26 +41,6 @@ pub struct LoopPorts {
     pub publish_drops: u64,
     /// Chunks received with another layout version.
     pub foreign_layout: u64,
-}
-
-fn service_name(name: &str) -> anyhow::Result<ServiceName> {
-    name.try_into()
-        .map_err(|e| anyhow::anyhow!("service name {name}: {e:?}"))
-}
-
-fn publisher<T: std::fmt::Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
-    name: &str,
-) -> anyhow::Result<Publisher<ipc::Service, T, ()>> {
-    let service = node
-        .service_builder(&service_name(name)?)
-        .publish_subscribe::<T>()
-        .open_or_create()
-        .map_err(|e| anyhow::anyhow!("service {name}: {e:?}"))?;
-    service
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("publisher {name}: {e:?}"))
 }
 
 /// A queue that lives as long as the process (a few KiB, made once per loop).
@@ -85,15 +61,10 @@ fn run_publisher(
     ready: std::sync::mpsc::Sender<anyhow::Result<()>>,
 ) -> u64 {
     let setup = (|| -> anyhow::Result<_> {
-        let node = NodeBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))?;
-        let state =
-            publisher::<RobotState>(&node, &services::scoped(&prefix, services::ROBOT_STATE))?;
-        let request =
-            publisher::<ChunkRequest>(&node, &services::scoped(&prefix, services::CHUNK_REQUEST))?;
-        let telemetry =
-            publisher::<Telemetry>(&node, &services::scoped(&prefix, services::TELEMETRY))?;
+        let node = bus::node(Signals::Handled)?;
+        let state = bus::ROBOT_STATE.publisher(&node, &prefix)?;
+        let request = bus::CHUNK_REQUEST.publisher(&node, &prefix)?;
+        let telemetry = bus::TELEMETRY.publisher(&node, &prefix)?;
         Ok((node, state, request, telemetry))
     })();
     let (_node, state, request, telemetry) = match setup {
@@ -129,18 +100,8 @@ impl LoopPorts {
     /// Opens (or creates) the services under `prefix`, subscribes to chunks and starts the
     /// publisher thread.
     pub fn open(prefix: &str) -> anyhow::Result<Self> {
-        let node = NodeBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))?;
-        let chunk_name = services::scoped(prefix, services::ACTION_CHUNK);
-        let action_chunk = node
-            .service_builder(&service_name(&chunk_name)?)
-            .publish_subscribe::<ActionChunk>()
-            .open_or_create()
-            .map_err(|e| anyhow::anyhow!("service {chunk_name}: {e:?}"))?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("subscriber {chunk_name}: {e:?}"))?;
+        let node = bus::node(Signals::Handled)?;
+        let action_chunk = bus::ACTION_CHUNK.subscriber(&node, prefix)?;
         let (robot_state, state_rx) = leaked::<RobotState, STATE_QUEUE>();
         let (chunk_request, request_rx) = leaked::<ChunkRequest, EVENT_QUEUE>();
         let (telemetry, telemetry_rx) = leaked::<Telemetry, EVENT_QUEUE>();

@@ -93,97 +93,100 @@ fn prefault_stack(kib: usize) {
 /// allocation the loop needs is made).
 pub fn apply(config: &RtConfig) -> RtReport {
     let mut report = RtReport::default();
-    if config.lock_memory {
-        // SAFETY: mlockall takes flags only and has no memory-safety preconditions.
-        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-        report.steps.push((
-            "mlockall",
-            if rc == 0 {
-                StepOutcome::Applied("current and future memory locked".into())
-            } else {
-                StepOutcome::Refused(format!("{} (pages may fault in the loop)", os_error()))
-            },
-        ));
-    } else {
-        report.steps.push((
-            "mlockall",
-            StepOutcome::Skipped("lock_memory = false".into()),
-        ));
-    }
-    if config.cpu >= 0 {
-        // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
-        let rc = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(config.cpu as usize, &mut set);
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        };
-        report.steps.push((
-            "affinity",
-            if rc == 0 {
-                StepOutcome::Applied(format!("pinned to CPU {}", config.cpu))
-            } else {
-                StepOutcome::Refused(format!("CPU {}: {} (any CPU)", config.cpu, os_error()))
-            },
-        ));
-    } else {
-        report
-            .steps
-            .push(("affinity", StepOutcome::Skipped("cpu < 0".into())));
-    }
-    if config.priority > 0 {
-        let param = libc::sched_param {
-            sched_priority: config.priority.min(99),
-        };
-        // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
-        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-        report.steps.push((
-            "SCHED_FIFO",
-            if rc == 0 {
-                StepOutcome::Applied(format!("priority {}", param.sched_priority))
-            } else {
-                StepOutcome::Refused(format!(
-                    "priority {}: {} (normal scheduling; run as root or grant CAP_SYS_NICE / rtprio)",
-                    param.sched_priority,
-                    os_error()
-                ))
-            },
-        ));
-    } else {
-        // Not changed here; say what the thread runs at (a parent may have set it).
-        let mut param = libc::sched_param { sched_priority: 0 };
-        // SAFETY: pid 0 is the calling thread; both calls only read its scheduling settings
-        // into `param` (a valid sched_param) or return them.
-        let (policy, rc) = unsafe {
-            (
-                libc::sched_getscheduler(0),
-                libc::sched_getparam(0, &mut param),
-            )
-        };
-        let now = match policy {
-            libc::SCHED_FIFO if rc == 0 => {
-                format!("SCHED_FIFO {}, as started", param.sched_priority)
-            }
-            libc::SCHED_RR if rc == 0 => format!("SCHED_RR {}, as started", param.sched_priority),
-            _ => "normal scheduling".into(),
-        };
-        report.steps.push((
-            "SCHED_FIFO",
-            StepOutcome::Skipped(format!("priority = 0: {now}")),
-        ));
-    }
-    if config.prefault_stack_kib > 0 {
-        prefault_stack(config.prefault_stack_kib);
-        report.steps.push((
-            "stack",
-            StepOutcome::Applied(format!("{} KiB prefaulted", config.prefault_stack_kib)),
-        ));
-    } else {
-        report.steps.push((
-            "stack",
-            StepOutcome::Skipped("prefault_stack_kib = 0".into()),
-        ));
-    }
     report
+        .steps
+        .push(("mlockall", lock_memory(config.lock_memory)));
+    report.steps.push(("affinity", pin_to_cpu(config.cpu)));
+    report
+        .steps
+        .push(("SCHED_FIFO", set_fifo_priority(config.priority)));
+    report
+        .steps
+        .push(("stack", prefault(config.prefault_stack_kib)));
+    report
+}
+
+/// Locks all current and future memory (mlockall), if asked to.
+fn lock_memory(lock: bool) -> StepOutcome {
+    if !lock {
+        return StepOutcome::Skipped("lock_memory = false".into());
+    }
+    // SAFETY: mlockall takes flags only and has no memory-safety preconditions.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    if rc == 0 {
+        StepOutcome::Applied("current and future memory locked".into())
+    } else {
+        StepOutcome::Refused(format!("{} (pages may fault in the loop)", os_error()))
+    }
+}
+
+/// Pins the calling thread to `cpu`; a negative `cpu` keeps the default affinity.
+fn pin_to_cpu(cpu: i32) -> StepOutcome {
+    if cpu < 0 {
+        return StepOutcome::Skipped("cpu < 0".into());
+    }
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu as usize, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc == 0 {
+        StepOutcome::Applied(format!("pinned to CPU {cpu}"))
+    } else {
+        StepOutcome::Refused(format!("CPU {cpu}: {} (any CPU)", os_error()))
+    }
+}
+
+/// Switches the calling thread to SCHED_FIFO at `priority` (capped at 99); 0 (or less) leaves
+/// the scheduling as it is and reports it.
+fn set_fifo_priority(priority: i32) -> StepOutcome {
+    if priority <= 0 {
+        return StepOutcome::Skipped(format!("priority = 0: {}", current_scheduling()));
+    }
+    let param = libc::sched_param {
+        sched_priority: priority.min(99),
+    };
+    // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        StepOutcome::Applied(format!("priority {}", param.sched_priority))
+    } else {
+        StepOutcome::Refused(format!(
+            "priority {}: {} (normal scheduling; run as root or grant CAP_SYS_NICE / rtprio)",
+            param.sched_priority,
+            os_error()
+        ))
+    }
+}
+
+/// What the calling thread runs at (a parent may have set a real-time policy).
+fn current_scheduling() -> String {
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pid 0 is the calling thread; both calls only read its scheduling settings
+    // into `param` (a valid sched_param) or return them.
+    let (policy, rc) = unsafe {
+        (
+            libc::sched_getscheduler(0),
+            libc::sched_getparam(0, &mut param),
+        )
+    };
+    match policy {
+        libc::SCHED_FIFO if rc == 0 => {
+            format!("SCHED_FIFO {}, as started", param.sched_priority)
+        }
+        libc::SCHED_RR if rc == 0 => format!("SCHED_RR {}, as started", param.sched_priority),
+        _ => "normal scheduling".into(),
+    }
+}
+
+/// Touches `kib` KiB of stack so the loop's first cycles do not fault it in; 0 skips it.
+fn prefault(kib: usize) -> StepOutcome {
+    if kib == 0 {
+        return StepOutcome::Skipped("prefault_stack_kib = 0".into());
+    }
+    prefault_stack(kib);
+    StepOutcome::Applied(format!("{kib} KiB prefaulted"))
 }
 
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (clock_nanosleep,

@@ -1,4 +1,5 @@
-//! iceoryx2 service names (design brief §8). Every name is `flowcorrect/<name>`.
+//! iceoryx2 service names (design brief §8). Every name is `flowcorrect/<name>`; the typed
+//! registry that opens them (name + payload type) is [`crate::bus`] (feature `bus`).
 
 /// rt-loop → inference, tools: robot state every control cycle.
 pub const ROBOT_STATE: &str = "flowcorrect/robot_state";
@@ -12,6 +13,8 @@ pub const ACTION_CHUNK: &str = "flowcorrect/action_chunk";
 pub const ADAPTER: &str = "flowcorrect/adapter";
 /// rt-loop → tools: cycle statistics and correction activity.
 pub const TELEMETRY: &str = "flowcorrect/telemetry";
+/// inference → tools: readiness and serving statistics.
+pub const INFERENCE_STATUS: &str = "flowcorrect/inference_status";
 
 /// Full service name with an optional namespace prefix, so that several stacks (or several
 /// tests) can share one machine: `prefix/flowcorrect/<name>` when a prefix is given.

@@ -126,9 +126,8 @@ mod tests {
 
     #[test]
     fn a_report_round_trips_and_estimates_what_is_left() {
-        let dir = std::env::temp_dir().join(format!("fc-progress-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("progress.json");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("progress.json");
         assert!(TrainerProgress::read(&path).unwrap().is_none());
         let p = TrainerProgress {
             stage: TrainingStage::FlowEdit,

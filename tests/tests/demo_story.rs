@@ -18,7 +18,7 @@
 //!
 //! The order of these events is the story's design (the trainer's progress file says when it
 //! is done, the announcement waits for a running rollout), not a race. Whether the adapter
-//! improves success is a rate, measured on the simulated clock (`tools/tests/correction_rate.rs`)
+//! improves success is a rate, measured on the simulated clock (`tools/sim-eval/tests/it/correction_rate.rs`)
 //! and reported by the demo, not asserted here.
 //!
 //! It uses the stack's binaries of its own build profile (`cargo test` builds them with
@@ -81,8 +81,13 @@ const STORY_ARGS: [&str; 11] = [
 #[test]
 fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() {
     let bins = bin_dir().expect("the stack's binaries: cargo build --workspace --bins");
-    let out = std::env::temp_dir().join(format!("fc-demo-story-{}", std::process::id()));
-    std::fs::remove_dir_all(&out).ok();
+    // Kept when the test fails (for the logs and the report); removed when it passes.
+    let mut run = tempfile::Builder::new()
+        .prefix("fc-demo-story-")
+        .tempdir()
+        .unwrap();
+    run.disable_cleanup(true);
+    let out = run.path().to_path_buf();
     let started = std::time::Instant::now();
     let status = Command::new(bins.join("flowcorrect-demo"))
         .current_dir(workspace_root())
@@ -275,5 +280,5 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
     for png in ["success.png", "trajectories.png", "gate.png", "jitter.png"] {
         assert!(report.join(png).is_file(), "{png} missing {kept}");
     }
-    std::fs::remove_dir_all(&out).ok();
+    run.disable_cleanup(false);
 }

@@ -1,9 +1,11 @@
 //! The `trainer` command line: one subcommand per job (a clap enum, so later jobs add a variant).
 
-use crate::flowcorrect::command::{CorrectArgs, correct};
+use crate::flowcorrect::command::correct;
+use crate::flowcorrect::config::{CorrectConfigError, FlowCorrectConfig};
 use crate::policy::base::train_base;
 use crate::policy::{Progress, TrainerConfig};
 use crate::retrain::{RetrainArgs, run_retrain};
+use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -12,18 +14,19 @@ use std::path::PathBuf;
 #[derive(Debug, Parser)]
 #[command(name = "trainer", version, about)]
 pub struct Cli {
-    /// What to do.
+    /// The job to run.
     #[command(subcommand)]
     pub command: Command,
 }
 
-/// Subcommands.
+/// The trainer's jobs, one subcommand each.
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Train a base policy on a task's demonstrations and write its policy package.
     Base(BaseArgs),
     /// FlowCorrect: train an adapter package (LoRA flow edit and gate) from corrected rollouts.
-    Correct(CorrectArgs),
+    #[command(after_help = correct_defaults_help())]
+    Correct(Box<CorrectArgs>),
     /// The retrain baseline: fine-tune the whole base policy on the same corrections.
     Retrain(RetrainArgs),
     /// Announce an adapter package already written (by `correct`) to inference.
@@ -42,6 +45,152 @@ pub struct AnnounceArgs {
     /// iceoryx2 service prefix of the inference process.
     #[arg(long, default_value = "")]
     pub service_prefix: String,
+}
+
+/// Arguments of `trainer correct`: a configuration file (or the defaults) and flags that
+/// override single keys of it ([`CorrectArgs::config`]).
+#[derive(Clone, Debug, Default, Args)]
+pub struct CorrectArgs {
+    /// Configuration file (TOML, the keys of `FlowCorrectConfig`); the defaults apply without
+    /// one.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Folder of episode files (corrected rollouts and successful rollouts): `data`.
+    #[arg(long, required_unless_present = "config")]
+    pub data: Option<PathBuf>,
+    /// Base policy package folder: `base`.
+    #[arg(long, required_unless_present = "config")]
+    pub base: Option<PathBuf>,
+    /// Adapter package folder to write: `out`.
+    #[arg(long, required_unless_present = "config")]
+    pub out: Option<PathBuf>,
+    /// Only episodes of these tasks (replaces `selection.tasks`).
+    #[arg(long)]
+    pub task: Vec<String>,
+    /// Only episodes with all of these labels (replaces `selection.labels`).
+    #[arg(long)]
+    pub label: Vec<String>,
+    /// Only these episodes, by file stem (replaces `selection.episodes`).
+    #[arg(long)]
+    pub episode: Vec<String>,
+    /// At most this many anchor samples: `selection.max_anchors`.
+    #[arg(long)]
+    pub max_anchors: Option<usize>,
+    /// Stage 1 loss weight of each anchor sample relative to a correction sample:
+    /// `flow_edit.anchor_weight` (unset: balanced, so that all anchors together weigh as much
+    /// as all corrections, at most 1 each).
+    #[arg(long)]
+    pub anchor_weight: Option<f64>,
+    /// LoRA rank: `flow_edit.rank`.
+    #[arg(long)]
+    pub rank: Option<usize>,
+    /// LoRA scale: `flow_edit.scale`.
+    #[arg(long)]
+    pub scale: Option<f64>,
+    /// Stage 1 epochs: `flow_edit.epochs`.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Stage 1 learning rate: `flow_edit.lr`.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Stage 2 epochs: `gate.epochs`.
+    #[arg(long)]
+    pub gate_epochs: Option<usize>,
+    /// Ambiguity penalty λ: `gate.lambda`.
+    #[arg(long)]
+    pub gate_lambda: Option<f64>,
+    /// Ablation: no gate, the edit always applies (sets `use_gate = false`).
+    #[arg(long)]
+    pub no_gate: bool,
+    /// Ablation: no anchor rollouts (sets `use_anchors = false`).
+    #[arg(long)]
+    pub no_anchors: bool,
+    /// Continue from the adapter at `--out` instead of starting fresh (sets `resume`).
+    #[arg(long)]
+    pub resume: bool,
+    /// Announce the package to inference when written (sets `announce`).
+    #[arg(long)]
+    pub announce: bool,
+    /// iceoryx2 service prefix for the announcement: `service_prefix`.
+    #[arg(long)]
+    pub service_prefix: Option<String>,
+    /// ONNX Runtime threads for the encoder and the trunk: `threads`.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Most samples per trunk call, 0 to size it from the policy: `trunk_batch`.
+    #[arg(long)]
+    pub trunk_batch: Option<usize>,
+    /// Seed: `seed`.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Keep a progress report (JSON) in this file: `progress`.
+    #[arg(long)]
+    pub progress: Option<PathBuf>,
+}
+
+impl CorrectArgs {
+    /// The configuration: the file (or the defaults) with these flags applied, validated.
+    pub fn config(&self) -> Result<FlowCorrectConfig, CorrectConfigError> {
+        let mut c = match &self.config {
+            Some(path) => FlowCorrectConfig::load(path)?,
+            None => FlowCorrectConfig::default(),
+        };
+        self.apply_to(&mut c);
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Overrides the keys of `c` these flags give (a list flag replaces the list when given,
+    /// a switch only ever turns its setting on).
+    pub fn apply_to(&self, c: &mut FlowCorrectConfig) {
+        fn set<T: Clone>(key: &mut T, flag: &Option<T>) {
+            if let Some(v) = flag {
+                *key = v.clone();
+            }
+        }
+        fn set_list(key: &mut Vec<String>, flag: &[String]) {
+            if !flag.is_empty() {
+                *key = flag.to_vec();
+            }
+        }
+        set(&mut c.data, &self.data);
+        set(&mut c.base, &self.base);
+        set(&mut c.out, &self.out);
+        set_list(&mut c.selection.tasks, &self.task);
+        set_list(&mut c.selection.labels, &self.label);
+        set_list(&mut c.selection.episodes, &self.episode);
+        if self.max_anchors.is_some() {
+            c.selection.max_anchors = self.max_anchors;
+        }
+        if self.anchor_weight.is_some() {
+            c.flow_edit.anchor_weight = self.anchor_weight;
+        }
+        set(&mut c.flow_edit.rank, &self.rank);
+        set(&mut c.flow_edit.scale, &self.scale);
+        set(&mut c.flow_edit.epochs, &self.epochs);
+        set(&mut c.flow_edit.lr, &self.lr);
+        set(&mut c.gate.epochs, &self.gate_epochs);
+        set(&mut c.gate.lambda, &self.gate_lambda);
+        c.use_gate &= !self.no_gate;
+        c.use_anchors &= !self.no_anchors;
+        c.resume |= self.resume;
+        c.announce |= self.announce;
+        set(&mut c.service_prefix, &self.service_prefix);
+        set(&mut c.threads, &self.threads);
+        set(&mut c.trunk_batch, &self.trunk_batch);
+        set(&mut c.seed, &self.seed);
+        if self.progress.is_some() {
+            c.progress.clone_from(&self.progress);
+        }
+    }
+}
+
+/// `trainer correct --help`'s epilogue: the defaults, as a configuration file.
+fn correct_defaults_help() -> String {
+    format!(
+        "Defaults (the keys of a --config file; a flag overrides its key):\n\n{}",
+        FlowCorrectConfig::default().to_toml().unwrap_or_default()
+    )
 }
 
 /// Arguments of `trainer base`.
@@ -68,40 +217,52 @@ pub struct BaseArgs {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Base(a) => base(a),
-        Command::Correct(a) => {
-            let s = correct(&a)?;
-            println!(
-                "adapter v{} written to {} (sha256 {}): {} corrections, {} anchors, {} gate negatives, {} trainable parameters, {:.1} s",
-                s.version,
-                a.out.display(),
-                s.sha256,
-                s.counts.0,
-                s.counts.1,
-                s.counts.2,
-                s.adapter.parameter_count(),
-                s.train_seconds
-            );
-            Ok(())
-        }
-        Command::Announce(AnnounceArgs {
+        Command::Correct(a) => run_correct_command(&a),
+        Command::Retrain(a) => run_retrain_command(&a),
+        Command::Announce(a) => announce(a),
+    }
+}
+
+/// `trainer correct`: the configuration with the flags applied, trained and written.
+fn run_correct_command(a: &CorrectArgs) -> anyhow::Result<()> {
+    let cfg = a.config()?;
+    let s = correct(&cfg)?;
+    println!(
+        "adapter v{} written to {} (sha256 {}): {} corrections, {} anchors, {} gate negatives, {} trainable parameters, {:.1} s",
+        s.version,
+        cfg.out.display(),
+        s.sha256,
+        s.counts.0,
+        s.counts.1,
+        s.counts.2,
+        s.adapter.parameter_count(),
+        s.train_seconds
+    );
+    Ok(())
+}
+
+/// `trainer announce`: an unload, or a verified package announced with its manifest's hash.
+fn announce(a: AnnounceArgs) -> anyhow::Result<()> {
+    match a {
+        AnnounceArgs {
             unload: true,
             service_prefix,
             ..
-        }) => {
+        } => {
             crate::flowcorrect::announce::announce_unload(&service_prefix)?;
             println!("unload announced");
             Ok(())
         }
-        Command::Announce(AnnounceArgs {
+        AnnounceArgs {
             adapter: Some(adapter),
             service_prefix,
             ..
-        }) => {
+        } => {
             // The package is verified here (every file against its hash) and announced with
             // the hash of its manifest, which inference checks again before it loads it.
             let pkg = policy::package::AdapterPackage::load(&adapter)?;
             let abs = std::fs::canonicalize(&adapter)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", adapter.display()))?;
+                .with_context(|| format!("{}: cannot resolve the path", adapter.display()))?;
             crate::flowcorrect::announce::announce_adapter(
                 &service_prefix,
                 &abs,
@@ -116,40 +277,48 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Command::Announce(_) => anyhow::bail!("announce: --adapter DIR or --unload"),
-        Command::Retrain(a) => {
-            let bar = ProgressBar::new(1);
-            bar.set_style(
-                ProgressStyle::with_template(
-                    "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps  {msg}  eta {eta}",
-                )
-                .expect("valid progress template"),
-            );
-            let r = run_retrain(&a, &mut |p: &Progress| {
-                bar.set_length(p.total_steps as u64);
-                bar.set_position(p.step as u64);
-                bar.set_message(format!(
-                    "epoch {}/{}  loss {:.4}",
-                    p.epoch + 1,
-                    p.epochs,
-                    p.loss
-                ));
-            })?;
-            bar.finish();
-            println!(
-                "retrained policy written to {} (sha256 {}): {} windows, {} steps, loss {:.4} → {:.4}, {} trainable parameters, {:.1} s",
-                a.out.display(),
-                r.sha256,
-                r.summary.samples,
-                r.summary.steps,
-                r.summary.first_epoch_loss,
-                r.summary.last_epoch_loss,
-                r.parameters,
-                r.summary.wall_s
-            );
-            Ok(())
-        }
+        _ => anyhow::bail!("announce: --adapter DIR or --unload"),
     }
+}
+
+/// The progress bar of the candle training runs (`trainer base`, `trainer retrain`).
+fn step_bar() -> ProgressBar {
+    let bar = ProgressBar::new(1);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps  {msg}  eta {eta}",
+        )
+        .expect("valid progress template"),
+    );
+    bar
+}
+
+/// `trainer retrain`: the whole policy fine-tuned on the corrections and written.
+fn run_retrain_command(a: &RetrainArgs) -> anyhow::Result<()> {
+    let bar = step_bar();
+    let r = run_retrain(a, &mut |p: &Progress| {
+        bar.set_length(p.total_steps as u64);
+        bar.set_position(p.step as u64);
+        bar.set_message(format!(
+            "epoch {}/{}  loss {:.4}",
+            p.epoch + 1,
+            p.epochs,
+            p.loss
+        ));
+    })?;
+    bar.finish();
+    println!(
+        "retrained policy written to {} (sha256 {}): {} windows, {} steps, loss {:.4} → {:.4}, {} trainable parameters, {:.1} s",
+        a.out.display(),
+        r.sha256,
+        r.summary.samples,
+        r.summary.steps,
+        r.summary.first_epoch_loss,
+        r.summary.last_epoch_loss,
+        r.parameters,
+        r.summary.wall_s
+    );
+    Ok(())
 }
 
 fn base(a: BaseArgs) -> anyhow::Result<()> {
@@ -165,7 +334,7 @@ fn base(a: BaseArgs) -> anyhow::Result<()> {
     if let Some(e) = a.epochs {
         cfg.train.epochs = e;
     }
-    cfg.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate()?;
     let demos = a
         .demos
         .unwrap_or_else(|| PathBuf::from(&cfg.paths.demonstrations).join(&a.task));
@@ -174,13 +343,7 @@ fn base(a: BaseArgs) -> anyhow::Result<()> {
             .join(&a.task)
             .join("base")
     });
-    let bar = ProgressBar::new(1);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps  {msg}  eta {eta}",
-        )
-        .expect("valid progress template"),
-    );
+    let bar = step_bar();
     let mut progress = |p: &Progress| {
         bar.set_length(p.total_steps as u64);
         bar.set_position(p.step as u64);

@@ -45,11 +45,16 @@ pub fn retrain(
     anyhow::ensure!(!samples.is_empty(), "no samples to retrain on");
     let (model, norm, _pkg) = load_policy_model(base)?;
     let m = model.config.points_per_frame;
-    let set = TrainingSet::from_samples(samples, &norm, m).map_err(anyhow::Error::msg)?;
+    let set = TrainingSet::from_samples(samples, &norm, m)?;
     let mut trainer = PolicyTrainer::new(model, cfg)?;
     let summary = trainer.train(&set, progress)?;
     Ok((trainer, norm, summary))
 }
+
+/// Default epochs of `trainer retrain` (`--epochs`).
+pub const DEFAULT_RETRAIN_EPOCHS: usize = 50;
+/// Default peak learning rate of `trainer retrain` (`--lr`).
+pub const DEFAULT_RETRAIN_LR: f64 = 3e-4;
 
 /// Options of `trainer retrain`.
 #[derive(Clone, Debug, clap::Args)]
@@ -72,13 +77,13 @@ pub struct RetrainArgs {
     /// Ablation: no anchor rollouts (corrections only).
     #[arg(long)]
     pub no_anchors: bool,
-    /// Epochs.
-    #[arg(long, default_value_t = 50)]
+    /// Passes over the correction (and anchor) windows.
+    #[arg(long, default_value_t = DEFAULT_RETRAIN_EPOCHS)]
     pub epochs: usize,
-    /// Peak learning rate.
-    #[arg(long, default_value_t = 3e-4)]
+    /// Peak learning rate of AdamW (no warm-up, cosine decay).
+    #[arg(long, default_value_t = DEFAULT_RETRAIN_LR)]
     pub lr: f64,
-    /// Seed.
+    /// Seed of batching and noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }

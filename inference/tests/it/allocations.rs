@@ -80,8 +80,11 @@ fn feed(h: &mut ObservationHistory, obs: &Observation, t_ns: u64) {
 
 #[test]
 fn chunk_path_allocates_nothing_after_warm_up() {
-    let root = std::env::temp_dir().join(format!("fc-inference-alloc-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
+    let tmp = tempfile::Builder::new()
+        .prefix("fc-inference-alloc-")
+        .tempdir()
+        .unwrap();
+    let root = tmp.path();
     let size = FixtureSize {
         points_per_frame: 32,
         cond_dim: 32,
@@ -153,5 +156,4 @@ fn chunk_path_allocates_nothing_after_warm_up() {
     let (r, n) = counted(|| fill_chunk(&s, &policy::adapter_check::probe_x0(), 1, &mut chunk));
     r.unwrap();
     assert_eq!(n, 0, "chunk fill allocated");
-    let _ = std::fs::remove_dir_all(root);
 }

@@ -68,8 +68,11 @@ impl rt_loop::robot_link::RobotLink for PanickingLink {
 
 #[test]
 fn a_panic_in_the_loop_ends_rt_loop_and_keeps_its_recording() {
-    let dir = std::env::temp_dir().join(format!("fc-rt-panic-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
+    let tmp = tempfile::Builder::new()
+        .prefix("fc-rt-panic-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path().to_path_buf();
     let mut config = LoopConfig::default();
     config.nudge_input.listen = "127.0.0.1:0".parse().unwrap();
     config.services.prefix = format!(
@@ -105,5 +108,4 @@ fn a_panic_in_the_loop_ends_rt_loop_and_keeps_its_recording() {
     assert_eq!(files.len(), 1, "{files:?}");
     // Finished and readable (no chunk ever came, so it holds the episode's frame only).
     shm_types::episode::Episode::read(&files[0]).unwrap();
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -4,9 +4,11 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::net::UdpSocket;
+use std::net::{SocketAddr, UdpSocket};
 
 use crate::common::{PerfectRobot, ScriptedInference, T0, chunk_for, path};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use rt_loop::control_core::{Command, ControlCore, CoreConfig, CycleInput};
 use rt_loop::control_loop::ControlLoop;
@@ -149,6 +151,112 @@ impl RobotLink for LoopbackLink {
     }
 }
 
+/// The loop's peers in this test: an inference stand-in over iceoryx2 (answers chunk
+/// requests, reads the published robot states) and a nudge device over UDP.
+struct Peers {
+    _node: Node<ipc::Service>,
+    requests: Subscriber<ipc::Service, ChunkRequest, ()>,
+    chunks: Publisher<ipc::Service, ActionChunk, ()>,
+    states: Subscriber<ipc::Service, RobotState, ()>,
+    sender: UdpSocket,
+    nudge_addr: SocketAddr,
+    packet: [u8; PACKET_LEN],
+    seq: u32,
+}
+
+impl Peers {
+    /// Opens the loop's services under `prefix` from the other side and a UDP socket that
+    /// sends to `nudge_addr`.
+    fn open(prefix: &str, nudge_addr: SocketAddr) -> Self {
+        let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+        let name = |n: &str| -> ServiceName {
+            shm_types::services::scoped(prefix, n)
+                .as_str()
+                .try_into()
+                .unwrap()
+        };
+        let requests = node
+            .service_builder(&name(shm_types::services::CHUNK_REQUEST))
+            .publish_subscribe::<ChunkRequest>()
+            .open_or_create()
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let chunks = node
+            .service_builder(&name(shm_types::services::ACTION_CHUNK))
+            .publish_subscribe::<ActionChunk>()
+            .open_or_create()
+            .unwrap()
+            .publisher_builder()
+            .create()
+            .unwrap();
+        let states = node
+            .service_builder(&name(shm_types::services::ROBOT_STATE))
+            .publish_subscribe::<RobotState>()
+            .open_or_create()
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        Self {
+            _node: node,
+            requests,
+            chunks,
+            states,
+            sender: UdpSocket::bind("127.0.0.1:0").unwrap(),
+            nudge_addr,
+            packet: [0u8; PACKET_LEN],
+            seq: 0,
+        }
+    }
+
+    /// Answers the request the loop published (it reaches the service through the publisher
+    /// thread) with a chunk, waiting up to 2 s for it.
+    fn answer_request(&mut self) {
+        let give_up = std::time::Instant::now() + std::time::Duration::from_secs(2);
+        loop {
+            if let Ok(Some(r)) = self.requests.receive() {
+                self.chunks
+                    .send_copy(chunk_for(r.payload(), nalgebra::Vector3::zeros(), 2))
+                    .unwrap();
+                return;
+            }
+            assert!(
+                std::time::Instant::now() < give_up,
+                "request never published"
+            );
+            std::thread::yield_now();
+        }
+    }
+
+    /// Sends the nudge packet of cycle `i`: the button pressed and released every 300 cycles,
+    /// the position ramping while it is.
+    fn send_nudge(&mut self, i: usize, stamp_ns: u64) {
+        self.seq += 1;
+        NudgePacket {
+            button: (i / 300) % 2 == 1,
+            gripper_valid: false,
+            sequence: self.seq,
+            stamp_ns,
+            position: [0.0, 0.0, 0.001 * (i % 300) as f64 / 300.0],
+            orientation: [1.0, 0.0, 0.0, 0.0],
+            gripper: 0.0,
+        }
+        .encode(&mut self.packet);
+        self.sender.send_to(&self.packet, self.nudge_addr).unwrap();
+    }
+
+    /// Sequence number of the newest robot state published (0 when none).
+    fn newest_state_seq(&self) -> u64 {
+        let mut newest = 0;
+        while let Ok(Some(s)) = self.states.receive() {
+            newest = s.payload().header.seq;
+        }
+        newest
+    }
+}
+
 #[test]
 fn process_loop_body_does_not_allocate() {
     let prefix = format!("zero-alloc-{}", std::process::id());
@@ -175,75 +283,20 @@ fn process_loop_body_does_not_allocate() {
     .expect("loop");
 
     // The other side: an inference stand-in over iceoryx2 and a nudge sender over UDP.
-    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
-    let name = |n: &str| -> ServiceName {
-        shm_types::services::scoped(&prefix, n)
-            .as_str()
-            .try_into()
-            .unwrap()
-    };
-    let requests = node
-        .service_builder(&name(shm_types::services::CHUNK_REQUEST))
-        .publish_subscribe::<ChunkRequest>()
-        .open_or_create()
-        .unwrap()
-        .subscriber_builder()
-        .create()
-        .unwrap();
-    let chunks = node
-        .service_builder(&name(shm_types::services::ACTION_CHUNK))
-        .publish_subscribe::<ActionChunk>()
-        .open_or_create()
-        .unwrap()
-        .publisher_builder()
-        .create()
-        .unwrap();
-    let states = node
-        .service_builder(&name(shm_types::services::ROBOT_STATE))
-        .publish_subscribe::<RobotState>()
-        .open_or_create()
-        .unwrap()
-        .subscriber_builder()
-        .create()
-        .unwrap();
-    let sender = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut packet = [0u8; PACKET_LEN];
-    let mut seq = 0u32;
+    let mut peers = Peers::open(&prefix, nudge_addr);
     let mut waiting_for_request = false;
 
     let mut run_cycles = |lp: &mut ControlLoop<'_, LoopbackLink>, cycles: usize, counted: bool| {
         let mut allocations = 0;
         for i in 0..cycles {
             now.set(now.get() + CONTROL_PERIOD_NS);
-            // Peer side (not counted): answer the request of the last cycle (it reaches the
-            // service through the publisher thread), send a nudge packet.
-            let give_up = std::time::Instant::now() + std::time::Duration::from_secs(2);
-            while waiting_for_request {
-                if let Ok(Some(r)) = requests.receive() {
-                    chunks
-                        .send_copy(chunk_for(r.payload(), nalgebra::Vector3::zeros(), 2))
-                        .unwrap();
-                    waiting_for_request = false;
-                } else {
-                    assert!(
-                        std::time::Instant::now() < give_up,
-                        "request never published"
-                    );
-                    std::thread::yield_now();
-                }
+            // Peer side (not counted): answer the request of the last cycle, send a nudge
+            // packet.
+            if waiting_for_request {
+                peers.answer_request();
+                waiting_for_request = false;
             }
-            seq += 1;
-            NudgePacket {
-                button: (i / 300) % 2 == 1,
-                gripper_valid: false,
-                sequence: seq,
-                stamp_ns: now.get(),
-                position: [0.0, 0.0, 0.001 * (i % 300) as f64 / 300.0],
-                orientation: [1.0, 0.0, 0.0, 0.0],
-                gripper: 0.0,
-            }
-            .encode(&mut packet);
-            sender.send_to(&packet, nudge_addr).unwrap();
+            peers.send_nudge(i, now.get());
             // Loop side (counted).
             let t = now.get();
             let (out, n) = if counted {
@@ -275,10 +328,7 @@ fn process_loop_body_does_not_allocate() {
     assert_eq!(lp.recorder_drops(), 0);
     // The robot state went out through the publisher thread.
     std::thread::sleep(std::time::Duration::from_millis(20));
-    let mut newest = 0;
-    while let Ok(Some(s)) = states.receive() {
-        newest = s.payload().header.seq;
-    }
+    let newest = peers.newest_state_seq();
     // (This test runs cycles far faster than 125 Hz, so the queue may drop some states.)
     assert!(newest >= 10_000, "newest robot state seq {newest}");
 }

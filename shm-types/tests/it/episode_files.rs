@@ -44,16 +44,18 @@ fn step(i: u64) -> StepRecord {
     }
 }
 
-fn dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("fc-episode-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh folder, removed when the guard drops.
+fn dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("fc-episode-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 #[test]
 fn round_trip_keeps_every_record() {
-    let d = dir("round");
+    let tmp = dir("round");
+    let d = tmp.path();
     let path = d.join("ep.mcap");
     let mut w = EpisodeWriter::create(&path, &meta()).unwrap();
     for i in 0..20 {
@@ -82,13 +84,13 @@ fn round_trip_keeps_every_record() {
     assert_eq!(e.observations[7], observation(7));
     assert_eq!(e.steps[3], step(3));
     assert_eq!(e.chunks, vec![chunk]);
-    assert_eq!(list_episodes(&d).unwrap(), vec![path]);
-    std::fs::remove_dir_all(&d).ok();
+    assert_eq!(list_episodes(d).unwrap(), vec![path]);
 }
 
 #[test]
 fn killed_writer_loses_nothing_flushed() {
-    let d = dir("killed");
+    let tmp = dir("killed");
+    let d = tmp.path();
     let path = d.join("ep.mcap");
     let mut w = EpisodeWriter::create(&path, &meta()).unwrap();
     for i in 0..5 {
@@ -108,12 +110,12 @@ fn killed_writer_loses_nothing_flushed() {
         assert!(e.truncated);
         assert!(e.steps.len() >= 4, "cut {cut}: {} steps", e.steps.len());
     }
-    std::fs::remove_dir_all(&d).ok();
 }
 
 #[test]
 fn corrupt_files_give_clear_errors() {
-    let d = dir("corrupt");
+    let tmp = dir("corrupt");
+    let d = tmp.path();
     let path = d.join("bad.mcap");
     std::fs::write(&path, b"not an mcap file at all").unwrap();
     let err = Episode::read(&path).unwrap_err().to_string();
@@ -138,7 +140,6 @@ fn corrupt_files_give_clear_errors() {
     bytes[at + 2] = b'{';
     let err = Episode::from_bytes(&good, &bytes).unwrap_err().to_string();
     assert!(err.contains("/step"), "{err}");
-    std::fs::remove_dir_all(&d).ok();
 }
 
 #[test]
@@ -168,7 +169,8 @@ fn crafted_record_lengths_are_errors_or_a_truncated_tail_never_a_panic() {
         }
     }
     // Every prefix of a good file reads (a killed writer) or is refused, never panics.
-    let d = dir("prefixes");
+    let tmp = dir("prefixes");
+    let d = tmp.path();
     let good = d.join("good.mcap");
     let mut w = EpisodeWriter::create(&good, &meta()).unwrap();
     for i in 0..3 {
@@ -180,5 +182,4 @@ fn crafted_record_lengths_are_errors_or_a_truncated_tail_never_a_panic() {
     for n in 0..bytes.len() {
         let _ = Episode::from_bytes(&good, &bytes[..n]);
     }
-    std::fs::remove_dir_all(&d).ok();
 }

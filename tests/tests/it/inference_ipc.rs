@@ -22,9 +22,10 @@ use shm_types::clock::monotonic_now_ns;
 use shm_types::episode::Episode;
 use shm_types::header::Header;
 use shm_types::inference_to_rt::ActionChunk;
+use shm_types::inference_to_tools::{InferenceStatus, ServingState};
 use shm_types::rt_to_inference::{ChunkRequest, RobotState};
 use shm_types::trainer_to_inference::{AdapterAction, AdapterCommand};
-use std::io::{BufRead, BufReader};
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -47,13 +48,17 @@ struct Stack {
     child: ChildGuard,
     peer: Peer,
     fx: PolicyFixture,
+    // Last: the folder goes after the process that writes into it.
+    _tmp: tempfile::TempDir,
 }
 
 impl Stack {
     fn start(name: &str, setup: impl FnOnce(&Path, &PolicyFixture) -> Vec<String>) -> Self {
-        let root =
-            std::env::temp_dir().join(format!("fc-inference-ipc-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+        let tmp = tempfile::Builder::new()
+            .prefix(&format!("fc-inference-ipc-{name}-"))
+            .tempdir()
+            .unwrap();
+        let root = tmp.path().to_path_buf();
         std::fs::create_dir_all(root.join("watch")).unwrap();
         let fx = write_policy(&root.join("policy"), 21, SIZE).unwrap();
         let extra = setup(&root, &fx);
@@ -69,7 +74,7 @@ impl Stack {
         cmd.args([
             "--policy",
             root.join("policy").to_str().unwrap(),
-            "--prefix",
+            "--service-prefix",
             &prefix,
         ])
         .args([
@@ -81,20 +86,25 @@ impl Stack {
             "5",
         ])
         .args(&extra)
-        .stdout(Stdio::piped())
+        .stdout(Stdio::null())
         .stderr(std::fs::File::create(&stderr).unwrap());
-        let mut child = ChildGuard::spawn(&mut cmd).unwrap();
-        let mut line = String::new();
-        BufReader::new(child.0.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert_eq!(
-            line.trim(),
-            "inference: ready",
-            "inference did not start: {}",
-            std::fs::read_to_string(&stderr).unwrap_or_default()
-        );
+        // Subscribed before the process starts: its first status sample is its readiness.
         let peer = Peer::open(&prefix).unwrap();
+        let mut child = ChildGuard::spawn(&mut cmd).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            let status = peer.latest_status().unwrap();
+            if status.and_then(|s| s.serving_state()) == Some(ServingState::Serving) {
+                break;
+            }
+            let ended = child.0.try_wait().unwrap().is_some();
+            assert!(
+                !ended && Instant::now() < deadline,
+                "inference did not report ready: {}",
+                std::fs::read_to_string(&stderr).unwrap_or_default()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
         Self {
             root,
             prefix,
@@ -102,7 +112,24 @@ impl Stack {
             child,
             peer,
             fx,
+            _tmp: tmp,
         }
+    }
+
+    /// Waits up to 5 s for a status sample that satisfies `want`.
+    fn status_where(&self, want: impl Fn(&InferenceStatus) -> bool) -> InferenceStatus {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let mut last = None;
+        while Instant::now() < deadline {
+            if let Some(s) = self.peer.latest_status().unwrap() {
+                if want(&s) {
+                    return s;
+                }
+                last = Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!("no such status sample; the last was {last:?}");
     }
 
     fn log(&self) -> String {
@@ -123,12 +150,6 @@ impl Stack {
             std::thread::sleep(Duration::from_millis(20));
         }
         panic!("inference did not stop on SIGTERM");
-    }
-}
-
-impl Drop for Stack {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.root);
     }
 }
 
@@ -261,6 +282,13 @@ fn chunks_over_iceoryx2_equal_an_in_process_run_and_are_recorded() {
         );
         received.push((chunk, sample.actions));
     }
+    // Inference reports what it served on `inference_status` (about once a second).
+    let status = stack.status_where(|s| s.chunks == 12);
+    assert_eq!(
+        (status.failed, status.adapter(), status.adapter_id),
+        (0, Some(1), apkg.id())
+    );
+    assert_eq!(status.serving_state(), Some(ServingState::Serving));
     stack.stop();
     let ep = Episode::read(&inference::recorder::episode_path(
         &stack.root.join("records"),

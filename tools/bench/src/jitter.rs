@@ -291,35 +291,12 @@ pub fn serve_chunks(
     answer: &AtomicBool,
     path: impl Fn(u64) -> shm_types::Action,
 ) -> anyhow::Result<u64> {
-    use iceoryx2::prelude::*;
+    use shm_types::bus::{self, Signals};
     use shm_types::dims::{ACTION_PERIOD_NS, H_PRED};
     use shm_types::inference_to_rt::{ActionChunk, WireAction};
-    use shm_types::rt_to_inference::ChunkRequest;
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let name = |n: &str| -> anyhow::Result<ServiceName> {
-        shm_types::services::scoped(prefix, n)
-            .as_str()
-            .try_into()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-    };
-    let requests = node
-        .service_builder(&name(shm_types::services::CHUNK_REQUEST)?)
-        .publish_subscribe::<ChunkRequest>()
-        .open_or_create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let chunks = node
-        .service_builder(&name(shm_types::services::ACTION_CHUNK)?)
-        .publish_subscribe::<ActionChunk>()
-        .open_or_create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let node = bus::node(Signals::Handled)?;
+    let requests = bus::CHUNK_REQUEST.subscriber(&node, prefix)?;
+    let chunks = bus::ACTION_CHUNK.publisher(&node, prefix)?;
     let mut answered = 0;
     while !stop.load(Ordering::Relaxed) {
         while let Ok(Some(r)) = requests.receive() {

@@ -145,7 +145,8 @@ mod tests {
 
     #[test]
     fn joins_steps_chunks_and_observations_with_the_judged_outcome() {
-        let dir = std::env::temp_dir().join(format!("fc-join-{}", std::process::id()));
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let rt_path = dir.join("rollout-1.mcap");
         let inf_path = dir.join("inference-1.mcap");
         let mut rt = EpisodeWriter::create(&rt_path, &meta(EpisodeKind::Rollout)).unwrap();
@@ -182,6 +183,5 @@ mod tests {
             (3, 1, 2)
         );
         assert!(!ep.truncated);
-        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -11,7 +11,7 @@ use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
 use serde_json::{Value, json};
 use shm_types::Action;
-use shm_types::episode::{Episode, Vec10};
+use shm_types::episode::{Episode, ObservationRecord, Vec10};
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::Path;
@@ -68,6 +68,158 @@ pub struct ExportCounts {
     pub records: usize,
 }
 
+/// The MCAP writer of an export.
+type McapWriter = mcap::Writer<BufWriter<std::fs::File>>;
+
+/// The export's channel ids: the episode's own records and the Foxglove ones.
+struct Channels {
+    meta: u16,
+    observation: u16,
+    step: u16,
+    chunk: u16,
+    points: u16,
+    tcp: u16,
+    executed: u16,
+    policy: u16,
+}
+
+impl Channels {
+    /// Adds the channels (each with its schema) to `w`.
+    fn add(w: &mut McapWriter) -> anyhow::Result<Self> {
+        let mut channel = |topic: &str, schema_name: &str, schema: &str| -> anyhow::Result<u16> {
+            let sid = w.add_schema(schema_name, "jsonschema", schema.as_bytes())?;
+            Ok(w.add_channel(sid, topic, "json", &BTreeMap::new())?)
+        };
+        let raw = r#"{"type":"object"}"#;
+        Ok(Self {
+            meta: channel("/meta", "flowcorrect.EpisodeMeta", raw)?,
+            observation: channel("/observation", "flowcorrect.Observation", raw)?,
+            step: channel("/step", "flowcorrect.Step", raw)?,
+            chunk: channel("/chunk", "flowcorrect.Chunk", raw)?,
+            points: channel("/points", "foxglove.PointCloud", &point_cloud_schema())?,
+            tcp: channel("/tcp", "foxglove.PoseInFrame", &pose_in_frame_schema())?,
+            executed: channel(
+                "/path/executed",
+                "foxglove.PosesInFrame",
+                &poses_in_frame_schema(),
+            )?,
+            policy: channel(
+                "/path/policy",
+                "foxglove.PosesInFrame",
+                &poses_in_frame_schema(),
+            )?,
+        })
+    }
+}
+
+/// The export under way: the writer, its channels, the last message's sequence number and
+/// the counts so far.
+struct Export {
+    w: McapWriter,
+    ch: Channels,
+    seq: u32,
+    counts: ExportCounts,
+}
+
+impl Export {
+    /// Writes the JSON message `v` on channel `ch` at `stamp`.
+    fn put(&mut self, ch: u16, stamp: u64, v: &Value) -> anyhow::Result<()> {
+        self.seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: self.seq,
+            log_time: stamp,
+            publish_time: stamp,
+        };
+        self.w
+            .write_to_known_channel(&header, &serde_json::to_vec(v)?)?;
+        Ok(())
+    }
+
+    /// The whole executed path and the policy's uncorrected one, at `t0`.
+    fn paths(&mut self, episode: &Episode, t0: u64) -> anyhow::Result<()> {
+        let executed: Vec<Value> = episode
+            .steps
+            .iter()
+            .filter_map(|s| pose_json(&s.executed))
+            .collect();
+        let policy: Vec<Value> = episode
+            .steps
+            .iter()
+            .filter_map(|s| s.a_base.as_ref().and_then(pose_json))
+            .collect();
+        self.put(
+            self.ch.executed,
+            t0,
+            &json!({"timestamp": time(t0), "frame_id": "base", "poses": executed}),
+        )?;
+        self.put(
+            self.ch.policy,
+            t0,
+            &json!({"timestamp": time(t0), "frame_id": "base", "poses": policy}),
+        )
+    }
+
+    /// Each observation as it is, and its point cloud.
+    fn observations(&mut self, episode: &Episode) -> anyhow::Result<()> {
+        for o in &episode.observations {
+            self.put(self.ch.observation, o.stamp_ns, &serde_json::to_value(o)?)?;
+            self.put(self.ch.points, o.stamp_ns, &point_cloud(o))?;
+            self.counts.clouds += 1;
+            self.counts.records += 1;
+        }
+        Ok(())
+    }
+
+    /// Each step as it is, and its executed TCP pose.
+    fn steps(&mut self, episode: &Episode) -> anyhow::Result<()> {
+        for s in &episode.steps {
+            self.put(self.ch.step, s.stamp_ns, &serde_json::to_value(s)?)?;
+            self.counts.records += 1;
+            if let Some(p) = pose_json(&s.executed) {
+                self.put(
+                    self.ch.tcp,
+                    s.stamp_ns,
+                    &json!({"timestamp": time(s.stamp_ns), "frame_id": "base", "pose": p}),
+                )?;
+                self.counts.poses += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Each chunk as it is.
+    fn chunks(&mut self, episode: &Episode) -> anyhow::Result<()> {
+        for c in &episode.chunks {
+            self.put(self.ch.chunk, c.start_stamp_ns, &serde_json::to_value(c)?)?;
+            self.counts.records += 1;
+        }
+        Ok(())
+    }
+}
+
+/// The `foxglove.PointCloud` of an observation: x, y, z as little-endian f32, frame `base`.
+fn point_cloud(o: &ObservationRecord) -> Value {
+    let mut bytes = Vec::with_capacity(o.points.len() * 12);
+    for p in &o.points {
+        for v in p {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    json!({
+        "timestamp": time(o.stamp_ns),
+        "frame_id": "base",
+        "pose": identity_pose(),
+        "point_stride": 12,
+        "fields": [
+            {"name": "x", "offset": 0, "type": 7},
+            {"name": "y", "offset": 4, "type": 7},
+            {"name": "z", "offset": 8, "type": 7},
+        ],
+        "data": STANDARD.encode(&bytes),
+    })
+}
+
 /// Writes `episode` with the Foxglove channels added to `out`.
 pub fn export(episode: &Episode, out: &Path) -> anyhow::Result<ExportCounts> {
     let file = std::fs::File::create(out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
@@ -75,59 +227,13 @@ pub fn export(episode: &Episode, out: &Path) -> anyhow::Result<ExportCounts> {
         .profile("")
         .create(BufWriter::new(file))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let channel = |w: &mut mcap::Writer<BufWriter<std::fs::File>>,
-                   topic: &str,
-                   schema_name: &str,
-                   schema: &str| {
-        let sid = w.add_schema(schema_name, "jsonschema", schema.as_bytes())?;
-        w.add_channel(sid, topic, "json", &BTreeMap::new())
+    let ch = Channels::add(&mut w)?;
+    let mut x = Export {
+        w,
+        ch,
+        seq: 0,
+        counts: ExportCounts::default(),
     };
-    let raw = r#"{"type":"object"}"#;
-    let ch_meta = channel(&mut w, "/meta", "flowcorrect.EpisodeMeta", raw)?;
-    let ch_obs = channel(&mut w, "/observation", "flowcorrect.Observation", raw)?;
-    let ch_step = channel(&mut w, "/step", "flowcorrect.Step", raw)?;
-    let ch_chunk = channel(&mut w, "/chunk", "flowcorrect.Chunk", raw)?;
-    let ch_points = channel(
-        &mut w,
-        "/points",
-        "foxglove.PointCloud",
-        &point_cloud_schema(),
-    )?;
-    let ch_tcp = channel(
-        &mut w,
-        "/tcp",
-        "foxglove.PoseInFrame",
-        &pose_in_frame_schema(),
-    )?;
-    let ch_exec = channel(
-        &mut w,
-        "/path/executed",
-        "foxglove.PosesInFrame",
-        &poses_in_frame_schema(),
-    )?;
-    let ch_base = channel(
-        &mut w,
-        "/path/policy",
-        "foxglove.PosesInFrame",
-        &poses_in_frame_schema(),
-    )?;
-    let mut seq = 0u32;
-    let mut put = |w: &mut mcap::Writer<BufWriter<std::fs::File>>,
-                   ch: u16,
-                   stamp: u64,
-                   v: &Value|
-     -> anyhow::Result<()> {
-        seq += 1;
-        let header = mcap::records::MessageHeader {
-            channel_id: ch,
-            sequence: seq,
-            log_time: stamp,
-            publish_time: stamp,
-        };
-        w.write_to_known_channel(&header, &serde_json::to_vec(v)?)?;
-        Ok(())
-    };
-    let mut counts = ExportCounts::default();
     let t0 = episode
         .observations
         .iter()
@@ -135,89 +241,24 @@ pub fn export(episode: &Episode, out: &Path) -> anyhow::Result<ExportCounts> {
         .chain(episode.steps.iter().map(|s| s.stamp_ns))
         .min()
         .unwrap_or(0);
-    put(&mut w, ch_meta, t0, &serde_json::to_value(&episode.meta)?)?;
-    let executed: Vec<Value> = episode
-        .steps
-        .iter()
-        .filter_map(|s| pose_json(&s.executed))
-        .collect();
-    let policy: Vec<Value> = episode
-        .steps
-        .iter()
-        .filter_map(|s| s.a_base.as_ref().and_then(pose_json))
-        .collect();
-    put(
-        &mut w,
-        ch_exec,
-        t0,
-        &json!({"timestamp": time(t0), "frame_id": "base", "poses": executed}),
-    )?;
-    put(
-        &mut w,
-        ch_base,
-        t0,
-        &json!({"timestamp": time(t0), "frame_id": "base", "poses": policy}),
-    )?;
-    for o in &episode.observations {
-        put(&mut w, ch_obs, o.stamp_ns, &serde_json::to_value(o)?)?;
-        let mut bytes = Vec::with_capacity(o.points.len() * 12);
-        for p in &o.points {
-            for v in p {
-                bytes.extend_from_slice(&v.to_le_bytes());
-            }
-        }
-        let cloud = json!({
-            "timestamp": time(o.stamp_ns),
-            "frame_id": "base",
-            "pose": identity_pose(),
-            "point_stride": 12,
-            "fields": [
-                {"name": "x", "offset": 0, "type": 7},
-                {"name": "y", "offset": 4, "type": 7},
-                {"name": "z", "offset": 8, "type": 7},
-            ],
-            "data": STANDARD.encode(&bytes),
-        });
-        put(&mut w, ch_points, o.stamp_ns, &cloud)?;
-        counts.clouds += 1;
-        counts.records += 1;
-    }
-    for s in &episode.steps {
-        put(&mut w, ch_step, s.stamp_ns, &serde_json::to_value(s)?)?;
-        counts.records += 1;
-        if let Some(p) = pose_json(&s.executed) {
-            put(
-                &mut w,
-                ch_tcp,
-                s.stamp_ns,
-                &json!({"timestamp": time(s.stamp_ns), "frame_id": "base", "pose": p}),
-            )?;
-            counts.poses += 1;
-        }
-    }
-    for c in &episode.chunks {
-        put(
-            &mut w,
-            ch_chunk,
-            c.start_stamp_ns,
-            &serde_json::to_value(c)?,
-        )?;
-        counts.records += 1;
-    }
-    w.finish()?;
-    Ok(counts)
+    x.put(x.ch.meta, t0, &serde_json::to_value(&episode.meta)?)?;
+    x.paths(episode, t0)?;
+    x.observations(episode)?;
+    x.steps(episode)?;
+    x.chunks(episode)?;
+    x.w.finish()?;
+    Ok(x.counts)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shm_types::episode::{
-        EpisodeKind, EpisodeMeta, EpisodeWriter, ObservationRecord, Outcome, StepRecord,
-    };
+    use shm_types::episode::{EpisodeKind, EpisodeMeta, EpisodeWriter, Outcome, StepRecord};
 
     #[test]
     fn adds_foxglove_channels_that_decode() {
-        let dir = std::env::temp_dir().join(format!("fc-foxglove-{}", std::process::id()));
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let src = dir.join("ep.mcap");
         let meta = EpisodeMeta {
             task: "pick-place".into(),
@@ -291,6 +332,5 @@ mod tests {
         // The top-down tool: the quaternion is a half turn about x.
         let pose = pose_json(&top_down).unwrap();
         assert!((pose["orientation"]["x"].as_f64().unwrap().abs() - 1.0).abs() < 1e-9);
-        std::fs::remove_dir_all(&dir).ok();
     }
 }

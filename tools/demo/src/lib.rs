@@ -99,26 +99,9 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
     let t_all = Instant::now();
     let rt = policy::runtime::init().map_err(|e| anyhow::anyhow!("{e}"))?;
     println!("onnx runtime: {}", rt.path.display());
-    let bin_dir = opts.bin_dir.clone().unwrap_or_else(default_bin_dir);
-    let run_dir = opts.out.clone();
-    let layout = RunLayout {
-        bin_dir,
-        run_dir: run_dir.clone(),
-        prefix: shm_cleanup::unique_prefix(),
-        port_offset: free_port_offset(),
-        nudge_port: free_udp_port(),
-        task: "pick-place".into(),
-    };
-    let missing = layout.missing_binaries();
+    let layout = run_layout(opts);
     if opts.check {
-        if missing.is_empty() {
-            println!("flowcorrect-demo: set-up verified");
-        } else {
-            println!(
-                "flowcorrect-demo: set-up verified; not built yet: {}",
-                missing.join(", ")
-            );
-        }
+        print_check(&layout);
         return Ok(ExitCode::SUCCESS);
     }
     let rt_config = opts.rt_config.clone().or_else(|| {
@@ -136,12 +119,68 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
     }
-    std::fs::create_dir_all(&run_dir)?;
-    let report_dir = run_dir.join("report");
-    let mut sup = supervisor::Supervisor::new(&run_dir.join("logs"))?;
+    std::fs::create_dir_all(&layout.run_dir)?;
+    let report_dir = layout.run_dir.join("report");
+    let mut sup = supervisor::Supervisor::new(&layout.run_dir.join("logs"))?;
     let mut outcome = story::StoryOutcome::default();
     outcome.report.title = "FlowCorrect demo: run, nudge, learn, swap, succeed".into();
     outcome.report.recordings = Some(PathBuf::from("../recordings/episodes"));
+    let missing_rollouts = missing_for_rollouts(opts, &layout, &mut outcome.report);
+    let t = Instant::now();
+    let policy = policy_setup::base_policy(opts, &layout, &mut sup, &stop, &mut outcome.report)?;
+    outcome
+        .report
+        .timings
+        .push(("base policy".into(), t.elapsed().as_secs_f64()));
+    // Without the rollouts' binaries the base policy (when it could be trained) is as far as
+    // the stack allows.
+    if missing_rollouts.is_empty()
+        && let Some(policy) = policy
+    {
+        let settings = story_settings(opts, &layout, rt_config, policy, &mut sup)?;
+        run_live_story(&settings, &mut sup, &stop, &mut outcome)?;
+    }
+    println!();
+    shut_down(&mut sup, &layout.prefix, &mut outcome.report);
+    outcome
+        .report
+        .timings
+        .push(("whole demo".into(), t_all.elapsed().as_secs_f64()));
+    finish(&outcome, &report_dir, &stop, t_all)
+}
+
+/// The run's ports, names and folders: free simulator ports and a unique iceoryx2 prefix.
+fn run_layout(opts: &DemoOptions) -> RunLayout {
+    RunLayout {
+        bin_dir: opts.bin_dir.clone().unwrap_or_else(default_bin_dir),
+        run_dir: opts.out.clone(),
+        prefix: shm_cleanup::unique_prefix(),
+        port_offset: free_port_offset(),
+        nudge_port: free_udp_port(),
+        task: "pick-place".into(),
+    }
+}
+
+/// `--check`: the set-up is verified; names the stack's binaries not built yet.
+fn print_check(layout: &RunLayout) {
+    let missing = layout.missing_binaries();
+    if missing.is_empty() {
+        println!("flowcorrect-demo: set-up verified");
+    } else {
+        println!(
+            "flowcorrect-demo: set-up verified; not built yet: {}",
+            missing.join(", ")
+        );
+    }
+}
+
+/// The binaries the rollouts need that are not built; when some are, the report's log and
+/// the console say so.
+fn missing_for_rollouts(
+    opts: &DemoOptions,
+    layout: &RunLayout,
+    report: &mut report::ReportInput,
+) -> Vec<&'static str> {
     let mut needed = vec!["rt-loop", "inference", "trainer"];
     if opts.robot.is_none() {
         needed.insert(0, "ur-sim");
@@ -149,76 +188,90 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
     if opts.anchor_rollouts() > 0 {
         needed.push("scene-anchors");
     }
-    let missing_rollouts = layout.missing(&needed);
-    if !missing_rollouts.is_empty() {
-        outcome.report.log.push(format!(
+    let missing = layout.missing(&needed);
+    if !missing.is_empty() {
+        report.log.push(format!(
             "not run: the rollouts need {} (not built in {})",
-            missing_rollouts.join(", "),
+            missing.join(", "),
             layout.bin_dir.display()
         ));
         println!(
             "flowcorrect-demo: cannot run the story, missing binaries: {}",
-            missing_rollouts.join(", ")
+            missing.join(", ")
         );
     }
-    let t = Instant::now();
-    let policy = policy_setup::base_policy(opts, &layout, &mut sup, &stop, &mut outcome.report)?;
-    outcome
-        .report
-        .timings
-        .push(("base policy".into(), t.elapsed().as_secs_f64()));
-    if !missing_rollouts.is_empty() {
-        // The base policy (when it could be trained) is as far as the stack allows.
-    } else {
-        if let Some(policy) = policy {
-            let keyboard = opts.teacher == TeacherKind::Keyboard;
-            if keyboard {
-                let mut spec = layout.nudge_keyboard();
-                spec.interactive = true;
-                sup.spawn(&spec)?;
-                println!("flowcorrect-demo: nudge with the keyboard during the corrected rollouts");
-            }
-            let settings = story::StorySettings {
-                layout: layout.clone(),
-                policy,
-                robot_host: opts.robot.clone().unwrap_or_else(|| "127.0.0.1".into()),
-                simulated: opts.robot.is_none(),
-                rt_config: rt_config.clone(),
-                rollouts: opts.rollouts_per_position(),
-                after: opts.after_rollouts(),
-                corrected: opts.corrected_rollouts(),
-                anchors: opts.anchor_rollouts(),
-                hard: opts.hard_xy(),
-                easy: opts.easy_xy(),
-                episode_s: opts.episode_s,
-                seed: opts.seed,
-                live_line: !opts.plain && !keyboard,
-                scripted_teacher: !keyboard,
-            };
-            let mut world = world::LiveWorld::new(
-                tabletop::task::TaskKind::PickPlace,
-                &layout.prefix,
-                std::net::SocketAddr::from(([127, 0, 0, 1], layout.nudge_port)),
-            );
-            let report = std::mem::take(&mut outcome.report);
-            outcome = story::run_story(&settings, &mut sup, &mut world, &stop)?;
-            let mut r = std::mem::replace(&mut outcome.report, report);
-            outcome.report.episodes.append(&mut r.episodes);
-            outcome.report.telemetry.append(&mut r.telemetry);
-            outcome.report.log.append(&mut r.log);
-            outcome.report.timings.append(&mut r.timings);
-        }
+    missing
+}
+
+/// The story's settings from the command line; with the keyboard teacher it starts the
+/// interactive nudge process first.
+fn story_settings(
+    opts: &DemoOptions,
+    layout: &RunLayout,
+    rt_config: Option<PathBuf>,
+    policy: PathBuf,
+    sup: &mut supervisor::Supervisor,
+) -> anyhow::Result<story::StorySettings> {
+    let keyboard = opts.teacher == TeacherKind::Keyboard;
+    if keyboard {
+        let mut spec = layout.nudge_keyboard();
+        spec.interactive = true;
+        sup.spawn(&spec)?;
+        println!("flowcorrect-demo: nudge with the keyboard during the corrected rollouts");
     }
-    println!();
-    // Shutdown: rt-loop (if any) first, then the rest, newest first.
+    Ok(story::StorySettings {
+        layout: layout.clone(),
+        policy,
+        robot_host: opts.robot.clone().unwrap_or_else(|| "127.0.0.1".into()),
+        simulated: opts.robot.is_none(),
+        rt_config,
+        rollouts: opts.rollouts_per_position(),
+        after: opts.after_rollouts(),
+        corrected: opts.corrected_rollouts(),
+        anchors: opts.anchor_rollouts(),
+        hard: opts.hard_xy(),
+        easy: opts.easy_xy(),
+        episode_s: opts.episode_s,
+        seed: opts.seed,
+        live_line: !opts.plain && !keyboard,
+        scripted_teacher: !keyboard,
+    })
+}
+
+/// Runs the story on the live scene; its outcome replaces `outcome`, with the report input
+/// gathered so far (the base policy's) ahead of the story's own.
+fn run_live_story(
+    settings: &story::StorySettings,
+    sup: &mut supervisor::Supervisor,
+    stop: &Arc<AtomicBool>,
+    outcome: &mut story::StoryOutcome,
+) -> anyhow::Result<()> {
+    let mut world = world::LiveWorld::new(
+        tabletop::task::TaskKind::PickPlace,
+        &settings.layout.prefix,
+        std::net::SocketAddr::from(([127, 0, 0, 1], settings.layout.nudge_port)),
+    );
+    let report = std::mem::take(&mut outcome.report);
+    *outcome = story::run_story(settings, sup, &mut world, stop)?;
+    let mut r = std::mem::replace(&mut outcome.report, report);
+    outcome.report.episodes.append(&mut r.episodes);
+    outcome.report.telemetry.append(&mut r.telemetry);
+    outcome.report.log.append(&mut r.log);
+    outcome.report.timings.append(&mut r.timings);
+    Ok(())
+}
+
+/// Shutdown: rt-loop (if any) first, then the rest, newest first; then the run's shared
+/// memory. The report records the exits and the clean-up.
+fn shut_down(sup: &mut supervisor::Supervisor, prefix: &str, report: &mut report::ReportInput) {
     for e in sup.stop_all(Duration::from_secs(5)) {
         if !e.clean() {
             println!("flowcorrect-demo: {}", e.describe());
         }
     }
-    outcome.report.exits = sup.exited().iter().map(|e| e.describe()).collect();
-    match shm_cleanup::remove_services(&layout.prefix) {
-        Ok(c) => outcome.report.log.push(format!(
+    report.exits = sup.exited().iter().map(|e| e.describe()).collect();
+    match shm_cleanup::remove_services(prefix) {
+        Ok(c) => report.log.push(format!(
             "shared memory: {} dead nodes cleaned, {} services of this run removed{}",
             c.dead_nodes,
             c.removed.len(),
@@ -228,18 +281,22 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
                 format!(", {} could not be removed", c.failed.len())
             }
         )),
-        Err(e) => outcome
-            .report
+        Err(e) => report
             .log
             .push(format!("shared memory clean-up failed: {e}")),
     }
-    outcome
-        .report
-        .timings
-        .push(("whole demo".into(), t_all.elapsed().as_secs_f64()));
-    let files = crate::report::write_report(&report_dir, &outcome.report)?;
+}
+
+/// Writes the report and `story.json`, says how the story ended and gives the exit code.
+fn finish(
+    outcome: &story::StoryOutcome,
+    report_dir: &Path,
+    stop: &AtomicBool,
+    t_all: Instant,
+) -> anyhow::Result<ExitCode> {
+    let files = crate::report::write_report(report_dir, &outcome.report)?;
     story_file::StoryFile::of(
-        &outcome,
+        outcome,
         stop.load(Ordering::Relaxed),
         t_all.elapsed().as_secs_f64(),
     )

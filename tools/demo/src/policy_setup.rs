@@ -5,9 +5,9 @@
 
 use super::options::DemoOptions;
 use super::stack::RunLayout;
-use super::supervisor::Supervisor;
+use super::supervisor::{ChildId, Supervisor};
 use crate::report::ReportInput;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -32,6 +32,33 @@ pub fn base_policy(
     layout: &RunLayout,
     sup: &mut Supervisor,
     stop: &Arc<AtomicBool>,
+    report: &mut ReportInput,
+) -> anyhow::Result<Option<PathBuf>> {
+    if let Some(p) = existing_policy(opts, report)? {
+        return Ok(Some(p));
+    }
+    let missing = layout.missing(&["scene-demos", "trainer"]);
+    if !missing.is_empty() {
+        report.log.push(format!(
+            "not run: no bundled policy, and training one needs {} (not built)",
+            missing.join(", ")
+        ));
+        return Ok(None);
+    }
+    let demos = layout.run_dir.join("demonstrations");
+    println!(
+        "flowcorrect-demo: no bundled policy; recording {SPOT_DEMONSTRATIONS} demonstrations and training one (minutes)"
+    );
+    if !record_demonstrations(opts, layout, sup, stop, &demos, report)? {
+        return Ok(None);
+    }
+    train_on_the_spot(opts, layout, sup, stop, &demos, report)
+}
+
+/// A policy package that is there already: the given one (an error when it is no package),
+/// the bundled one, or one trained on the spot by an earlier run.
+fn existing_policy(
+    opts: &DemoOptions,
     report: &mut ReportInput,
 ) -> anyhow::Result<Option<PathBuf>> {
     if let Some(p) = &opts.policy {
@@ -60,25 +87,39 @@ pub fn base_policy(
         ));
         return Ok(Some(spot));
     }
-    let missing = layout.missing(&["scene-demos", "trainer"]);
-    if !missing.is_empty() {
-        report.log.push(format!(
-            "not run: no bundled policy, and training one needs {} (not built)",
-            missing.join(", ")
-        ));
-        return Ok(None);
-    }
-    let stopped = || stop.load(Ordering::Relaxed);
-    let demos = layout.run_dir.join("demonstrations");
-    println!(
-        "flowcorrect-demo: no bundled policy; recording {SPOT_DEMONSTRATIONS} demonstrations and training one (minutes)"
-    );
-    let t = Instant::now();
-    let id = sup.spawn(&layout.scene_demos(SPOT_DEMONSTRATIONS, opts.seed, &demos))?;
-    while sup.wait(id, Duration::from_millis(200)).is_none() {
-        if stopped() {
-            return Ok(None);
+    Ok(None)
+}
+
+/// Waits for the child to end, looking every `poll`; `false` when the user stopped the run
+/// first.
+fn wait_unless_stopped(
+    sup: &mut Supervisor,
+    id: ChildId,
+    poll: Duration,
+    stop: &AtomicBool,
+) -> bool {
+    while sup.wait(id, poll).is_none() {
+        if stop.load(Ordering::Relaxed) {
+            return false;
         }
+    }
+    true
+}
+
+/// Records the scripted demonstrations into `demos`; `false` (a failure logged) when they
+/// could not be recorded or the user stopped the run.
+fn record_demonstrations(
+    opts: &DemoOptions,
+    layout: &RunLayout,
+    sup: &mut Supervisor,
+    stop: &AtomicBool,
+    demos: &Path,
+    report: &mut ReportInput,
+) -> anyhow::Result<bool> {
+    let t = Instant::now();
+    let id = sup.spawn(&layout.scene_demos(SPOT_DEMONSTRATIONS, opts.seed, demos))?;
+    if !wait_unless_stopped(sup, id, Duration::from_millis(200), stop) {
+        return Ok(false);
     }
     let exit = sup.exit_of(id).cloned();
     if !exit.as_ref().is_some_and(|e| e.clean()) {
@@ -87,19 +128,31 @@ pub fn base_policy(
             exit.map(|e| e.describe()).unwrap_or_default(),
             sup.log_text(id).lines().last().unwrap_or("")
         ));
-        return Ok(None);
+        return Ok(false);
     }
     report.log.push(format!(
         "recorded {SPOT_DEMONSTRATIONS} demonstrations in {:.1} s",
         t.elapsed().as_secs_f64()
     ));
+    Ok(true)
+}
+
+/// Trains the base policy on the demonstrations in `demos` into [`SPOT_POLICY`]; `None`
+/// (a failure logged) when training failed or the user stopped the run.
+fn train_on_the_spot(
+    opts: &DemoOptions,
+    layout: &RunLayout,
+    sup: &mut Supervisor,
+    stop: &AtomicBool,
+    demos: &Path,
+    report: &mut ReportInput,
+) -> anyhow::Result<Option<PathBuf>> {
+    let spot = PathBuf::from(SPOT_POLICY);
     let t = Instant::now();
     let epochs = opts.short.then_some(40);
     let id = sup.spawn(&layout.trainer_base(&demos.join(&layout.task), &spot, epochs))?;
-    while sup.wait(id, Duration::from_millis(500)).is_none() {
-        if stopped() {
-            return Ok(None);
-        }
+    if !wait_unless_stopped(sup, id, Duration::from_millis(500), stop) {
+        return Ok(None);
     }
     let exit = sup.exit_of(id).cloned();
     if !exit.as_ref().is_some_and(|e| e.clean()) || !is_package(&spot) {

@@ -60,10 +60,7 @@ pub fn remove_services(prefix: &str) -> anyhow::Result<CleanupReport> {
         !prefix.is_empty(),
         "refusing to clean up without a run prefix"
     );
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))?;
+    let node = shm_types::bus::node(shm_types::bus::Signals::Ignored)?;
     let state = node.blocking_cleanup_dead_nodes(std::time::Duration::from_secs(1));
     let mut report = CleanupReport {
         dead_nodes: state.cleanups,

@@ -145,7 +145,7 @@ impl RunLayout {
                 &policy.display().to_string(),
                 "--record",
                 &self.inference_records().display().to_string(),
-                "--prefix",
+                "--service-prefix",
                 &self.prefix,
                 "--seed",
                 &seed.to_string(),

@@ -5,7 +5,6 @@
 
 use super::story::EpisodeWorld;
 use crate::scene_service::ScenePorts;
-use iceoryx2::prelude::*;
 use shm_types::episode::Outcome;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
@@ -45,10 +44,7 @@ fn serve(
     nudge_to: SocketAddr,
     shared: Shared,
 ) -> anyhow::Result<bool> {
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))?;
+    let node = shm_types::bus::node(shm_types::bus::Signals::Ignored)?;
     let mut ports = ScenePorts::open(&node, prefix)?;
     let udp = UdpSocket::bind("127.0.0.1:0")?;
     while !shared.stop.load(Ordering::Relaxed) {

@@ -92,8 +92,46 @@ fn move_time(s: &Style, dist: f64, v: f64, min: f64) -> f64 {
 
 /// Plan the expert's trajectory for the task with the object at `placement`, starting at `start`.
 pub fn plan(g: &TaskGeometry, placement: &Placement, start: &Pose, s: &Style) -> Trajectory {
-    let object = initial_object(g, placement);
     let mut tr = Trajectory::start(*start, 1.0);
+    let held = grasp_and_lift(&mut tr, g, placement, start, s);
+    match g.kind {
+        TaskKind::PickPlace | TaskKind::Insertion => place_down(&mut tr, g, s, &held),
+        TaskKind::Pouring => pour(&mut tr, g, s, &held),
+        TaskKind::CupUpright => set_upright(&mut tr, s, &held),
+    }
+    tr
+}
+
+/// The expert's hold on the object once it is grasped and lifted.
+struct Held {
+    /// The object where it starts.
+    object: Body,
+    /// The tool's top-down rotation at the grasp.
+    rot: UnitQuaternion<f64>,
+    /// Height of the grasped object's top above the table, m.
+    top: f64,
+    /// The object relative to the tool in the grasp the expert expects (centred in the pads).
+    rel: Pose,
+    /// The tool after the lift.
+    lift: Pose,
+    /// Where the object goes: the target (x, y) with the placement's aiming error, z = 0.
+    target_xy: Vector3<f64>,
+}
+
+/// The pose `h` m above `p`.
+fn above(p: &Pose, h: f64) -> Pose {
+    Pose::new(p.position + Vector3::new(0.0, 0.0, h), p.rotation)
+}
+
+/// Approach, grasp (with the style's aiming error and pause) and lift to the transport height.
+fn grasp_and_lift(
+    tr: &mut Trajectory,
+    g: &TaskGeometry,
+    placement: &Placement,
+    start: &Pose,
+    s: &Style,
+) -> Held {
+    let object = initial_object(g, placement);
     // Grasp point: on the object's axis for upright objects, at its middle for the lying cup.
     let (grasp_xy, top, yaw) = match g.kind {
         TaskKind::PickPlace => (placement.xy, g.cube, placement.yaw),
@@ -107,7 +145,6 @@ pub fn plan(g: &TaskGeometry, placement: &Placement, start: &Pose, s: &Style) ->
         Vector3::new(grasp_xy.x, grasp_xy.y, top - s.depth) + err,
         rot,
     );
-    let above = |p: &Pose, h: f64| Pose::new(p.position + Vector3::new(0.0, 0.0, h), p.rotation);
     let pre = above(&grasp, s.approach);
     tr.to(
         pre,
@@ -131,101 +168,102 @@ pub fn plan(g: &TaskGeometry, placement: &Placement, start: &Pose, s: &Style) ->
     );
     let [tx, ty] = TARGET_POSITION;
     let target_xy = Vector3::new(tx + s.place_error[0], ty + s.place_error[1], 0.0);
-    match g.kind {
-        TaskKind::PickPlace | TaskKind::Insertion => {
-            // Release with the object's base 15 mm above the box floor; the part with the
-            // fingertips just above the housing (the part already in the bore).
-            let tcp_above_base = top - s.depth;
-            let z = match g.kind {
-                TaskKind::PickPlace => 0.005 + 0.015 + tcp_above_base,
-                _ => g.housing_height + 0.004,
-            };
-            let place = Pose::new(target_xy + Vector3::new(0.0, 0.0, z), rot);
-            let over = Pose::new(
-                Vector3::new(place.position.x, place.position.y, s.transport),
-                rot,
-            );
-            transfer(&mut tr, s, &lift, &over);
-            let hover = above(
-                &place,
-                if g.kind == TaskKind::Insertion {
-                    0.05
-                } else {
-                    0.03
-                },
-            );
-            tr.to(
-                hover,
-                0.0,
-                move_time(s, over.position.z - hover.position.z, 0.12, 0.5),
-            );
-            let v = if g.kind == TaskKind::Insertion {
-                0.03
-            } else {
-                0.08
-            };
-            tr.to(
-                place,
-                0.0,
-                move_time(s, hover.position.z - place.position.z, v, 0.4),
-            );
-            tr.hold(0.0, 0.2 / s.speed);
-            tr.hold(1.0, 0.5);
-            let up = above(&place, 0.12);
-            tr.to(up, 1.0, move_time(s, 0.12, 0.15, 0.6));
-        }
-        TaskKind::Pouring => {
-            // Tilt about world y so the lip leads towards +x, lip above the target cup's rim.
-            let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.85);
-            let poured_rot = tilt * rot;
-            let lip_goal = target_xy + Vector3::new(-0.008, 0.0, g.target_cup_height + 0.035);
-            let at_origin = Body {
-                shape: object.shape,
-                pose: compose(&Pose::new(Vector3::zeros(), poured_rot), &rel),
-            };
-            let (lip, _) = pour_lip(&at_origin, g.cup_radius);
-            let pour = Pose::new(lip_goal - lip, poured_rot);
-            let over = Pose::new(
-                Vector3::new(
-                    pour.position.x - 0.05,
-                    pour.position.y,
-                    s.transport.max(pour.position.z + 0.06),
-                ),
-                rot,
-            );
-            transfer(&mut tr, s, &lift, &over);
-            // Slow enough that the UR10 wrist stays under its joint speed limit near the
-            // wrist singularity the tilt passes.
-            tr.to(pour, 0.0, 2.6 / s.speed);
-            tr.hold(0.0, 1.0 + 0.4 * s.pause);
-            tr.to(over, 0.0, 2.6 / s.speed);
-        }
-        TaskKind::CupUpright => {
-            // Turn the cup about world x by −90°: its axis from −y to up, the tool to −y.
-            let turn = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -FRAC_PI_2);
-            let turned = turn * rot;
-            let cup_goal = Pose::new(
-                target_xy + Vector3::new(0.0, 0.0, 0.004),
-                turn * object.pose.rotation,
-            );
-            let place = compose(&cup_goal, &relative(&rel, &Pose::identity()));
-            let up_turned = Pose::new(place.position + Vector3::new(0.0, 0.0, 0.06), turned);
-            let over = Pose::new(
-                Vector3::new(up_turned.position.x, up_turned.position.y, s.transport),
-                rot,
-            );
-            transfer(&mut tr, s, &lift, &over);
-            tr.to(up_turned, 0.0, 1.3 / s.speed);
-            tr.to(place, 0.0, move_time(s, 0.06, 0.06, 0.6));
-            tr.hold(0.0, 0.2 / s.speed);
-            tr.hold(1.0, 0.5);
-            // Back off along the tool axis (out of the pads), then up.
-            let back = Pose::new(place.position + Vector3::new(0.0, 0.08, 0.0), turned);
-            tr.to(back, 1.0, move_time(s, 0.08, 0.12, 0.6));
-            tr.to(above(&back, 0.1), 1.0, move_time(s, 0.1, 0.15, 0.5));
-        }
+    Held {
+        object,
+        rot,
+        top,
+        rel,
+        lift,
+        target_xy,
     }
-    tr
+}
+
+/// Pick-place and insertion: over the target, down, release, and up again. The cube is
+/// released with its base 15 mm above the box floor; the part with the fingertips just above
+/// the housing (the part already in the bore).
+fn place_down(tr: &mut Trajectory, g: &TaskGeometry, s: &Style, h: &Held) {
+    let insertion = g.kind == TaskKind::Insertion;
+    let tcp_above_base = h.top - s.depth;
+    let z = if insertion {
+        g.housing_height + 0.004
+    } else {
+        0.005 + 0.015 + tcp_above_base
+    };
+    let place = Pose::new(h.target_xy + Vector3::new(0.0, 0.0, z), h.rot);
+    let over = Pose::new(
+        Vector3::new(place.position.x, place.position.y, s.transport),
+        h.rot,
+    );
+    transfer(tr, s, &h.lift, &over);
+    let hover = above(&place, if insertion { 0.05 } else { 0.03 });
+    tr.to(
+        hover,
+        0.0,
+        move_time(s, over.position.z - hover.position.z, 0.12, 0.5),
+    );
+    let v = if insertion { 0.03 } else { 0.08 };
+    tr.to(
+        place,
+        0.0,
+        move_time(s, hover.position.z - place.position.z, v, 0.4),
+    );
+    tr.hold(0.0, 0.2 / s.speed);
+    tr.hold(1.0, 0.5);
+    let up = above(&place, 0.12);
+    tr.to(up, 1.0, move_time(s, 0.12, 0.15, 0.6));
+}
+
+/// Pouring: tilt about world y so the lip leads towards +x, lip above the target cup's rim;
+/// hold, and tilt back.
+fn pour(tr: &mut Trajectory, g: &TaskGeometry, s: &Style, h: &Held) {
+    let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.85);
+    let poured_rot = tilt * h.rot;
+    let lip_goal = h.target_xy + Vector3::new(-0.008, 0.0, g.target_cup_height + 0.035);
+    let at_origin = Body {
+        shape: h.object.shape,
+        pose: compose(&Pose::new(Vector3::zeros(), poured_rot), &h.rel),
+    };
+    let (lip, _) = pour_lip(&at_origin, g.cup_radius);
+    let pour = Pose::new(lip_goal - lip, poured_rot);
+    let over = Pose::new(
+        Vector3::new(
+            pour.position.x - 0.05,
+            pour.position.y,
+            s.transport.max(pour.position.z + 0.06),
+        ),
+        h.rot,
+    );
+    transfer(tr, s, &h.lift, &over);
+    // Slow enough that the UR10 wrist stays under its joint speed limit near the wrist
+    // singularity the tilt passes.
+    tr.to(pour, 0.0, 2.6 / s.speed);
+    tr.hold(0.0, 1.0 + 0.4 * s.pause);
+    tr.to(over, 0.0, 2.6 / s.speed);
+}
+
+/// Cup upright: turn the cup about world x by −90° (its axis from −y to up, the tool to −y),
+/// set it down, release, back off along the tool axis (out of the pads), then up.
+fn set_upright(tr: &mut Trajectory, s: &Style, h: &Held) {
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -FRAC_PI_2);
+    let turned = turn * h.rot;
+    let cup_goal = Pose::new(
+        h.target_xy + Vector3::new(0.0, 0.0, 0.004),
+        turn * h.object.pose.rotation,
+    );
+    let place = compose(&cup_goal, &relative(&h.rel, &Pose::identity()));
+    let up_turned = Pose::new(place.position + Vector3::new(0.0, 0.0, 0.06), turned);
+    let over = Pose::new(
+        Vector3::new(up_turned.position.x, up_turned.position.y, s.transport),
+        h.rot,
+    );
+    transfer(tr, s, &h.lift, &over);
+    tr.to(up_turned, 0.0, 1.3 / s.speed);
+    tr.to(place, 0.0, move_time(s, 0.06, 0.06, 0.6));
+    tr.hold(0.0, 0.2 / s.speed);
+    tr.hold(1.0, 0.5);
+    let back = Pose::new(place.position + Vector3::new(0.0, 0.08, 0.0), turned);
+    tr.to(back, 1.0, move_time(s, 0.08, 0.12, 0.6));
+    tr.to(above(&back, 0.1), 1.0, move_time(s, 0.1, 0.15, 0.5));
 }
 
 /// Transport from `a` to `b` through a swung midpoint.

@@ -1,15 +1,18 @@
 //! The scene core: one task's objects and fixtures, stepped with the TCP pose and gripper
 //! opening (sans-IO; time is passed in).
 
-use super::contact::{
-    self, Body, GraspFailure, compose, fall, object_centre, penetrates, probe_pads, relative,
-};
+use super::contact::{self, Body, GraspFailure, compose, fall, penetrates, relative};
 use super::gripper::GripperGeometry;
 use super::judge::{Judgement, judge};
 use super::shape::Shape;
-use super::task::{Placement, TARGET_POSITION, TaskGeometry, TaskKind};
+use super::task::{Placement, TaskGeometry, TaskKind};
 use nalgebra::{UnitQuaternion, Vector3};
 use shm_types::pose::Pose;
+
+mod layout;
+mod touch;
+
+pub use layout::{fixtures, initial_object};
 
 /// How far a held object may slide in the pads when pressed against something before it is
 /// stripped from the grasp, m.
@@ -59,6 +62,7 @@ pub struct StepEvents {
     pub stripped: bool,
 }
 
+/// The grasp on a held object.
 #[derive(Clone, Copy, Debug)]
 struct Held {
     rel: Pose,
@@ -85,120 +89,6 @@ pub struct Scene {
     width: f64,
     last_ns: Option<u64>,
     events: SceneEvents,
-}
-
-/// The manipulated object of a task at a placement.
-pub fn initial_object(g: &TaskGeometry, p: &Placement) -> Body {
-    let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), p.yaw);
-    let at = |z: f64| Vector3::new(p.xy.x, p.xy.y, z);
-    match g.kind {
-        TaskKind::PickPlace => Body {
-            shape: Shape::Box {
-                half_x: g.cube / 2.0,
-                half_y: g.cube / 2.0,
-                height: g.cube,
-            },
-            pose: Pose::new(at(0.0), yaw),
-        },
-        TaskKind::Pouring => Body {
-            shape: cup(g),
-            pose: Pose::new(at(0.0), yaw),
-        },
-        TaskKind::CupUpright => {
-            // Lying on its side, opening towards −y (turned by the yaw).
-            let rot = yaw
-                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
-            let axis = rot * Vector3::z();
-            let centre = at(g.cup_radius);
-            Body {
-                shape: cup(g),
-                pose: Pose::new(centre - axis * (g.cup_height / 2.0), rot),
-            }
-        }
-        TaskKind::Insertion => Body {
-            shape: Shape::Cylinder {
-                radius: g.part_radius,
-                height: g.part_height,
-            },
-            pose: Pose::new(at(0.0), yaw),
-        },
-    }
-}
-
-fn cup(g: &TaskGeometry) -> Shape {
-    Shape::Tube {
-        outer: g.cup_radius,
-        inner: g.cup_radius - 0.004,
-        height: g.cup_height,
-        floor: 0.006,
-    }
-}
-
-/// The fixtures of a task (immovable): the box, the target cup or the housing.
-pub fn fixtures(g: &TaskGeometry) -> Vec<Body> {
-    let t = Vector3::new(TARGET_POSITION[0], TARGET_POSITION[1], 0.0);
-    let at =
-        |dx: f64, dy: f64| Pose::new(t + Vector3::new(dx, dy, 0.0), UnitQuaternion::identity());
-    match g.kind {
-        TaskKind::PickPlace => {
-            let (i, w, h) = (g.box_inner / 2.0, g.box_wall, g.box_wall_height);
-            let side = Shape::Box {
-                half_x: w / 2.0,
-                half_y: i + w,
-                height: h,
-            };
-            let end = Shape::Box {
-                half_x: i,
-                half_y: w / 2.0,
-                height: h,
-            };
-            vec![
-                Body {
-                    shape: Shape::Box {
-                        half_x: i,
-                        half_y: i,
-                        height: 0.005,
-                    },
-                    pose: at(0.0, 0.0),
-                },
-                Body {
-                    shape: side,
-                    pose: at(-(i + w / 2.0), 0.0),
-                },
-                Body {
-                    shape: side,
-                    pose: at(i + w / 2.0, 0.0),
-                },
-                Body {
-                    shape: end,
-                    pose: at(0.0, -(i + w / 2.0)),
-                },
-                Body {
-                    shape: end,
-                    pose: at(0.0, i + w / 2.0),
-                },
-            ]
-        }
-        TaskKind::Pouring => vec![Body {
-            shape: Shape::Tube {
-                outer: g.target_cup_radius,
-                inner: g.target_cup_radius - 0.004,
-                height: g.target_cup_height,
-                floor: 0.006,
-            },
-            pose: at(0.0, 0.0),
-        }],
-        TaskKind::CupUpright => Vec::new(),
-        TaskKind::Insertion => vec![Body {
-            shape: Shape::Tube {
-                outer: g.housing_radius,
-                inner: g.bore_radius,
-                height: g.housing_height,
-                floor: g.housing_floor,
-            },
-            pose: at(0.0, 0.0),
-        }],
-    }
 }
 
 impl Scene {
@@ -369,158 +259,6 @@ impl Scene {
         let over = dx.hypot(dy) < inner - 0.005 && lip.z > top && lip.z < top + 0.12;
         if tilt > POUR_TILT && over {
             self.events.poured_ns += dt_ns;
-        }
-    }
-
-    fn try_grasp(&mut self, ev: &mut StepEvents) {
-        let c = probe_pads(&self.gripper, &self.tcp, &self.object);
-        let Some(w) = c.width() else { return };
-        if self.width > w + 0.0005 {
-            return; // pads have not reached the object yet
-        }
-        match contact::judge_grasp(&self.tcp, &self.object, &c) {
-            Ok(()) => {
-                self.object.pose = contact::centre_in_grasp(&self.tcp, &self.object, &c);
-                let rel = relative(&self.tcp, &self.object.pose);
-                self.held = Some(Held {
-                    rel,
-                    width: w,
-                    slip: 0.0,
-                });
-                self.width = w;
-                self.events.grasps += 1;
-                ev.grasped = true;
-            }
-            Err(f) => {
-                // A failed grasp squeezes the object out sideways along the pads.
-                let y = self.tcp.rotation * Vector3::y();
-                let mut dir = Vector3::new(y.x, y.y, 0.0) * c.centre_tcp.y.signum();
-                if dir.norm() < 1e-9 {
-                    dir = Vector3::x();
-                }
-                let dir = dir.normalize();
-                for (k, (shape, pose)) in self
-                    .gripper
-                    .solids(&self.tcp, self.width)
-                    .into_iter()
-                    .enumerate()
-                {
-                    let samples = if k == 2 {
-                        &self.palm_samples
-                    } else {
-                        &self.finger_samples
-                    };
-                    let solid = Body { shape, pose };
-                    contact::push_out(
-                        &mut self.object,
-                        &self.object_samples,
-                        &solid,
-                        samples,
-                        &dir,
-                    );
-                }
-                self.events.failed_grasps += 1;
-                self.events.last_grasp_failure = Some(f);
-                ev.grasp_failed = Some(f);
-            }
-        }
-    }
-
-    fn push_by_gripper(&mut self, prev_tcp: &Pose, prev_width: f64, dt: f64, ev: &mut StepEvents) {
-        let reach = self.object.shape.bounding_radius() + self.gripper.finger_length + 0.1;
-        if (object_centre(&self.object) - self.tcp.position).norm() > reach {
-            self.touching = false;
-            return;
-        }
-        let now = self.gripper.solids(&self.tcp, self.width);
-        let before = self.gripper.solids(prev_tcp, prev_width);
-        let mut touching = false;
-        for (k, (shape, pose)) in now.into_iter().enumerate() {
-            let samples = if k == 2 {
-                &self.palm_samples
-            } else {
-                &self.finger_samples
-            };
-            let solid = Body { shape, pose };
-            if !penetrates(&self.object, &self.object_samples, &solid, samples) {
-                continue;
-            }
-            let moved = pose.position - before[k].1.position;
-            let mut dir = Vector3::new(moved.x, moved.y, 0.0);
-            let from_above = dir.norm() < 1e-4;
-            if from_above {
-                let c = object_centre(&self.object) - pose.position;
-                dir = Vector3::new(c.x, c.y, 0.0);
-            }
-            if dir.norm() < 1e-9 {
-                dir = Vector3::x();
-            }
-            let dir = dir.normalize();
-            let o = &self.object;
-            let upright = contact::axis(o).z > 0.9;
-            let tall = o.shape.height() > contact::TIP_RATIO * contact::width(&o.shape);
-            let contact_height = self.tcp.position.z.max(0.0) - o.pose.position.z;
-            let hand = self.tcp.position - prev_tcp.position;
-            let hand_moving = hand.x.hypot(hand.y) > contact::TIP_SPEED * dt;
-            if upright
-                && tall
-                && (hand_moving || from_above)
-                && contact_height > o.shape.height() / 2.0
-            {
-                contact::tip_over(&mut self.object, &dir);
-                self.events.tipped = true;
-            } else if from_above && !self.touching {
-                // Coming down on it: the object squirts out from under the solid and twists.
-                let lever = (object_centre(&self.object) - pose.position).cross(&dir).z;
-                contact::twist(
-                    &mut self.object,
-                    contact::KNOCK_TWIST * if lever < 0.0 { -1.0 } else { 1.0 },
-                );
-            }
-            touching = true;
-            contact::push_out(
-                &mut self.object,
-                &self.object_samples,
-                &solid,
-                samples,
-                &dir,
-            );
-            self.events.knock_steps += 1;
-            ev.knocked = true;
-        }
-        self.touching = touching;
-    }
-
-    fn touch_fixtures_and_table(&mut self) {
-        if self.tcp.position.z < 0.0 {
-            self.events.table_steps += 1;
-        }
-        let solids = self.gripper.solids(&self.tcp, self.width);
-        let tcp = self.tcp.position;
-        let hit = self.fixed.iter().any(|(f, fs)| {
-            let reach = f.shape.bounding_radius() + self.gripper.finger_length + 0.1;
-            if (object_centre(f) - tcp).norm() > reach {
-                return false;
-            }
-            solids.iter().enumerate().any(|(k, (shape, pose))| {
-                let samples = if k == 2 {
-                    &self.palm_samples
-                } else {
-                    &self.finger_samples
-                };
-                penetrates(
-                    &Body {
-                        shape: *shape,
-                        pose: *pose,
-                    },
-                    samples,
-                    f,
-                    fs,
-                )
-            })
-        });
-        if hit {
-            self.events.fixture_steps += 1;
         }
     }
 }

@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 
 use rtde::messages::{PROTOCOL_VERSION, encode};
-use rtde::{FieldType, Package, PackageType, Recipe, Request, RtdeError, Value};
+use rtde::{FieldType, NameList, Package, PackageType, Recipe, Request, RtdeError, Value};
 
 use super::fields::{InputField, OutputField, apply_inputs};
 use super::sim::UrSim;
@@ -75,60 +75,9 @@ impl RtdeSession {
                 encode::controller_version(&mut buf, &sim.config().version)?
             }
             Request::SetupOutputs { frequency, names } => {
-                let fields: Vec<Option<OutputField>> =
-                    names.iter().map(OutputField::lookup).collect();
-                let types: Vec<FieldType> = fields
-                    .iter()
-                    .map(|f| f.map_or(FieldType::NotFound, |f| f.field_type()))
-                    .collect();
-                let ok_freq =
-                    frequency.is_finite() && frequency > 0.0 && frequency <= MAX_FREQUENCY;
-                let usable = !fields.is_empty()
-                    && fields.iter().all(Option::is_some)
-                    && ok_freq
-                    && !self.started;
-                let id = if usable {
-                    self.output = Some(OutputSetup {
-                        recipe: Recipe::new(1, &types)?,
-                        fields: fields.into_iter().flatten().collect(),
-                        every_cycles: (MAX_FREQUENCY / frequency).floor().max(1.0) as u64,
-                    });
-                    1
-                } else {
-                    0
-                };
-                encode::setup_reply(&mut buf, PackageType::SetupOutputs, id, &types)?
+                self.setup_outputs(frequency, &names, &mut buf)?
             }
-            Request::SetupInputs(names) => {
-                let fields: Vec<Option<InputField>> =
-                    names.iter().map(InputField::lookup).collect();
-                let types: Vec<FieldType> = fields
-                    .iter()
-                    .map(|f| match f {
-                        None => FieldType::NotFound,
-                        Some(f) if owners.get(f).is_some_and(|o| *o != self.id) => FieldType::InUse,
-                        Some(f) => f.field_type(),
-                    })
-                    .collect();
-                let usable = !fields.is_empty()
-                    && types.iter().all(|t| t.size().is_some())
-                    && self.inputs.len() < 255;
-                let id = if usable {
-                    let fields: Vec<InputField> = fields.into_iter().flatten().collect();
-                    for f in &fields {
-                        owners.insert(*f, self.id);
-                    }
-                    let id = self.inputs.len() as u8 + 1;
-                    self.inputs.push(InputSetup {
-                        recipe: Recipe::new(id, &types)?,
-                        fields,
-                    });
-                    id
-                } else {
-                    0
-                };
-                encode::setup_reply(&mut buf, PackageType::SetupInputs, id, &types)?
-            }
+            Request::SetupInputs(names) => self.setup_inputs(&names, owners, &mut buf)?,
             Request::Start => {
                 self.started = self.output.is_some();
                 encode::accepted(&mut buf, PackageType::Start, self.started)?
@@ -138,20 +87,98 @@ impl RtdeSession {
                 encode::accepted(&mut buf, PackageType::Pause, true)?
             }
             Request::Data { recipe_id, payload } => {
-                let input = recipe_id
-                    .checked_sub(1)
-                    .and_then(|i| self.inputs.get(i as usize))
-                    .ok_or(RtdeError::UnknownRecipe(recipe_id))?;
-                self.values.clear();
-                self.values.resize(input.fields.len(), Value::Int32(0));
-                input.recipe.decode_values(payload, &mut self.values)?;
-                let now = sim.now_ns();
-                apply_inputs(sim, &input.fields, &self.values, now);
+                self.apply_data(recipe_id, payload, sim)?;
                 0
             }
             Request::Text { .. } => 0,
         };
         out.extend_from_slice(&buf[..n]);
+        Ok(())
+    }
+
+    /// `O`: takes the output recipe when every name is known, the frequency is in range and
+    /// no data flows yet; encodes the reply (recipe 1, or 0 when refused) into `buf`.
+    fn setup_outputs(
+        &mut self,
+        frequency: f64,
+        names: &NameList<'_>,
+        buf: &mut [u8],
+    ) -> Result<usize, RtdeError> {
+        let fields: Vec<Option<OutputField>> = names.iter().map(OutputField::lookup).collect();
+        let types: Vec<FieldType> = fields
+            .iter()
+            .map(|f| f.map_or(FieldType::NotFound, |f| f.field_type()))
+            .collect();
+        let ok_freq = frequency.is_finite() && frequency > 0.0 && frequency <= MAX_FREQUENCY;
+        let usable =
+            !fields.is_empty() && fields.iter().all(Option::is_some) && ok_freq && !self.started;
+        let id = if usable {
+            self.output = Some(OutputSetup {
+                recipe: Recipe::new(1, &types)?,
+                fields: fields.into_iter().flatten().collect(),
+                every_cycles: (MAX_FREQUENCY / frequency).floor().max(1.0) as u64,
+            });
+            1
+        } else {
+            0
+        };
+        encode::setup_reply(buf, PackageType::SetupOutputs, id, &types)
+    }
+
+    /// `I`: adds an input recipe when every name is known and owned by no other connection
+    /// (those then belong to this one); encodes the reply (the recipe's id, or 0 when
+    /// refused) into `buf`.
+    fn setup_inputs(
+        &mut self,
+        names: &NameList<'_>,
+        owners: &mut InputOwners,
+        buf: &mut [u8],
+    ) -> Result<usize, RtdeError> {
+        let fields: Vec<Option<InputField>> = names.iter().map(InputField::lookup).collect();
+        let types: Vec<FieldType> = fields
+            .iter()
+            .map(|f| match f {
+                None => FieldType::NotFound,
+                Some(f) if owners.get(f).is_some_and(|o| *o != self.id) => FieldType::InUse,
+                Some(f) => f.field_type(),
+            })
+            .collect();
+        let usable = !fields.is_empty()
+            && types.iter().all(|t| t.size().is_some())
+            && self.inputs.len() < 255;
+        let id = if usable {
+            let fields: Vec<InputField> = fields.into_iter().flatten().collect();
+            for f in &fields {
+                owners.insert(*f, self.id);
+            }
+            let id = self.inputs.len() as u8 + 1;
+            self.inputs.push(InputSetup {
+                recipe: Recipe::new(id, &types)?,
+                fields,
+            });
+            id
+        } else {
+            0
+        };
+        encode::setup_reply(buf, PackageType::SetupInputs, id, &types)
+    }
+
+    /// `U`: decodes the data of input recipe `recipe_id` and applies it to the simulator now.
+    fn apply_data(
+        &mut self,
+        recipe_id: u8,
+        payload: &[u8],
+        sim: &mut UrSim,
+    ) -> Result<(), RtdeError> {
+        let input = recipe_id
+            .checked_sub(1)
+            .and_then(|i| self.inputs.get(i as usize))
+            .ok_or(RtdeError::UnknownRecipe(recipe_id))?;
+        self.values.clear();
+        self.values.resize(input.fields.len(), Value::Int32(0));
+        input.recipe.decode_values(payload, &mut self.values)?;
+        let now = sim.now_ns();
+        apply_inputs(sim, &input.fields, &self.values, now);
         Ok(())
     }
 

@@ -42,8 +42,9 @@ pub struct CorrectionSample {
     pub anchor: bool,
 }
 
-/// Which episodes to use.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// Which episodes to use (the `[selection]` section of `trainer correct`'s configuration).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Selection {
     /// Only these tasks (all when empty).
     pub tasks: Vec<String>,
@@ -108,88 +109,92 @@ fn offset_of(step: &StepRecord) -> Option<Offset> {
     ))
 }
 
+/// Why one chunk of an episode gives no correction sample: the episode file and the chunk,
+/// and what is wrong ([`JoinFailure`]).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{episode} chunk {seq}: {failure}")]
+pub struct JoinError {
+    /// The episode file.
+    pub episode: PathBuf,
+    /// The chunk's sequence number.
+    pub seq: u64,
+    /// What is wrong with the chunk.
+    pub failure: JoinFailure,
+}
+
+/// What is wrong with a chunk that cannot be joined (see [`JoinError`]).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum JoinFailure {
+    /// The chunk's x0 or a_base does not hold H rows.
+    #[error("x0/a_base have {x0_rows}/{a_base_rows} rows, need {}", H_PRED)]
+    Rows {
+        /// Rows of x0.
+        x0_rows: usize,
+        /// Rows of a_base.
+        a_base_rows: usize,
+    },
+    /// The chunk's x0 or a_base holds NaN or infinity.
+    #[error("NaN or infinity in x0 or a_base")]
+    NonFiniteChunk,
+    /// Fewer than K observations lie at or before the chunk's observation stamp.
+    #[error("fewer than {} observations before it", K_OBS)]
+    History,
+    /// A step of the chunk names a row outside the rows that were executed.
+    #[error(
+        "step index {index} outside the executed rows {first_index}..{}",
+        H_PRED
+    )]
+    StepIndex {
+        /// The step's `index_in_chunk`.
+        index: usize,
+        /// The chunk's first executed row.
+        first_index: usize,
+    },
+    /// A step is stamped more than half a period away from when its row was due.
+    #[error("step {index} stamped {stamp_ns} ns, due at {due_ns} ns")]
+    StepStamp {
+        /// The step's `index_in_chunk`.
+        index: usize,
+        /// The step's stamp.
+        stamp_ns: u64,
+        /// When its row was due.
+        due_ns: u64,
+    },
+    /// No step of the episode executed a row of the chunk.
+    #[error("no executed step")]
+    NoExecutedStep,
+    /// A row of a_base is not a valid action, so the correction cannot be applied to it.
+    #[error("row {row} is not a valid action")]
+    InvalidAction {
+        /// The row.
+        row: usize,
+    },
+    /// The corrected actions hold NaN or infinity.
+    #[error("NaN or infinity in a_corr")]
+    NonFiniteCorrection,
+}
+
 /// The correction sample of one chunk of an episode, or why there is none.
 pub fn join_chunk(
     ep: &Episode,
     chunk: &ChunkRecord,
     anchor: bool,
-) -> Result<CorrectionSample, String> {
-    let tag = format!("{} chunk {}", ep.path.display(), chunk.seq);
-    if chunk.x0.len() != H_PRED || chunk.a_base.len() != H_PRED {
-        return Err(format!(
-            "{tag}: x0/a_base have {}/{} rows, need {H_PRED}",
-            chunk.x0.len(),
-            chunk.a_base.len()
-        ));
-    }
-    if chunk
-        .x0
-        .iter()
-        .chain(&chunk.a_base)
-        .flatten()
-        .any(|v| !v.is_finite())
-    {
-        return Err(format!("{tag}: NaN or infinity in x0 or a_base"));
-    }
-    let observations = history(ep, chunk)
-        .ok_or_else(|| format!("{tag}: fewer than {K_OBS} observations before it"))?;
-    let mut rows: Vec<Option<&StepRecord>> = vec![None; H_PRED];
-    let first_index = chunk.first_index as usize;
-    for s in ep.steps.iter().filter(|s| s.chunk_seq == chunk.seq) {
-        let i = s.index_in_chunk as usize;
-        if i >= H_PRED || i < first_index {
-            return Err(format!(
-                "{tag}: step index {i} outside the executed rows {first_index}..{H_PRED}"
-            ));
-        }
-        let due = chunk.start_stamp_ns + (i - first_index) as u64 * ACTION_PERIOD_NS;
-        if s.stamp_ns.abs_diff(due) > ACTION_PERIOD_NS / 2 {
-            return Err(format!(
-                "{tag}: step {i} stamped {} ns, due at {due} ns",
-                s.stamp_ns
-            ));
-        }
-        rows[i] = Some(s);
-    }
-    let last = rows
-        .iter()
-        .rposition(Option::is_some)
-        .ok_or_else(|| format!("{tag}: no executed step"))?;
-    let first = rows
-        .iter()
-        .position(Option::is_some)
-        .expect("an executed row exists");
-    let mut a_corr = chunk.a_base.clone();
-    let mut mask = vec![false; H_PRED];
-    if !anchor {
-        for ((row, m), a) in rows
-            .iter()
-            .zip(mask.iter_mut())
-            .zip(a_corr.iter_mut())
-            .take(last + 1)
-        {
-            if let Some(s) = row {
-                *m = s.mask;
-                if s.mask {
-                    *a = s.a_corr.unwrap_or(s.executed);
-                }
-            }
-        }
-        let head = rows[first].expect("first executed row exists");
-        let tail = rows[last].expect("last executed row exists");
-        for (step, range) in [(head, 0..first), (tail, last + 1..H_PRED)] {
-            if let (true, Some(b)) = (step.mask, offset_of(step)) {
-                for i in range {
-                    let a = Action::from_policy(&chunk.a_base[i])
-                        .ok_or_else(|| format!("{tag}: row {i} is not a valid action"))?;
-                    a_corr[i] = b.apply(&a).to_policy();
-                    mask[i] = true;
-                }
-            }
-        }
-    }
+) -> Result<CorrectionSample, JoinError> {
+    let fail = |failure| JoinError {
+        episode: ep.path.clone(),
+        seq: chunk.seq,
+        failure,
+    };
+    check_chunk(chunk).map_err(fail)?;
+    let observations = history(ep, chunk).ok_or_else(|| fail(JoinFailure::History))?;
+    let rows = executed_rows(ep, chunk).map_err(fail)?;
+    let (a_corr, mask) = if anchor {
+        (chunk.a_base.clone(), vec![false; H_PRED])
+    } else {
+        corrected_rows(chunk, &rows).map_err(fail)?
+    };
     if a_corr.iter().flatten().any(|v| !v.is_finite()) {
-        return Err(format!("{tag}: NaN or infinity in a_corr"));
+        return Err(fail(JoinFailure::NonFiniteCorrection));
     }
     Ok(CorrectionSample {
         episode: ep.path.clone(),
@@ -202,6 +207,91 @@ pub fn join_chunk(
         mask,
         anchor,
     })
+}
+
+/// Checks that the chunk holds H finite rows of x0 and a_base.
+fn check_chunk(chunk: &ChunkRecord) -> Result<(), JoinFailure> {
+    if chunk.x0.len() != H_PRED || chunk.a_base.len() != H_PRED {
+        return Err(JoinFailure::Rows {
+            x0_rows: chunk.x0.len(),
+            a_base_rows: chunk.a_base.len(),
+        });
+    }
+    if chunk
+        .x0
+        .iter()
+        .chain(&chunk.a_base)
+        .flatten()
+        .any(|v| !v.is_finite())
+    {
+        return Err(JoinFailure::NonFiniteChunk);
+    }
+    Ok(())
+}
+
+/// The step that executed each of the chunk's H rows (none for rows never run), each checked
+/// to lie in the executed rows and to be stamped when its row was due; at least one row ran.
+fn executed_rows<'a>(
+    ep: &'a Episode,
+    chunk: &ChunkRecord,
+) -> Result<Vec<Option<&'a StepRecord>>, JoinFailure> {
+    let mut rows: Vec<Option<&StepRecord>> = vec![None; H_PRED];
+    let first_index = chunk.first_index as usize;
+    for s in ep.steps.iter().filter(|s| s.chunk_seq == chunk.seq) {
+        let index = s.index_in_chunk as usize;
+        if index >= H_PRED || index < first_index {
+            return Err(JoinFailure::StepIndex { index, first_index });
+        }
+        let due_ns = chunk.start_stamp_ns + (index - first_index) as u64 * ACTION_PERIOD_NS;
+        if s.stamp_ns.abs_diff(due_ns) > ACTION_PERIOD_NS / 2 {
+            return Err(JoinFailure::StepStamp {
+                index,
+                stamp_ns: s.stamp_ns,
+                due_ns,
+            });
+        }
+        rows[index] = Some(s);
+    }
+    if rows.iter().all(Option::is_none) {
+        return Err(JoinFailure::NoExecutedStep);
+    }
+    Ok(rows)
+}
+
+/// a_corr and the mask of a corrected rollout's chunk from the steps that executed its `rows`
+/// (at least one is some): executed rows take their step's a_corr where masked; rows before
+/// the first and after the last executed one take that step's offset when it was masked.
+fn corrected_rows(
+    chunk: &ChunkRecord,
+    rows: &[Option<&StepRecord>],
+) -> Result<(Vec<Vec10>, Vec<bool>), JoinFailure> {
+    let executed = || rows.iter().flatten();
+    let (Some(head), Some(tail)) = (executed().next(), executed().last()) else {
+        return Err(JoinFailure::NoExecutedStep);
+    };
+    let first = rows.iter().position(Option::is_some).unwrap_or(0);
+    let last = rows.iter().rposition(Option::is_some).unwrap_or(0);
+    let mut a_corr = chunk.a_base.clone();
+    let mut mask = vec![false; H_PRED];
+    for ((row, m), a) in rows.iter().zip(mask.iter_mut()).zip(a_corr.iter_mut()) {
+        if let Some(s) = row {
+            *m = s.mask;
+            if s.mask {
+                *a = s.a_corr.unwrap_or(s.executed);
+            }
+        }
+    }
+    for (step, range) in [(head, 0..first), (tail, last + 1..H_PRED)] {
+        if let (true, Some(b)) = (step.mask, offset_of(step)) {
+            for row in range {
+                let a = Action::from_policy(&chunk.a_base[row])
+                    .ok_or(JoinFailure::InvalidAction { row })?;
+                a_corr[row] = b.apply(&a).to_policy();
+                mask[row] = true;
+            }
+        }
+    }
+    Ok((a_corr, mask))
 }
 
 /// Adds one episode's samples to `set`: the chunks of corrected rollouts (corrected or not),
@@ -229,7 +319,7 @@ pub fn add_episode(set: &mut CorrectionSet, ep: &Episode) {
             Ok(s) if anchor => set.anchors.push(s),
             Ok(s) if s.mask.iter().any(|m| *m) => set.corrections.push(s),
             Ok(s) => set.uncorrected.push(s),
-            Err(why) => set.skipped.push(why),
+            Err(why) => set.skipped.push(why.to_string()),
         }
     }
 }

@@ -26,6 +26,40 @@ pub struct Frame {
     pub proprio: [f32; PROPRIO_DIM],
 }
 
+/// Why a [`RawSample`] cannot be trained on.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SampleError {
+    /// The sample does not hold K frames and H actions.
+    #[error(
+        "sample has {frames} frames and {actions} actions, need {} and {}",
+        K_OBS,
+        H_PRED
+    )]
+    Counts {
+        /// Frames it holds.
+        frames: usize,
+        /// Actions it holds.
+        actions: usize,
+    },
+    /// A point, proprio or action value is NaN or infinite.
+    #[error("sample holds non-finite values")]
+    NonFinite,
+}
+
+/// Why [`TrainingSet::from_samples`] refused its input.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum TrainingSetError {
+    /// One of the samples is unusable (the cause says why).
+    #[error("sample {index}")]
+    Sample {
+        /// Its position in the input.
+        index: usize,
+        /// What is wrong with it.
+        #[source]
+        source: SampleError,
+    },
+}
+
 /// An observation history and the action chunk that follows it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RawSample {
@@ -37,20 +71,19 @@ pub struct RawSample {
 
 impl RawSample {
     /// Checks counts and finiteness.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SampleError> {
         if self.frames.len() != K_OBS || self.actions.len() != H_PRED {
-            return Err(format!(
-                "sample has {} frames and {} actions, need {K_OBS} and {H_PRED}",
-                self.frames.len(),
-                self.actions.len()
-            ));
+            return Err(SampleError::Counts {
+                frames: self.frames.len(),
+                actions: self.actions.len(),
+            });
         }
         let finite = self.frames.iter().all(|f| {
             f.proprio.iter().all(|v| v.is_finite())
                 && f.points.iter().flatten().all(|v| v.is_finite())
         }) && self.actions.iter().flatten().all(|v| v.is_finite());
         if !finite {
-            return Err("sample holds non-finite values".into());
+            return Err(SampleError::NonFinite);
         }
         Ok(())
     }
@@ -150,13 +183,14 @@ impl TrainingSet {
         samples: &[RawSample],
         norm: &Normalization,
         m: usize,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, TrainingSetError> {
         let mut set = TrainingSet {
             points_per_frame: m,
             ..Self::default()
         };
-        for (i, s) in samples.iter().enumerate() {
-            s.validate().map_err(|e| format!("sample {i}: {e}"))?;
+        for (index, s) in samples.iter().enumerate() {
+            s.validate()
+                .map_err(|source| TrainingSetError::Sample { index, source })?;
             let s = if s.frames.iter().all(|f| f.points.len() == m) {
                 s.clone()
             } else {

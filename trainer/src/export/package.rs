@@ -3,6 +3,7 @@
 use super::{encoder_graph, trunk_graph};
 use crate::dataset::Normalization;
 use crate::policy::{PolicyConfig, PolicyModel};
+use anyhow::Context;
 use policy::graphs::head_graph;
 use policy::onnx_graph::to_bytes;
 use policy::package::{
@@ -134,7 +135,7 @@ pub fn load_policy_model(
         );
     }
     let bytes = std::fs::read(dir.join(file))
-        .map_err(|e| anyhow::anyhow!("{}: {e}", dir.join(file).display()))?;
+        .with_context(|| format!("{}: cannot read the weights", dir.join(file).display()))?;
     let want = t
         .get("weights_sha256")
         .and_then(|v| v.as_str())

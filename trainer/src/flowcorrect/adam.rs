@@ -15,10 +15,11 @@ pub struct AdamConfig {
     pub eps: f64,
 }
 
-impl Default for AdamConfig {
-    fn default() -> Self {
+impl AdamConfig {
+    /// Adam's usual moment decays and epsilon (β1 0.9, β2 0.999, ε 1e-8) at learning rate `lr`.
+    pub fn with_lr(lr: f64) -> Self {
         Self {
-            lr: 1e-3,
+            lr,
             beta1: 0.9,
             beta2: 0.999,
             eps: 1e-8,

@@ -1,11 +1,11 @@
 //! Announcing a new adapter package to inference over iceoryx2 from a short-lived process
 //! (`trainer correct --announce`, `trainer announce`): an [`AdapterCommand`] on the `adapter`
 //! publish-subscribe service, then a notification on the event service of the same name (so
-//! a waiting inference process wakes at once), through [`inference::ipc::AdapterAnnouncer`].
+//! a waiting inference process wakes at once), through [`shm_types::bus::AdapterAnnouncer`].
 //!
 //! [`AdapterCommand`]: shm_types::trainer_to_inference::AdapterCommand
 
-use inference::ipc::AdapterAnnouncer;
+use shm_types::bus::AdapterAnnouncer;
 
 /// Publishes a load command for the package at `path` (absolute paths are best: inference may
 /// run in another directory) under the service prefix `prefix`.

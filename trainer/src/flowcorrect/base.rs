@@ -3,6 +3,7 @@
 
 use super::lora::HeadMats;
 use super::trunk::OrtTrunk;
+use anyhow::Context;
 use onnx_protobuf::ModelProto;
 use policy::graphs::HeadWeights;
 use policy::package::PolicyPackage;
@@ -59,8 +60,7 @@ fn untranspose(wt: &[f32], inp: usize, out: usize) -> Vec<f32> {
 /// The head's weights from a `head.onnx` written by `policy::graphs::head_graph`
 /// (initializers `rms_weight`, `linear{1,2}.weight_t` (in × out), `linear{1,2}.bias`).
 pub fn head_from_onnx(bytes: &[u8]) -> anyhow::Result<HeadWeights> {
-    let model = ModelProto::parse_from_bytes(bytes)
-        .map_err(|e| anyhow::anyhow!("head.onnx is not an ONNX model: {e}"))?;
+    let model = ModelProto::parse_from_bytes(bytes).context("head.onnx is not an ONNX model")?;
     let (_, rms_weight) = initializer(&model, "rms_weight")?;
     let (s1, w1t) = initializer(&model, "linear1.weight_t")?;
     let (_, b1) = initializer(&model, "linear1.bias")?;
@@ -80,7 +80,7 @@ pub fn head_from_onnx(bytes: &[u8]) -> anyhow::Result<HeadWeights> {
         w2: untranspose(&w2t, s2[0] as usize, out),
         b2,
     };
-    w.check().map_err(|e| anyhow::anyhow!("head.onnx: {e}"))?;
+    w.check().map_err(anyhow::Error::msg).context("head.onnx")?;
     anyhow::ensure!(w.is_finite(), "head.onnx: NaN or infinity in the weights");
     Ok(w)
 }

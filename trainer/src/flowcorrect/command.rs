@@ -1,183 +1,29 @@
 //! `trainer correct`: corrections in a data folder + a base policy package → an adapter
 //! package (both stages, progress bar, training summary), optionally announced to inference.
-//! Continues from the adapter already at `--out` (its `lora.safetensors`) when asked.
+//! Continues from the adapter already at the output folder (its `lora.safetensors`) when
+//! asked. The settings are a [`FlowCorrectConfig`].
 
 use super::base::BasePolicy;
+use super::config::FlowCorrectConfig;
 use super::encoder::OrtConditioner;
 use super::export::{AdapterContents, lora_from_safetensors, write_adapter};
-use super::flow_edit::{EditSample, FlowEditConfig};
-use super::gate::GateConfig;
-use super::train::{FlowCorrectConfig, TrainedAdapter, train_adapter};
-use super::trunk::auto_rows;
-use crate::dataset::corrections::{CorrectionSample, CorrectionSet, Selection, load_corrections};
+use super::flow_edit::EditSample;
+use super::gate::Gate;
+use super::lora::Lora;
+use super::train::{AdapterTrainingConfig, TrainedAdapter, train_adapter};
+use super::trunk::Trunk;
+use crate::dataset::corrections::{CorrectionSample, CorrectionSet, load_corrections};
+use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use shm_types::episode::ObservationRecord;
 use shm_types::trainer_progress::{TrainerProgress, TrainingStage, WrittenAdapter};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// The frozen encoder: an observation history → condition tokens `f32[T][D_c]`.
 pub trait Conditioner {
     /// Condition tokens for the K frames of one sample, oldest first.
     fn cond(&mut self, observations: &[ObservationRecord]) -> anyhow::Result<Vec<f32>>;
-}
-
-/// Options of `trainer correct`.
-#[derive(Clone, Debug, clap::Args)]
-pub struct CorrectArgs {
-    /// Folder of episode files (corrected rollouts and successful rollouts).
-    #[arg(long)]
-    pub data: PathBuf,
-    /// Base policy package folder.
-    #[arg(long)]
-    pub base: PathBuf,
-    /// Adapter package folder to write.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Only episodes of these tasks.
-    #[arg(long)]
-    pub task: Vec<String>,
-    /// Only episodes with all of these labels.
-    #[arg(long)]
-    pub label: Vec<String>,
-    /// Only these episodes (file stems).
-    #[arg(long)]
-    pub episode: Vec<String>,
-    /// At most this many anchor samples.
-    #[arg(long)]
-    pub max_anchors: Option<usize>,
-    /// Stage 1 loss weight of each anchor sample relative to a correction sample (default:
-    /// balanced, so that all anchors together weigh as much as all corrections, at most 1
-    /// each).
-    #[arg(long)]
-    pub anchor_weight: Option<f64>,
-    /// LoRA rank.
-    #[arg(long, default_value_t = 4)]
-    pub rank: usize,
-    /// LoRA scale.
-    #[arg(long, default_value_t = 1.0)]
-    pub scale: f64,
-    /// Stage 1 epochs.
-    #[arg(long, default_value_t = 200)]
-    pub epochs: usize,
-    /// Stage 1 learning rate.
-    #[arg(long, default_value_t = 1e-2)]
-    pub lr: f64,
-    /// Stage 2 epochs.
-    #[arg(long, default_value_t = 300)]
-    pub gate_epochs: usize,
-    /// Ambiguity penalty λ.
-    #[arg(long, default_value_t = 0.1)]
-    pub gate_lambda: f64,
-    /// Ablation: no gate (the edit always applies).
-    #[arg(long)]
-    pub no_gate: bool,
-    /// Ablation: no anchor rollouts.
-    #[arg(long)]
-    pub no_anchors: bool,
-    /// Continue from the adapter at `--out` instead of starting fresh.
-    #[arg(long)]
-    pub resume: bool,
-    /// Announce the package to inference when written.
-    #[arg(long)]
-    pub announce: bool,
-    /// iceoryx2 service prefix for the announcement.
-    #[arg(long, default_value = "")]
-    pub service_prefix: String,
-    /// ONNX Runtime threads for the trunk.
-    #[arg(long, default_value_t = 1)]
-    pub threads: usize,
-    /// Most samples per trunk call: the trunk's working memory is set by this, not by the
-    /// number of samples (the gradients do not depend on it). 0 sizes it from the policy
-    /// (`trunk::auto_rows`).
-    #[arg(long, default_value_t = 0)]
-    pub trunk_batch: usize,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Keep a progress report in this file (JSON, `shm_types::trainer_progress`), replaced
-    /// as the training goes and holding the written package at the end.
-    #[arg(long)]
-    pub progress: Option<PathBuf>,
-}
-
-#[derive(clap::Parser)]
-struct CorrectCommandLine {
-    #[command(flatten)]
-    args: CorrectArgs,
-}
-
-impl CorrectArgs {
-    /// The options `trainer correct --data DATA --base BASE --out OUT` gives (every other
-    /// option at its default), for callers in-process; change fields as needed.
-    pub fn new(data: &Path, base: &Path, out: &Path) -> Self {
-        use clap::Parser;
-        let argv: [&std::ffi::OsStr; 7] = [
-            "correct".as_ref(),
-            "--data".as_ref(),
-            data.as_os_str(),
-            "--base".as_ref(),
-            base.as_os_str(),
-            "--out".as_ref(),
-            out.as_os_str(),
-        ];
-        CorrectCommandLine::parse_from(argv).args
-    }
-
-    /// The training settings these options ask for, for `corrections` correction and
-    /// `anchors` anchor samples.
-    pub fn config(
-        &self,
-        ode_steps: usize,
-        corrections: usize,
-        anchors: usize,
-    ) -> FlowCorrectConfig {
-        let mut fe = FlowEditConfig {
-            rank: self.rank,
-            scale: self.scale,
-            epochs: self.epochs,
-            ode_steps,
-            seed: self.seed,
-            anchor_weight: self
-                .anchor_weight
-                .unwrap_or_else(|| balanced_anchor_weight(corrections, anchors)),
-            ..FlowEditConfig::default()
-        };
-        fe.adam.lr = self.lr;
-        let gate = GateConfig {
-            epochs: self.gate_epochs,
-            lambda: self.gate_lambda,
-            seed: self.seed + 1,
-            ..GateConfig::default()
-        };
-        FlowCorrectConfig {
-            flow_edit: fe,
-            gate,
-            use_gate: !self.no_gate,
-            use_anchors: !self.no_anchors,
-            gate_threshold: 0.5,
-        }
-    }
-
-    /// The episode selection these options ask for.
-    pub fn selection(&self) -> Selection {
-        Selection {
-            tasks: self.task.clone(),
-            labels: self.label.clone(),
-            episodes: self.episode.clone(),
-            max_anchors: self.max_anchors,
-        }
-    }
-}
-
-/// The anchor weight under which all anchor samples together weigh as much as all correction
-/// samples (1 when anchors are fewer: an anchor never outweighs a correction).
-pub fn balanced_anchor_weight(corrections: usize, anchors: usize) -> f64 {
-    if anchors == 0 {
-        1.0
-    } else {
-        (corrections as f64 / anchors as f64).min(1.0)
-    }
 }
 
 /// Turns joined samples into normalised, conditioned training samples.
@@ -220,68 +66,129 @@ pub struct CorrectSummary {
     pub train_seconds: f64,
 }
 
-/// `trainer correct` in-process: loads the base policy package at `args.base`, opens its
-/// `encoder.onnx` as the conditioner ([`OrtConditioner`]), trains on the episodes in
-/// `args.data` and writes the adapter package to `args.out` (announcing it when asked).
-pub fn correct(args: &CorrectArgs) -> anyhow::Result<CorrectSummary> {
-    let base = BasePolicy::load(&args.base)?;
-    let conditioner = OrtConditioner::new(&base.package, args.threads)?;
-    run_correct(args, &base, conditioner)
+/// `trainer correct` in-process: checks `cfg`, loads the base policy package at `cfg.base`,
+/// opens its `encoder.onnx` as the conditioner ([`OrtConditioner`]), trains on the episodes in
+/// `cfg.data` and writes the adapter package to `cfg.out` (announcing it when asked).
+pub fn correct(cfg: &FlowCorrectConfig) -> anyhow::Result<CorrectSummary> {
+    cfg.validate()?;
+    let base = BasePolicy::load(&cfg.base)?;
+    let conditioner = OrtConditioner::new(&base.package, cfg.threads)?;
+    run_correct(cfg, &base, conditioner)
 }
 
-/// Trains and writes the adapter from the episodes in `args.data`, with a caller-supplied
+/// Trains and writes the adapter from the episodes in `cfg.data`, with a caller-supplied
 /// base policy and conditioner (the library entry below [`correct`]). The conditioner is
 /// dropped once every sample is conditioned, before the trunk is opened, so the encoder's
 /// memory is free again while training runs.
 pub fn run_correct(
-    args: &CorrectArgs,
+    cfg: &FlowCorrectConfig,
     base: &BasePolicy,
-    mut conditioner: impl Conditioner,
+    conditioner: impl Conditioner,
 ) -> anyhow::Result<CorrectSummary> {
-    let mut report = ProgressReport::new(args.progress.clone());
+    cfg.validate()?;
+    let mut report = ProgressReport::new(cfg.progress.clone());
     report.stage(TrainingStage::Loading, 0, 0)?;
-    let set: CorrectionSet = load_corrections(&args.data, &args.selection())?;
+    let set = load_set(cfg)?;
+    let (samples, gate_only) = condition(&set, base, conditioner)?;
+    let (start, version) = starting_point(cfg, base)?;
+    let training = cfg.training(
+        base.package.manifest.ode_steps,
+        set.corrections.len(),
+        set.anchors.len(),
+    );
+    let mut trunk = base.trunk(cfg.threads, cfg.trunk_rows(&base.package.manifest.dims))?;
+    let (adapter, train_seconds) = train_with_progress(
+        &mut trunk,
+        base,
+        (&samples, &gate_only),
+        &training,
+        start,
+        &mut report,
+    )?;
+    let counts = (
+        set.corrections.len(),
+        set.anchors.len(),
+        set.uncorrected.len(),
+    );
+    let table = training_table(&training, &adapter, counts, train_seconds, cfg.resume, &set);
+    let sha256 = write_package(cfg, base, &adapter, version, &training, table, &mut report)?;
+    Ok(CorrectSummary {
+        adapter,
+        sha256,
+        version,
+        counts,
+        train_seconds,
+    })
+}
+
+/// The selected episodes of `cfg.data` joined into samples (what was skipped is printed);
+/// refused when no chunk was corrected.
+fn load_set(cfg: &FlowCorrectConfig) -> anyhow::Result<CorrectionSet> {
+    let set = load_corrections(&cfg.data, &cfg.selection)?;
     for why in &set.skipped {
         eprintln!("skipped: {why}");
     }
     anyhow::ensure!(
         !set.corrections.is_empty(),
         "{}: no corrected chunks in the selected episodes",
-        args.data.display()
+        cfg.data.display()
     );
+    Ok(set)
+}
+
+/// The training samples of `set`, conditioned by `conditioner` (dropped at the end): the
+/// corrections and anchors for both stages, then the uncorrected windows of corrected
+/// rollouts (gate negatives only).
+fn condition(
+    set: &CorrectionSet,
+    base: &BasePolicy,
+    mut conditioner: impl Conditioner,
+) -> anyhow::Result<(Vec<EditSample>, Vec<EditSample>)> {
     let mut samples = edit_samples(&set.corrections, base, &mut conditioner)?;
     samples.extend(edit_samples(&set.anchors, base, &mut conditioner)?);
     let gate_only = edit_samples(&set.uncorrected, base, &mut conditioner)?;
-    drop(conditioner);
-    let (start, version) = if args.resume {
-        let old = policy::package::AdapterPackage::load(&args.out)?;
-        anyhow::ensure!(
-            old.manifest.base_policy_sha256 == base.package.sha256,
-            "{}: adapter was trained for another base policy",
-            args.out.display()
-        );
-        (
-            Some(lora_from_safetensors(&old.lora)?),
-            old.manifest.version + 1,
-        )
-    } else {
-        (None, 1)
-    };
-    let cfg = args.config(
-        base.package.manifest.ode_steps,
-        set.corrections.len(),
-        set.anchors.len(),
+    Ok((samples, gate_only))
+}
+
+/// Where training starts and the version it writes: fresh at version 1, or, when resuming,
+/// from the factors of the adapter at `cfg.out` (which must have been trained for this base
+/// policy) at its version plus one.
+fn starting_point(
+    cfg: &FlowCorrectConfig,
+    base: &BasePolicy,
+) -> anyhow::Result<(Option<(Lora, Gate)>, u32)> {
+    if !cfg.resume {
+        return Ok((None, 1));
+    }
+    let old = policy::package::AdapterPackage::load(&cfg.out)?;
+    anyhow::ensure!(
+        old.manifest.base_policy_sha256 == base.package.sha256,
+        "{}: adapter was trained for another base policy",
+        cfg.out.display()
     );
-    let mut trunk = base.trunk(
-        args.threads,
-        match args.trunk_batch {
-            0 => auto_rows(&base.package.manifest.dims),
-            n => n,
-        },
-    )?;
-    let gate_epochs = if cfg.use_gate { cfg.gate.epochs } else { 0 };
-    report.total_epochs = cfg.flow_edit.epochs + gate_epochs;
-    report.stage(TrainingStage::FlowEdit, cfg.flow_edit.epochs, 0)?;
+    let start = lora_from_safetensors(&old.lora)
+        .with_context(|| format!("{}: continuing from its LoRA factors", cfg.out.display()))?;
+    Ok((Some(start), old.manifest.version + 1))
+}
+
+/// Runs both stages on `(samples, gate_only)` with a progress bar and the progress report;
+/// returns the adapter and the training's wall time, s.
+fn train_with_progress(
+    trunk: &mut dyn Trunk,
+    base: &BasePolicy,
+    (samples, gate_only): (&[EditSample], &[EditSample]),
+    training: &AdapterTrainingConfig,
+    start: Option<(Lora, Gate)>,
+    report: &mut ProgressReport,
+) -> anyhow::Result<(TrainedAdapter, f64)> {
+    let flow_edit_epochs = training.flow_edit.epochs;
+    let gate_epochs = if training.use_gate {
+        training.gate.epochs
+    } else {
+        0
+    };
+    report.total_epochs = flow_edit_epochs + gate_epochs;
+    report.stage(TrainingStage::FlowEdit, flow_edit_epochs, 0)?;
     let bar = ProgressBar::new(report.total_epochs as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:24} [{bar:40}] {pos}/{len} {elapsed}")
@@ -289,12 +196,12 @@ pub fn run_correct(
     );
     let started = Instant::now();
     let adapter = train_adapter(
-        &mut trunk,
+        trunk,
         &base.head,
         base.package.manifest.dims.cond_dim,
-        &samples,
-        &gate_only,
-        &cfg,
+        samples,
+        gate_only,
+        training,
         start,
         &mut |stage, epoch, loss| {
             bar.set_message(format!("{stage} {loss:.4e}"));
@@ -302,56 +209,71 @@ pub fn run_correct(
             let (stage, epochs) = if stage == "gate" {
                 (TrainingStage::Gate, gate_epochs)
             } else {
-                (TrainingStage::FlowEdit, cfg.flow_edit.epochs)
+                (TrainingStage::FlowEdit, flow_edit_epochs)
             };
             report.epoch(stage, epochs, epoch + 1, loss);
         },
     )?;
     bar.finish();
     report.stage(TrainingStage::Writing, 0, 0)?;
-    let train_seconds = started.elapsed().as_secs_f64();
-    let counts = (
-        set.corrections.len(),
-        set.anchors.len(),
-        set.uncorrected.len(),
-    );
-    let mut training = toml::Table::new();
-    training.insert("corrections".into(), (counts.0 as i64).into());
-    training.insert(
-        "anchors".into(),
-        (if cfg.use_anchors { counts.1 } else { 0 } as i64).into(),
-    );
-    training.insert("gate_negatives".into(), (counts.2 as i64).into());
-    training.insert(
+    Ok((adapter, started.elapsed().as_secs_f64()))
+}
+
+/// The adapter manifest's `training` table: sample counts (corrections, anchors, gate
+/// negatives), both stages' settings and final losses, the wall time, whether it continued an
+/// adapter, and the episodes it came from.
+fn training_table(
+    training: &AdapterTrainingConfig,
+    adapter: &TrainedAdapter,
+    counts: (usize, usize, usize),
+    train_seconds: f64,
+    resumed: bool,
+    set: &CorrectionSet,
+) -> toml::Table {
+    let final_loss = |losses: &[f64]| losses.last().copied().unwrap_or(f64::NAN);
+    let anchors = if training.use_anchors { counts.1 } else { 0 };
+    let mut t = toml::Table::new();
+    t.insert("corrections".into(), (counts.0 as i64).into());
+    t.insert("anchors".into(), (anchors as i64).into());
+    t.insert("gate_negatives".into(), (counts.2 as i64).into());
+    t.insert(
         "flow_edit_epochs".into(),
-        (cfg.flow_edit.epochs as i64).into(),
+        (training.flow_edit.epochs as i64).into(),
     );
-    training.insert(
+    t.insert(
         "flow_edit_final_loss".into(),
-        adapter
-            .flow_edit
-            .epoch_loss
-            .last()
-            .copied()
-            .unwrap_or(f64::NAN)
-            .into(),
+        final_loss(&adapter.flow_edit.epoch_loss).into(),
     );
-    training.insert("anchor_weight".into(), cfg.flow_edit.anchor_weight.into());
-    training.insert("gate".into(), cfg.use_gate.into());
+    t.insert(
+        "anchor_weight".into(),
+        training.flow_edit.anchor_weight.into(),
+    );
+    t.insert("gate".into(), training.use_gate.into());
     if let Some(g) = &adapter.gate_report {
-        training.insert(
-            "gate_final_loss".into(),
-            g.epoch_loss.last().copied().unwrap_or(f64::NAN).into(),
-        );
-        training.insert("gate_train_accuracy".into(), g.train_accuracy.into());
+        t.insert("gate_final_loss".into(), final_loss(&g.epoch_loss).into());
+        t.insert("gate_train_accuracy".into(), g.train_accuracy.into());
     }
-    training.insert(
+    t.insert(
         "trainable_parameters".into(),
         (adapter.parameter_count() as i64).into(),
     );
-    training.insert("wall_seconds".into(), train_seconds.into());
-    training.insert("continued".into(), args.resume.into());
-    training.insert("episodes".into(), episode_stems(&set).into());
+    t.insert("wall_seconds".into(), train_seconds.into());
+    t.insert("continued".into(), resumed.into());
+    t.insert("episodes".into(), episode_stems(set).into());
+    t
+}
+
+/// Writes the adapter package to `cfg.out`, announces it when asked, and reports it done;
+/// returns the sha256 of its `adapter.toml`.
+fn write_package(
+    cfg: &FlowCorrectConfig,
+    base: &BasePolicy,
+    adapter: &TrainedAdapter,
+    version: u32,
+    training: &AdapterTrainingConfig,
+    table: toml::Table,
+    report: &mut ProgressReport,
+) -> anyhow::Result<String> {
     let dims = &base.package.manifest.dims;
     let contents = AdapterContents {
         base_policy_sha256: &base.package.sha256,
@@ -361,27 +283,21 @@ pub fn run_correct(
         gate: &adapter.gate,
         horizon: dims.horizon,
         cond_tokens: dims.cond_tokens,
-        gate_threshold: cfg.gate_threshold,
-        training,
+        gate_threshold: training.gate_threshold,
+        training: table,
     };
-    let sha256 = write_adapter(&args.out, &contents)?;
-    if args.announce {
-        let abs = std::fs::canonicalize(&args.out).unwrap_or_else(|_| args.out.clone());
-        super::announce::announce_adapter(&args.service_prefix, &abs, version, &sha256)?;
+    let sha256 = write_adapter(&cfg.out, &contents)?;
+    let abs = std::fs::canonicalize(&cfg.out).unwrap_or_else(|_| cfg.out.clone());
+    if cfg.announce {
+        super::announce::announce_adapter(&cfg.service_prefix, &abs, version, &sha256)?;
     }
     report.adapter = Some(WrittenAdapter {
-        path: std::fs::canonicalize(&args.out).unwrap_or_else(|_| args.out.clone()),
+        path: abs,
         version,
         sha256: sha256.clone(),
     });
     report.stage(TrainingStage::Done, 0, 0)?;
-    Ok(CorrectSummary {
-        adapter,
-        sha256,
-        version,
-        counts,
-        train_seconds,
-    })
+    Ok(sha256)
 }
 
 /// The file stems of the episodes the samples of `set` came from, sorted, each once (the
@@ -400,7 +316,7 @@ pub fn episode_stems(set: &CorrectionSet) -> Vec<String> {
     stems
 }
 
-/// Keeps `--progress FILE` up to date: at every stage change, and after an epoch at most
+/// Keeps the progress file (`progress`, `--progress FILE`) up to date: at every stage change, and after an epoch at most
 /// every [`PROGRESS_EVERY`] (an epoch can take milliseconds).
 struct ProgressReport {
     path: Option<PathBuf>,
@@ -481,7 +397,7 @@ impl ProgressReport {
             return Ok(());
         };
         p.write(path)
-            .map_err(|e| anyhow::anyhow!("{}: writing the progress report: {e}", path.display()))?;
+            .with_context(|| format!("{}: writing the progress report", path.display()))?;
         self.last_write = Some(Instant::now());
         Ok(())
     }

@@ -47,8 +47,7 @@ impl Conditioner for OrtConditioner {
                 .collect(),
             actions: vec![[0.0; 10]; H_PRED],
         };
-        let set = TrainingSet::from_samples(&[raw], &self.norm, d.points_per_frame)
-            .map_err(anyhow::Error::msg)?;
+        let set = TrainingSet::from_samples(&[raw], &self.norm, d.points_per_frame)?;
         let out = self.session.run(ort::inputs![
             "points" => Tensor::from_array(([1, d.obs_frames, d.points_per_frame, 3], set.points))?,
             "proprio" => Tensor::from_array(([1, d.obs_frames, d.proprio_dim], set.proprio))?,

@@ -4,6 +4,7 @@
 
 use super::gate::Gate;
 use super::lora::{HeadMats, Lora, mat_from_row_major, mat_to_row_major};
+use anyhow::Context;
 use faer::Mat;
 use policy::graphs::{GATE_HIDDEN_DIM, GATE_TOKEN_DIM, gate_graph, head_graph};
 use policy::onnx_graph::to_bytes;
@@ -94,15 +95,17 @@ pub fn lora_from_safetensors(bytes: &[u8]) -> anyhow::Result<(Lora, Gate)> {
     let rank: usize = info
         .get("rank")
         .ok_or_else(|| anyhow::anyhow!("lora.safetensors: no rank in metadata"))?
-        .parse()?;
+        .parse()
+        .context("lora.safetensors: rank in metadata")?;
     let scale: f64 = info
         .get("scale")
         .ok_or_else(|| anyhow::anyhow!("lora.safetensors: no scale in metadata"))?
-        .parse()?;
+        .parse()
+        .context("lora.safetensors: scale in metadata")?;
     let get = |name: &str| -> anyhow::Result<Mat<f64>> {
         let t = st
             .tensor(name)
-            .map_err(|e| anyhow::anyhow!("lora.safetensors: {name}: {e}"))?;
+            .with_context(|| format!("lora.safetensors: {name}"))?;
         anyhow::ensure!(
             t.dtype() == Dtype::F32 && t.shape().len() == 2,
             "lora.safetensors: {name} must be a 2-D f32 tensor"
@@ -138,7 +141,8 @@ pub fn lora_from_safetensors(bytes: &[u8]) -> anyhow::Result<(Lora, Gate)> {
     };
     gate.to_weights()
         .check()
-        .map_err(|e| anyhow::anyhow!("lora.safetensors: {e}"))?;
+        .map_err(anyhow::Error::msg)
+        .context("lora.safetensors: gate")?;
     debug_assert_eq!(gate.w2.shape(), (GATE_HIDDEN_DIM, GATE_TOKEN_DIM));
     Ok((lora, gate))
 }

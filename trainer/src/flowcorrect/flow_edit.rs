@@ -37,7 +37,10 @@ impl EditSample {
     }
 }
 
-/// Stage 1 settings.
+/// Stage 1 settings, as [`FlowCorrectConfig::training`] derives them from the configuration
+/// (where their defaults live).
+///
+/// [`FlowCorrectConfig::training`]: super::config::FlowCorrectConfig::training
 #[derive(Clone, Debug, PartialEq)]
 pub struct FlowEditConfig {
     /// LoRA rank r.
@@ -56,24 +59,6 @@ pub struct FlowEditConfig {
     pub anchor_weight: f64,
     /// Shuffling and initialisation seed.
     pub seed: u64,
-}
-
-impl Default for FlowEditConfig {
-    fn default() -> Self {
-        Self {
-            rank: 4,
-            scale: 1.0,
-            ode_steps: shm_types::dims::DEFAULT_ODE_STEPS,
-            epochs: 200,
-            batch_size: 0,
-            adam: AdamConfig {
-                lr: 3e-3,
-                ..AdamConfig::default()
-            },
-            anchor_weight: 1.0,
-            seed: 0,
-        }
-    }
 }
 
 /// What a stage 1 run did.

@@ -28,7 +28,10 @@ pub struct Gate {
     pub b3: Mat<f64>,
 }
 
-/// Stage 2 settings.
+/// Stage 2 settings, as [`FlowCorrectConfig::training`] derives them from the configuration
+/// (where their defaults live).
+///
+/// [`FlowCorrectConfig::training`]: super::config::FlowCorrectConfig::training
 #[derive(Clone, Debug, PartialEq)]
 pub struct GateConfig {
     /// Weight λ of the ambiguity penalty α(1 − α).
@@ -41,21 +44,6 @@ pub struct GateConfig {
     pub balance_classes: bool,
     /// Seed of the gate's initialisation (used by the caller that creates it).
     pub seed: u64,
-}
-
-impl Default for GateConfig {
-    fn default() -> Self {
-        Self {
-            lambda: 0.1,
-            epochs: 300,
-            adam: AdamConfig {
-                lr: 1e-2,
-                ..AdamConfig::default()
-            },
-            balance_classes: true,
-            seed: 1,
-        }
-    }
 }
 
 /// Cached values of one gate forward pass.

@@ -7,6 +7,8 @@
 //! - [`adam`]: the optimiser,
 //! - [`trunk`]: the frozen trunk (ONNX Runtime) that gives hidden states,
 //! - [`flow_edit`]: stage 1, [`gate`]: stage 2, [`train`]: both in order with the ablations,
+//! - [`config`]: the settings of `trainer correct` (TOML, with every default),
+//! - [`command`]: `trainer correct` itself, from episodes to the written package,
 //! - [`export`]: the adapter package and `lora.safetensors` for continued training,
 //! - [`synthetic`]: a known-answer case (random head, synthetic ONNX trunk).
 
@@ -14,6 +16,7 @@ pub mod adam;
 pub mod announce;
 pub mod base;
 pub mod command;
+pub mod config;
 pub mod encoder;
 pub mod export;
 pub mod flow_edit;

@@ -35,7 +35,7 @@ pub struct SyntheticSpec {
     /// nearly straight base flow, as a consistency-trained policy has; on a strongly curved
     /// field the straight-line targets v*_n cannot all be met, and the loss has a floor.
     pub x_gain: f32,
-    /// Seed.
+    /// Seed of the random head, trunk and samples.
     pub seed: u64,
 }
 
@@ -135,7 +135,7 @@ pub fn synthetic_trunk_onnx(spec: &SyntheticSpec, rng: &mut StdRng) -> Vec<u8> {
 
 /// The whole known-answer case.
 pub struct SyntheticCase {
-    /// Sizes.
+    /// The sizes and seed it was made from.
     pub spec: SyntheticSpec,
     /// The base head.
     pub head: HeadWeights,

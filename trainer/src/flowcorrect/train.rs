@@ -12,39 +12,31 @@ use rand::rngs::StdRng;
 /// Logit of the always-open gate of the no-gate ablation (α = σ(30) ≈ 1).
 pub const OPEN_GATE_LOGIT: f64 = 30.0;
 
-/// FlowCorrect settings.
+/// The settings [`train_adapter`] runs both stages with, as
+/// [`FlowCorrectConfig::training`] derives them from the configuration (where their defaults
+/// live).
+///
+/// [`FlowCorrectConfig::training`]: super::config::FlowCorrectConfig::training
 #[derive(Clone, Debug, PartialEq)]
-pub struct FlowCorrectConfig {
-    /// Stage 1.
+pub struct AdapterTrainingConfig {
+    /// Stage 1, the flow edit.
     pub flow_edit: FlowEditConfig,
-    /// Stage 2.
+    /// Stage 2, the gate.
     pub gate: GateConfig,
     /// Train a gate (false: the ablation without one; the exported gate is always open).
     pub use_gate: bool,
     /// Use anchor samples (false: the ablation without anchor rollouts, in both stages).
     pub use_anchors: bool,
-    /// Gate threshold at run time.
+    /// Gate threshold at run time (the gate's training accuracy is measured at it).
     pub gate_threshold: f32,
-}
-
-impl Default for FlowCorrectConfig {
-    fn default() -> Self {
-        Self {
-            flow_edit: FlowEditConfig::default(),
-            gate: GateConfig::default(),
-            use_gate: true,
-            use_anchors: true,
-            gate_threshold: 0.5,
-        }
-    }
 }
 
 /// A trained adapter.
 #[derive(Clone, Debug)]
 pub struct TrainedAdapter {
-    /// LoRA factors.
+    /// LoRA factors of the head's two Linear layers.
     pub lora: Lora,
-    /// Gate.
+    /// The gate (always open in the no-gate ablation).
     pub gate: Gate,
     /// Stage 1 report.
     pub flow_edit: FlowEditReport,
@@ -83,7 +75,7 @@ pub fn train_adapter(
     cond_dim: usize,
     samples: &[EditSample],
     gate_only: &[EditSample],
-    cfg: &FlowCorrectConfig,
+    cfg: &AdapterTrainingConfig,
     start: Option<(Lora, Gate)>,
     progress: &mut dyn FnMut(&str, usize, f64),
 ) -> anyhow::Result<TrainedAdapter> {

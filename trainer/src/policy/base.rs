@@ -41,8 +41,7 @@ pub fn train_base(
     let norm = Normalization::fit(&samples).ok_or_else(|| {
         anyhow::anyhow!("{}: demonstrations hold no finite data", demos.display())
     })?;
-    let set = TrainingSet::from_samples(&samples, &norm, policy.points_per_frame)
-        .map_err(anyhow::Error::msg)?;
+    let set = TrainingSet::from_samples(&samples, &norm, policy.points_per_frame)?;
     let model = PolicyModel::new(policy, train.seed)?;
     let mut trainer = PolicyTrainer::new(model, train)?;
     let summary = trainer.train(&set, progress)?;

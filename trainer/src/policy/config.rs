@@ -1,8 +1,84 @@
 //! Sizes, training settings and the trainer's TOML configuration file.
 
 use serde::{Deserialize, Serialize};
-use shm_types::dims::{ACTION_DIM, H_PRED, K_OBS, PROPRIO_DIM};
-use std::path::Path;
+use shm_types::dims::{ACTION_DIM, H_PRED, K_OBS, MAX_ODE_STEPS, PROPRIO_DIM};
+use std::path::{Path, PathBuf};
+
+/// A size or training setting out of range (what [`PolicyConfig::validate`] and
+/// [`TrainConfig::validate`] refuse); each message names the keys to fix.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// One of the sizes that must be positive is zero.
+    #[error("points_per_frame, point_feature_dim, hidden_dim and blocks must be positive")]
+    ZeroSize,
+    /// The per-point MLP has no widths, or a zero one.
+    #[error("point_widths needs at least one positive width")]
+    PointWidths,
+    /// The proprio MLP does not have exactly two positive widths.
+    #[error("proprio_widths needs two positive widths (P → h → out)")]
+    ProprioWidths,
+    /// The attention heads do not divide the trunk width.
+    #[error("heads {heads} must divide hidden_dim {hidden_dim}")]
+    Heads {
+        /// Configured heads.
+        heads: usize,
+        /// Configured trunk width d.
+        hidden_dim: usize,
+    },
+    /// The time embedding size is odd or below 2.
+    #[error("time_embed_dim must be even and at least 2")]
+    TimeEmbedDim,
+    /// The MLP expansion factor is zero.
+    #[error("mlp_ratio must be positive")]
+    MlpRatio,
+    /// The Euler step count is outside what a package may record.
+    #[error("ode_steps must be in 1..={}", MAX_ODE_STEPS)]
+    OdeSteps,
+    /// Epochs or batch size are zero.
+    #[error("epochs and batch_size must be positive")]
+    EpochsOrBatch,
+    /// The learning rate is not a positive finite number.
+    #[error("learning_rate must be positive")]
+    LearningRate,
+    /// The consistency fraction or the EMA decay bound is out of its range.
+    #[error("consistency_fraction must be in [0, 1] and ema_max_decay in [0, 1)")]
+    Fractions,
+    /// The point jitter is negative or not finite.
+    #[error("point_jitter must be a finite non-negative number")]
+    PointJitter,
+}
+
+/// Why a trainer configuration file could not be used; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigFileError {
+    /// The file could not be read.
+    #[error("{path}: cannot read the trainer configuration")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not TOML of the configuration's shape (the parser's message names the key).
+    #[error("{path}: not a valid trainer configuration")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's error.
+        #[source]
+        source: toml::de::Error,
+    },
+    /// The file parses but a value is out of range.
+    #[error("{path}: invalid trainer configuration")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The value refused.
+        #[source]
+        source: ConfigError,
+    },
+}
 
 /// Architecture of the policy (design brief §6).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -68,40 +144,34 @@ impl PolicyConfig {
     }
 
     /// Checks the sizes for consistency.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.points_per_frame == 0
             || self.point_feature_dim == 0
             || self.hidden_dim == 0
             || self.blocks == 0
         {
-            return Err(
-                "points_per_frame, point_feature_dim, hidden_dim and blocks must be positive"
-                    .into(),
-            );
+            return Err(ConfigError::ZeroSize);
         }
         if self.point_widths.is_empty() || self.point_widths.contains(&0) {
-            return Err("point_widths needs at least one positive width".into());
+            return Err(ConfigError::PointWidths);
         }
         if self.proprio_widths.len() != 2 || self.proprio_widths.contains(&0) {
-            return Err("proprio_widths needs two positive widths (P → h → out)".into());
+            return Err(ConfigError::ProprioWidths);
         }
         if self.heads == 0 || !self.hidden_dim.is_multiple_of(self.heads) {
-            return Err(format!(
-                "heads {} must divide hidden_dim {}",
-                self.heads, self.hidden_dim
-            ));
+            return Err(ConfigError::Heads {
+                heads: self.heads,
+                hidden_dim: self.hidden_dim,
+            });
         }
         if self.time_embed_dim < 2 || !self.time_embed_dim.is_multiple_of(2) {
-            return Err("time_embed_dim must be even and at least 2".into());
+            return Err(ConfigError::TimeEmbedDim);
         }
         if self.mlp_ratio == 0 {
-            return Err("mlp_ratio must be positive".into());
+            return Err(ConfigError::MlpRatio);
         }
-        if !(1..=shm_types::dims::MAX_ODE_STEPS).contains(&self.ode_steps) {
-            return Err(format!(
-                "ode_steps must be in 1..={}",
-                shm_types::dims::MAX_ODE_STEPS
-            ));
+        if !(1..=MAX_ODE_STEPS).contains(&self.ode_steps) {
+            return Err(ConfigError::OdeSteps);
         }
         Ok(())
     }
@@ -155,22 +225,20 @@ impl Default for TrainConfig {
 
 impl TrainConfig {
     /// Checks the settings.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.epochs == 0 || self.batch_size == 0 {
-            return Err("epochs and batch_size must be positive".into());
+            return Err(ConfigError::EpochsOrBatch);
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return Err("learning_rate must be positive".into());
+            return Err(ConfigError::LearningRate);
         }
         if !(0.0..=1.0).contains(&self.consistency_fraction)
             || !(0.0..1.0).contains(&self.ema_max_decay)
         {
-            return Err(
-                "consistency_fraction must be in [0, 1] and ema_max_decay in [0, 1)".into(),
-            );
+            return Err(ConfigError::Fractions);
         }
         if !(self.point_jitter >= 0.0 && self.point_jitter.is_finite()) {
-            return Err("point_jitter must be a finite non-negative number".into());
+            return Err(ConfigError::PointJitter);
         }
         Ok(())
     }
@@ -209,18 +277,24 @@ pub struct TrainerConfig {
 
 impl TrainerConfig {
     /// Reads and validates a configuration file; absent keys take their defaults.
-    pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let cfg: Self =
-            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        cfg.validate()
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    pub fn load(path: &Path) -> Result<Self, ConfigFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let cfg: Self = toml::from_str(&text).map_err(|source| ConfigFileError::Parse {
+            path: path.to_owned(),
+            source,
+        })?;
+        cfg.validate().map_err(|source| ConfigFileError::Invalid {
+            path: path.to_owned(),
+            source,
+        })?;
         Ok(cfg)
     }
 
     /// Checks every section.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         self.policy.validate()?;
         self.train.validate()
     }

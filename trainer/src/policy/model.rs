@@ -5,6 +5,7 @@ use super::config::PolicyConfig;
 use super::encoder::PointEncoder;
 use super::head::Head;
 use super::trunk::Trunk;
+use anyhow::Context;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use rand::{Rng, SeedableRng, rngs::StdRng};
@@ -12,7 +13,7 @@ use rand_distr::{Distribution, Normal};
 
 /// The policy network and the variables it is made of.
 pub struct PolicyModel {
-    /// Sizes.
+    /// The architecture the variables were built for.
     pub config: PolicyConfig,
     /// Every trainable variable, by name.
     pub varmap: VarMap,
@@ -29,7 +30,7 @@ impl PolicyModel {
     /// for Linears, N(0, 0.02) for position embeddings, the adaLN-Zero modulations and the head's
     /// last Linear at zero, norm gains at one).
     pub fn new(config: &PolicyConfig, seed: u64) -> anyhow::Result<Self> {
-        config.validate().map_err(anyhow::Error::msg)?;
+        config.validate()?;
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
         let encoder = PointEncoder::new(vb.pp("encoder"), config)?;
@@ -175,7 +176,7 @@ impl PolicyModel {
         for (name, var) in model.named_vars() {
             let view = st
                 .tensor(&name)
-                .map_err(|e| anyhow::anyhow!("weights: {name}: {e}"))?;
+                .with_context(|| format!("weights: {name}"))?;
             if view.dtype() != safetensors::Dtype::F32 || view.shape() != var.dims() {
                 anyhow::bail!(
                     "weights: {name}: {:?} {:?}, need F32 {:?}",

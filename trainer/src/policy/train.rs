@@ -40,7 +40,7 @@ pub struct Progress {
 pub struct TrainingSummary {
     /// Training samples.
     pub samples: usize,
-    /// Epochs.
+    /// Passes over the samples.
     pub epochs: usize,
     /// Optimiser steps.
     pub steps: usize,
@@ -71,12 +71,49 @@ struct Batch {
     x1: Vec<f32>,
 }
 
+/// The sampled times of one batch (one value per sample).
+struct BatchTimes {
+    /// Time t of `x_t`.
+    t: Vec<f32>,
+    /// Step size Δt (0 for flow matching samples).
+    dt: Vec<f32>,
+    /// `t' = min(t + Δt, 1)` of the consistency samples (0 for the others).
+    t2: Vec<f32>,
+}
+
+/// What one training step computes its targets and loss from.
+struct StepInputs<'a> {
+    /// Points `[B, K, M, 3]`.
+    points: &'a Tensor,
+    /// Proprio `[B, K, P]`.
+    proprio: &'a Tensor,
+    /// Noise `x₀`, `[B, H, A]` row-major.
+    x0: &'a [f32],
+    /// Action chunks `x₁`, `[B, H, A]` row-major.
+    x1: &'a [f32],
+    /// `x_t`, `[B, H, A]` row-major.
+    xt: &'a [f32],
+    /// The times of each sample.
+    times: &'a BatchTimes,
+    /// How many of the first samples are flow matching samples.
+    n_fm: usize,
+}
+
+/// Values of one action chunk, H × A.
 const CHUNK: usize = H_PRED * ACTION_DIM;
+
+/// `(1−t)·x₀ + t·x₁` of the samples `rows`, each at its own time `t[i]`, row-major.
+fn interpolate(x0: &[f32], x1: &[f32], t: &[f32], rows: std::ops::Range<usize>) -> Vec<f32> {
+    rows.flat_map(|i| {
+        (0..CHUNK).map(move |j| (1.0 - t[i]) * x0[i * CHUNK + j] + t[i] * x1[i * CHUNK + j])
+    })
+    .collect()
+}
 
 impl PolicyTrainer {
     /// Starts training `model` (the EMA starts as a copy of it).
     pub fn new(model: PolicyModel, config: &TrainConfig) -> anyhow::Result<Self> {
-        config.validate().map_err(anyhow::Error::msg)?;
+        config.validate()?;
         let ema = PolicyModel::new(&model.config, 0)?;
         ema.copy_from(&model)?;
         let params = ParamsAdamW {
@@ -137,6 +174,7 @@ impl PolicyTrainer {
     }
 
     /// One optimiser step on the samples `idx` of `set` at learning rate `lr`; returns the loss.
+    /// The first `1 − c` of the batch are flow matching samples, the rest consistency samples.
     pub fn train_step(&mut self, set: &TrainingSet, idx: &[usize], lr: f64) -> anyhow::Result<f32> {
         let dev = Device::Cpu;
         let bsz = idx.len();
@@ -147,68 +185,101 @@ impl PolicyTrainer {
         let x0: Vec<f32> = (0..bsz * CHUNK)
             .map(|_| StandardNormal.sample(&mut self.rng))
             .collect();
-        let mut t = vec![0f32; bsz];
-        let mut dt = vec![0f32; bsz];
-        let mut t2 = vec![0f32; bsz];
+        let times = self.sample_times(bsz, n_fm);
+        let xt = interpolate(&x0, &batch.x1, &times.t, 0..bsz);
+        let mut target: Vec<f32> = batch.x1.iter().zip(&x0).map(|(x1, x0)| x1 - x0).collect();
+        let points = Tensor::from_vec(batch.points, (bsz, K_OBS, m, 3), &dev)?;
+        let proprio = Tensor::from_vec(batch.proprio, (bsz, K_OBS, PROPRIO_DIM), &dev)?;
+        let inputs = StepInputs {
+            points: &points,
+            proprio: &proprio,
+            x0: &x0,
+            x1: &batch.x1,
+            xt: &xt,
+            times: &times,
+            n_fm,
+        };
+        if n_ct > 0 {
+            self.consistency_targets(&inputs, &mut target)?;
+        }
+        let loss = self.loss(&inputs, target)?;
+        let value = loss.to_scalar::<f32>()?;
+        if !value.is_finite() {
+            anyhow::bail!("training diverged at step {}: loss {value}", self.step);
+        }
+        self.optimizer.set_learning_rate(lr);
+        self.optimizer.backward_step(&loss)?;
+        self.step += 1;
+        self.update_ema()?;
+        Ok(value)
+    }
+
+    /// The times of a batch of `bsz` samples whose first `n_fm` are flow matching samples
+    /// (`t ~ 0.999·Beta(1, 1.5)`, `Δt = 0`) and the rest consistency samples (`t ∈ {0, 0.1,
+    /// …, 0.9}`, `Δt ~ U(0, 1)`, `t' = min(t + Δt, 1)`).
+    fn sample_times(&mut self, bsz: usize, n_fm: usize) -> BatchTimes {
+        let mut times = BatchTimes {
+            t: vec![0f32; bsz],
+            dt: vec![0f32; bsz],
+            t2: vec![0f32; bsz],
+        };
         for i in 0..bsz {
             if i < n_fm {
                 let u: f64 = self.rng.random_range(0.0..1.0);
-                t[i] = (0.999 * (1.0 - (1.0 - u).powf(1.0 / 1.5))) as f32;
+                times.t[i] = (0.999 * (1.0 - (1.0 - u).powf(1.0 / 1.5))) as f32;
             } else {
-                t[i] = self.rng.random_range(0..10u32) as f32 / 10.0;
-                dt[i] = self.rng.random_range(0.0..1.0f32);
-                t2[i] = (t[i] + dt[i]).min(1.0);
+                times.t[i] = self.rng.random_range(0..10u32) as f32 / 10.0;
+                times.dt[i] = self.rng.random_range(0.0..1.0f32);
+                times.t2[i] = (times.t[i] + times.dt[i]).min(1.0);
             }
         }
-        let lerp = |tt: &[f32], i: usize, j: usize| {
-            (1.0 - tt[i]) * x0[i * CHUNK + j] + tt[i] * batch.x1[i * CHUNK + j]
-        };
-        let mut xt = vec![0f32; bsz * CHUNK];
-        let mut target = vec![0f32; bsz * CHUNK];
-        for i in 0..bsz {
+        times
+    }
+
+    /// Replaces the targets of the consistency samples (those after the first `n_fm`) with
+    /// `(x̂₁ − x_t)/(1−t)`, `x̂₁ = x_t' + (1−t')·v̄` from the EMA network at `(x_t', t', Δt)`
+    /// (no gradient).
+    fn consistency_targets(&self, b: &StepInputs<'_>, target: &mut [f32]) -> anyhow::Result<()> {
+        let dev = Device::Cpu;
+        let bsz = b.times.t.len();
+        let (n_fm, n_ct) = (b.n_fm, bsz - b.n_fm);
+        let (t, dt, t2) = (&b.times.t, &b.times.dt, &b.times.t2);
+        let xt2 = interpolate(b.x0, b.x1, t2, n_fm..bsz);
+        let cond = self.ema.encode(
+            &b.points.narrow(0, n_fm, n_ct)?,
+            &b.proprio.narrow(0, n_fm, n_ct)?,
+        )?;
+        let vbar = self
+            .ema
+            .velocity(
+                &Tensor::from_vec(xt2.clone(), (n_ct, H_PRED, ACTION_DIM), &dev)?,
+                &Tensor::from_vec(t2[n_fm..].to_vec(), n_ct, &dev)?,
+                &Tensor::from_vec(dt[n_fm..].to_vec(), n_ct, &dev)?,
+                &cond,
+            )?
+            .detach()
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        for (k, i) in (n_fm..bsz).enumerate() {
             for j in 0..CHUNK {
-                xt[i * CHUNK + j] = lerp(&t, i, j);
-                target[i * CHUNK + j] = batch.x1[i * CHUNK + j] - x0[i * CHUNK + j];
+                let x1_hat = xt2[k * CHUNK + j] + (1.0 - t2[i]) * vbar[k * CHUNK + j];
+                target[i * CHUNK + j] = (x1_hat - b.xt[i * CHUNK + j]) / (1.0 - t[i]);
             }
         }
-        let shape_pts = (bsz, K_OBS, m, 3);
-        let points = Tensor::from_vec(batch.points, shape_pts, &dev)?;
-        let proprio = Tensor::from_vec(batch.proprio, (bsz, K_OBS, PROPRIO_DIM), &dev)?;
-        if n_ct > 0 {
-            // Consistency targets from the EMA network at t' (no gradient).
-            let mut xt2 = vec![0f32; n_ct * CHUNK];
-            for (k, i) in (n_fm..bsz).enumerate() {
-                for j in 0..CHUNK {
-                    xt2[k * CHUNK + j] = lerp(&t2, i, j);
-                }
-            }
-            let cond = self.ema.encode(
-                &points.narrow(0, n_fm, n_ct)?,
-                &proprio.narrow(0, n_fm, n_ct)?,
-            )?;
-            let vbar = self
-                .ema
-                .velocity(
-                    &Tensor::from_vec(xt2.clone(), (n_ct, H_PRED, ACTION_DIM), &dev)?,
-                    &Tensor::from_vec(t2[n_fm..].to_vec(), n_ct, &dev)?,
-                    &Tensor::from_vec(dt[n_fm..].to_vec(), n_ct, &dev)?,
-                    &cond,
-                )?
-                .detach()
-                .flatten_all()?
-                .to_vec1::<f32>()?;
-            for (k, i) in (n_fm..bsz).enumerate() {
-                for j in 0..CHUNK {
-                    let x1_hat = xt2[k * CHUNK + j] + (1.0 - t2[i]) * vbar[k * CHUNK + j];
-                    target[i * CHUNK + j] = (x1_hat - xt[i * CHUNK + j]) / (1.0 - t[i]);
-                }
-            }
-        }
-        let cond = self.model.encode(&points, &proprio)?;
+        Ok(())
+    }
+
+    /// The online network's loss on the batch: the mean squared error of the flow matching
+    /// samples plus that of the consistency samples.
+    fn loss(&self, b: &StepInputs<'_>, target: Vec<f32>) -> anyhow::Result<Tensor> {
+        let dev = Device::Cpu;
+        let bsz = b.times.t.len();
+        let (n_fm, n_ct) = (b.n_fm, bsz - b.n_fm);
+        let cond = self.model.encode(b.points, b.proprio)?;
         let pred = self.model.velocity(
-            &Tensor::from_vec(xt, (bsz, H_PRED, ACTION_DIM), &dev)?,
-            &Tensor::from_vec(t, bsz, &dev)?,
-            &Tensor::from_vec(dt, bsz, &dev)?,
+            &Tensor::from_vec(b.xt.to_vec(), (bsz, H_PRED, ACTION_DIM), &dev)?,
+            &Tensor::from_vec(b.times.t.clone(), bsz, &dev)?,
+            &Tensor::from_vec(b.times.dt.clone(), bsz, &dev)?,
             &cond,
         )?;
         let target = Tensor::from_vec(target, (bsz, H_PRED, ACTION_DIM), &dev)?;
@@ -220,15 +291,7 @@ impl PolicyTrainer {
         if n_ct > 0 {
             loss = (loss + sq.narrow(0, n_fm, n_ct)?.mean_all()?)?;
         }
-        let value = loss.to_scalar::<f32>()?;
-        if !value.is_finite() {
-            anyhow::bail!("training diverged at step {}: loss {value}", self.step);
-        }
-        self.optimizer.set_learning_rate(lr);
-        self.optimizer.backward_step(&loss)?;
-        self.step += 1;
-        self.update_ema()?;
-        Ok(value)
+        Ok(loss)
     }
 
     fn update_ema(&self) -> anyhow::Result<()> {

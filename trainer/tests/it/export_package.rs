@@ -34,10 +34,14 @@ fn norm() -> Normalization {
     }
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("flowcorrect-trainer-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A scratch folder (removed when the guard drops) and a path in it that does not exist yet.
+fn scratch(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let tmp = tempfile::Builder::new()
+        .prefix(&format!("flowcorrect-trainer-{name}-"))
+        .tempdir()
+        .unwrap();
+    let path = tmp.path().join(name);
+    (tmp, path)
 }
 
 fn workspace() -> &'static Path {
@@ -47,7 +51,7 @@ fn workspace() -> &'static Path {
 #[test]
 fn package_round_trip_and_onnx_full_check() {
     let model = PolicyModel::new(&tiny(), 3).unwrap();
-    let dir = temp_dir("package");
+    let (_tmp, dir) = scratch("package");
     let mut t = toml::Table::new();
     t.insert("note".into(), "test".into());
     let sha = write_policy_package(&dir, "test-task", &model, &norm(), t).unwrap();
@@ -103,7 +107,6 @@ fn package_round_trip_and_onnx_full_check() {
     );
     assert!(out.status.success(), "onnx.checker failed:\n{text}");
     assert_eq!(text.matches("ok ").count(), 3, "{text}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

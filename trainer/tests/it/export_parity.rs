@@ -71,6 +71,59 @@ fn values(t: &Tensor) -> Vec<f32> {
     t.flatten_all().unwrap().to_vec1().unwrap()
 }
 
+/// Batch and graph sizes of the comparison.
+#[derive(Clone, Copy)]
+struct Dims {
+    /// Batch B.
+    b: usize,
+    /// Frames K.
+    k: usize,
+    /// Points per frame M.
+    m: usize,
+    /// Horizon H.
+    h: usize,
+    /// Action size A.
+    a: usize,
+    /// Condition tokens T.
+    tn: usize,
+    /// Condition token size D_c.
+    dc: usize,
+    /// Trunk width d.
+    d: usize,
+}
+
+/// `trunk.onnx` at `(x, t, dt, cond)`: the hidden states, checked for shape.
+fn ort_trunk(
+    trunk: &mut ort::session::Session,
+    z: Dims,
+    (x, t, dt): (&[f32], &[f32], &[f32]),
+    cond: &[f32],
+) -> Vec<f32> {
+    let out = trunk
+        .run(ort::inputs![
+            "x" => OrtTensor::from_array(([z.b, z.h, z.a], x.to_vec())).unwrap(),
+            "t" => OrtTensor::from_array(([z.b], t.to_vec())).unwrap(),
+            "dt" => OrtTensor::from_array(([z.b], dt.to_vec())).unwrap(),
+            "cond" => OrtTensor::from_array(([z.b, z.tn, z.dc], cond.to_vec())).unwrap(),
+        ])
+        .unwrap();
+    let (shape, hid) = out["hidden"].try_extract_tensor::<f32>().unwrap();
+    assert_eq!(shape.to_vec(), vec![z.b as i64, z.h as i64, z.d as i64]);
+    hid.to_vec()
+}
+
+/// `head.onnx` on hidden states: the velocities.
+fn ort_head(head: &mut ort::session::Session, z: Dims, hidden: Vec<f32>) -> Vec<f32> {
+    let out = head
+        .run(ort::inputs!["hidden" => OrtTensor::from_array(([z.b, z.h, z.d], hidden)).unwrap()])
+        .unwrap();
+    out["velocity"]
+        .try_extract_tensor::<f32>()
+        .unwrap()
+        .1
+        .to_vec()
+}
+
 #[test]
 fn onnx_runtime_matches_candle() {
     let cfg = tiny();
@@ -81,8 +134,17 @@ fn onnx_runtime_matches_candle() {
     let mut head = policy::runtime::session_from_memory(&g.head, 1).unwrap();
 
     let mut rng = StdRng::seed_from_u64(5);
-    let (b, k, m, h, a) = (3, 2, cfg.points_per_frame, 14, 10);
-    let (tn, dc, d) = (cfg.cond_tokens(), cfg.cond_dim(), cfg.hidden_dim);
+    let z = Dims {
+        b: 3,
+        k: 2,
+        m: cfg.points_per_frame,
+        h: 14,
+        a: 10,
+        tn: cfg.cond_tokens(),
+        dc: cfg.cond_dim(),
+        d: cfg.hidden_dim,
+    };
+    let (b, k, m, h, a) = (z.b, z.k, z.m, z.h, z.a);
     let points: Vec<f32> = (0..b * k * m * 3)
         .map(|_| rng.random_range(-1.0..1.0))
         .collect();
@@ -105,7 +167,7 @@ fn onnx_runtime_matches_candle() {
         ])
         .unwrap();
     let (shape, cond_o) = out["cond"].try_extract_tensor::<f32>().unwrap();
-    assert_eq!(shape.to_vec(), vec![b as i64, tn as i64, dc as i64]);
+    assert_eq!(shape.to_vec(), vec![b as i64, z.tn as i64, z.dc as i64]);
     let cond_o = cond_o.to_vec();
     drop(out);
     assert_close("encoder", &cond_o, &values(&cond_c));
@@ -122,27 +184,11 @@ fn onnx_runtime_matches_candle() {
             &cond_c,
         )
         .unwrap();
-    let out = trunk
-        .run(ort::inputs![
-            "x" => OrtTensor::from_array(([b, h, a], x.clone())).unwrap(),
-            "t" => OrtTensor::from_array(([b], t.clone())).unwrap(),
-            "dt" => OrtTensor::from_array(([b], dt.clone())).unwrap(),
-            "cond" => OrtTensor::from_array(([b, tn, dc], cond_o.clone())).unwrap(),
-        ])
-        .unwrap();
-    let (shape, hid_o) = out["hidden"].try_extract_tensor::<f32>().unwrap();
-    assert_eq!(shape.to_vec(), vec![b as i64, h as i64, d as i64]);
-    let hid_o = hid_o.to_vec();
-    drop(out);
+    let hid_o = ort_trunk(&mut trunk, z, (&x, &t, &dt), &cond_o);
     assert_close("trunk", &hid_o, &values(&hid_c));
 
     let vel_c = model.head.forward(&hid_c).unwrap();
-    let out = head
-        .run(ort::inputs!["hidden" => OrtTensor::from_array(([b, h, d], hid_o)).unwrap()])
-        .unwrap();
-    let (_, vel_o) = out["velocity"].try_extract_tensor::<f32>().unwrap();
-    let vel_o = vel_o.to_vec();
-    drop(out);
+    let vel_o = ort_head(&mut head, z, hid_o);
     assert_close("head", &vel_o, &values(&vel_c));
 
     // Full N-step sampling: encoder once, then N × (trunk, head) Euler steps.
@@ -160,28 +206,9 @@ fn onnx_runtime_matches_candle() {
     let mut xo = x0;
     let step = 1.0 / n as f32;
     for i in 0..n {
-        let out = trunk
-            .run(ort::inputs![
-                "x" => OrtTensor::from_array(([b, h, a], xo.clone())).unwrap(),
-                "t" => OrtTensor::from_array(([b], vec![i as f32 * step; b])).unwrap(),
-                "dt" => OrtTensor::from_array(([b], vec![step; b])).unwrap(),
-                "cond" => OrtTensor::from_array(([b, tn, dc], cond_o.clone())).unwrap(),
-            ])
-            .unwrap();
-        let hid = out["hidden"]
-            .try_extract_tensor::<f32>()
-            .unwrap()
-            .1
-            .to_vec();
-        drop(out);
-        let out = head
-            .run(ort::inputs!["hidden" => OrtTensor::from_array(([b, h, d], hid)).unwrap()])
-            .unwrap();
-        let v = out["velocity"]
-            .try_extract_tensor::<f32>()
-            .unwrap()
-            .1
-            .to_vec();
+        let times = (vec![i as f32 * step; b], vec![step; b]);
+        let hid = ort_trunk(&mut trunk, z, (&xo, &times.0, &times.1), &cond_o);
+        let v = ort_head(&mut head, z, hid);
         xo.iter_mut().zip(v).for_each(|(x, v)| *x += step * v);
     }
     assert_close("4-step sampling", &xo, &chunk_c);

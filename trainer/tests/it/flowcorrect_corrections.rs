@@ -8,7 +8,7 @@ use shm_types::episode::{
 };
 use shm_types::offset::Offset;
 use shm_types::pose::Pose;
-use trainer::dataset::corrections::{Selection, load_corrections};
+use trainer::dataset::corrections::{CorrectionSample, Selection, load_corrections};
 
 const OFFSET: [f64; 6] = [0.01, -0.02, 0.0, 0.0, 0.0, 0.1];
 
@@ -111,17 +111,17 @@ fn write_episode_from(
     w.finish(outcome).unwrap();
 }
 
-fn temp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("fc-corrections-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh folder for one test, removed when the guard drops.
+fn temp(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("fc-corrections-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
-#[test]
-fn joins_steps_and_chunks_into_samples_and_anchors() {
-    let d = temp("join");
-    // Chunk 1 is corrected from row 6 to the end of its executed part; chunk 0 is not.
+/// A corrected rollout (chunk 1 corrected from row 6 to the end of its executed part, chunk 0
+/// not), a successful uncorrected rollout and a failed one.
+fn write_join_episodes(d: &std::path::Path) {
     write_episode(
         &d.join("a-corrected.mcap"),
         EpisodeKind::CorrectedRollout,
@@ -146,19 +146,11 @@ fn joins_steps_and_chunks_into_samples_and_anchors() {
         2,
         |_, _| false,
     );
-    let set = load_corrections(&d, &Selection::default()).unwrap();
-    assert_eq!(set.corrections.len(), 1);
-    assert_eq!(set.uncorrected.len(), 2);
-    assert_eq!(set.anchors.len(), 2);
-    assert!(
-        set.skipped
-            .iter()
-            .any(|s| s.contains("c-failed") && s.contains("not successful")),
-        "{:?}",
-        set.skipped
-    );
+}
 
-    let s = &set.corrections[0];
+/// Chunk 1 of the corrected rollout: its history, its mask from row 6, and a_corr = a_base
+/// ⊕ b where corrected, including the rows past the executed ones.
+fn check_corrected_chunk(s: &CorrectionSample) {
     assert_eq!(s.chunk_seq, 1);
     assert_eq!(s.x0, vec![[0.1; 10]; H_PRED]);
     assert_eq!(s.observations.len(), 2);
@@ -183,35 +175,60 @@ fn joins_steps_and_chunks_into_samples_and_anchors() {
     }
     // Rows past the executed ones carry the last correction (not a_base).
     assert!((s.a_corr[H_PRED - 1][0] - s.a_base[H_PRED - 1][0] - 0.01).abs() < 1e-6);
+}
+
+#[test]
+fn joins_steps_and_chunks_into_samples_and_anchors() {
+    let tmp = temp("join");
+    let d = tmp.path();
+    write_join_episodes(d);
+    let set = load_corrections(d, &Selection::default()).unwrap();
+    assert_eq!(set.corrections.len(), 1);
+    assert_eq!(set.uncorrected.len(), 2);
+    assert_eq!(set.anchors.len(), 2);
+    assert!(
+        set.skipped
+            .iter()
+            .any(|s| s.contains("c-failed") && s.contains("not successful")),
+        "{:?}",
+        set.skipped
+    );
+    check_corrected_chunk(&set.corrections[0]);
     for a in &set.anchors {
         assert!(a.anchor && a.mask.iter().all(|m| !m) && a.a_corr == a.a_base);
     }
+}
 
+#[test]
+fn selections_filter_episodes_and_cap_anchors() {
+    let tmp = temp("select");
+    let d = tmp.path();
+    write_join_episodes(d);
     let only = Selection {
         labels: vec!["cell-2-3".into()],
         ..Selection::default()
     };
-    let set = load_corrections(&d, &only).unwrap();
+    let set = load_corrections(d, &only).unwrap();
     assert_eq!((set.corrections.len(), set.anchors.len()), (1, 0));
     let capped = Selection {
         max_anchors: Some(1),
         ..Selection::default()
     };
-    assert_eq!(load_corrections(&d, &capped).unwrap().anchors.len(), 1);
+    assert_eq!(load_corrections(d, &capped).unwrap().anchors.len(), 1);
     let other_task = Selection {
         tasks: vec!["pouring".into()],
         ..Selection::default()
     };
     assert_eq!(
-        load_corrections(&d, &other_task).unwrap(),
+        load_corrections(d, &other_task).unwrap(),
         Default::default()
     );
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
 fn rows_before_the_first_executed_one_take_its_correction() {
-    let d = temp("first");
+    let tmp = temp("first");
+    let d = tmp.path();
     // Executed rows 2..12; chunk 0 corrected throughout, chunk 1 only from row 8.
     write_episode_from(
         &d.join("a.mcap"),
@@ -222,7 +239,7 @@ fn rows_before_the_first_executed_one_take_its_correction() {
         2,
         |c, i| c == 0 || i >= 8,
     );
-    let set = load_corrections(&d, &Selection::default()).unwrap();
+    let set = load_corrections(d, &Selection::default()).unwrap();
     assert!(set.skipped.is_empty(), "{:?}", set.skipped);
     assert_eq!(set.corrections.len(), 2);
     let all = &set.corrections[0];
@@ -234,12 +251,12 @@ fn rows_before_the_first_executed_one_take_its_correction() {
     let expect: Vec<bool> = (0..H_PRED).map(|i| i >= 8).collect();
     assert_eq!(late.mask, expect);
     assert_eq!(late.a_corr[..8], late.a_base[..8]);
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
 fn misstamped_steps_and_corrupt_files_are_reported() {
-    let d = temp("bad");
+    let tmp = temp("bad");
+    let d = tmp.path();
     let path = d.join("late.mcap");
     write_episode(
         &path,
@@ -263,7 +280,7 @@ fn misstamped_steps_and_corrupt_files_are_reported() {
         w.step(s).unwrap();
     }
     w.finish(Outcome::Failure).unwrap();
-    let set = load_corrections(&d, &Selection::default()).unwrap();
+    let set = load_corrections(d, &Selection::default()).unwrap();
     assert!(set.corrections.is_empty());
     assert!(
         set.skipped.iter().any(|s| s.contains("step 2 stamped")),
@@ -274,7 +291,7 @@ fn misstamped_steps_and_corrupt_files_are_reported() {
     // A corrupt file costs that file, not the folder: it is listed with its reason and the
     // readable episodes still load.
     std::fs::write(d.join("corrupt.mcap"), b"not an episode").unwrap();
-    let with_corrupt = load_corrections(&d, &Selection::default()).unwrap();
+    let with_corrupt = load_corrections(d, &Selection::default()).unwrap();
     assert!(
         with_corrupt
             .skipped
@@ -284,5 +301,4 @@ fn misstamped_steps_and_corrupt_files_are_reported() {
         with_corrupt.skipped
     );
     assert_eq!(with_corrupt.uncorrected.len(), set.uncorrected.len());
-    std::fs::remove_dir_all(&d).unwrap();
 }

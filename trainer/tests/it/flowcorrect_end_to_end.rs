@@ -13,12 +13,13 @@ use shm_types::episode::{
 use shm_types::normalization::Normalizer;
 use shm_types::offset::Offset;
 use shm_types::pose::Pose;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use trainer::dataset::Normalization;
-use trainer::dataset::corrections::{CorrectionSample, Selection, load_corrections};
+use trainer::dataset::corrections::{CorrectionSample, CorrectionSet, Selection, load_corrections};
 use trainer::dataset::downsample::farthest_point_sample;
 use trainer::export::write_policy_package;
-use trainer::flowcorrect::command::{CorrectArgs, correct};
+use trainer::flowcorrect::command::correct;
+use trainer::flowcorrect::config::FlowCorrectConfig;
 use trainer::policy::{PolicyConfig, PolicyModel};
 
 const M: usize = 8;
@@ -39,11 +40,12 @@ fn tiny() -> PolicyConfig {
     }
 }
 
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fc-e2e-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh folder for one test, removed when the guard drops.
+fn temp(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("fc-e2e-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn action(k: usize) -> [f32; 10] {
@@ -170,55 +172,20 @@ fn distance(a: &ChunkMatrix, b: &[[f32; 10]]) -> f64 {
         .sqrt()
 }
 
-#[test]
-fn correct_writes_an_adapter_that_acts_only_where_the_gate_opens() {
-    policy::runtime::init().unwrap();
-    let root = temp("run");
-    let base_dir = root.join("base");
+/// A tiny base policy package (untrained weights) at `base_dir`.
+fn write_base(base_dir: &Path) {
     let norm = Normalization {
         action: Normalizer::new([-1.5; 10], [1.5; 10]).unwrap(),
         proprio: Normalizer::new([-1.5; 10], [1.5; 10]).unwrap(),
         point: Normalizer::new([-1.0, -1.0, 0.0], [1.0, 1.0, 0.5]).unwrap(),
     };
     let model = PolicyModel::new(&tiny(), 5).unwrap();
-    write_policy_package(&base_dir, "pick-place", &model, &norm, toml::Table::new()).unwrap();
+    write_policy_package(base_dir, "pick-place", &model, &norm, toml::Table::new()).unwrap();
+}
 
-    let data = root.join("episodes");
-    std::fs::create_dir_all(&data).unwrap();
-    write_episode(
-        &data.join("a-corrected.mcap"),
-        EpisodeKind::CorrectedRollout,
-        4,
-        |c| c == 1 || c == 2,
-    );
-    write_episode(&data.join("b-anchor.mcap"), EpisodeKind::Rollout, 3, |_| {
-        false
-    });
-
-    let out = root.join("adapter");
-    let mut args = CorrectArgs::new(&data, &base_dir, &out);
-    args.epochs = 150;
-    args.gate_epochs = 200;
-    let summary = correct(&args).unwrap();
-    assert_eq!(summary.counts, (2, 3, 2));
-    assert_eq!(summary.version, 1);
-    let fe = &summary.adapter.flow_edit.epoch_loss;
-    assert!(
-        fe.last().unwrap() < &(0.5 * fe[0]),
-        "stage 1 loss did not fall: {} → {}",
-        fe[0],
-        fe.last().unwrap()
-    );
-
-    // The package loads and validates as inference would before swapping it in.
-    let policy = PolicyPackage::load(&base_dir).unwrap();
-    let mut probe = PolicyRunner::new(&policy, 1).unwrap();
-    let adapter = load_adapter(&out, &policy, &mut probe, 1, DEFAULT_MAX_PROBE_VELOCITY).unwrap();
-    assert_eq!(adapter.sha256, summary.sha256);
-    let mut runner = PolicyRunner::new(&policy, 1).unwrap();
-    runner.swap_adapter(Some(adapter));
-
-    let set = load_corrections(&data, &Selection::default()).unwrap();
+/// With the adapter in `runner`, the corrected chunks of `set` move towards a_corr with the
+/// gate open, and the others come out as the base policy's with the gate closed.
+fn check_gated_edit(runner: &mut PolicyRunner, set: &CorrectionSet) {
     let (mut with, mut without) = (Sample::default(), Sample::default());
     for s in &set.corrections {
         let (obs, x0) = (observation(s), x0(s));
@@ -256,39 +223,79 @@ fn correct_writes_an_adapter_that_acts_only_where_the_gate_opens() {
             "output changed where the gate is closed"
         );
     }
+}
+
+#[test]
+fn correct_writes_an_adapter_that_acts_only_where_the_gate_opens() {
+    policy::runtime::init().unwrap();
+    let tmp = temp("run");
+    let root = tmp.path();
+    let base_dir = root.join("base");
+    write_base(&base_dir);
+
+    let data = root.join("episodes");
+    std::fs::create_dir_all(&data).unwrap();
+    write_episode(
+        &data.join("a-corrected.mcap"),
+        EpisodeKind::CorrectedRollout,
+        4,
+        |c| c == 1 || c == 2,
+    );
+    write_episode(&data.join("b-anchor.mcap"), EpisodeKind::Rollout, 3, |_| {
+        false
+    });
+
+    let out = root.join("adapter");
+    let mut cfg = FlowCorrectConfig::new(&data, &base_dir, &out);
+    cfg.flow_edit.epochs = 150;
+    cfg.gate.epochs = 200;
+    let summary = correct(&cfg).unwrap();
+    assert_eq!(summary.counts, (2, 3, 2));
+    assert_eq!(summary.version, 1);
+    let fe = &summary.adapter.flow_edit.epoch_loss;
+    assert!(
+        fe.last().unwrap() < &(0.5 * fe[0]),
+        "stage 1 loss did not fall: {} → {}",
+        fe[0],
+        fe.last().unwrap()
+    );
+
+    // The package loads and validates as inference would before swapping it in.
+    let policy = PolicyPackage::load(&base_dir).unwrap();
+    let mut probe = PolicyRunner::new(&policy, 1).unwrap();
+    let adapter = load_adapter(&out, &policy, &mut probe, 1, DEFAULT_MAX_PROBE_VELOCITY).unwrap();
+    assert_eq!(adapter.sha256, summary.sha256);
+    let mut runner = PolicyRunner::new(&policy, 1).unwrap();
+    runner.swap_adapter(Some(adapter));
+
+    let set = load_corrections(&data, &Selection::default()).unwrap();
+    check_gated_edit(&mut runner, &set);
 
     // Continued training writes the next version for the same base policy.
-    args.resume = true;
-    args.epochs = 20;
-    args.gate_epochs = 20;
-    let again = correct(&args).unwrap();
+    cfg.resume = true;
+    cfg.flow_edit.epochs = 20;
+    cfg.gate.epochs = 20;
+    let again = correct(&cfg).unwrap();
     assert_eq!(again.version, 2);
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
 fn correct_without_corrections_is_refused() {
     policy::runtime::init().unwrap();
-    let root = temp("none");
+    let tmp = temp("none");
+    let root = tmp.path();
     let base_dir = root.join("base");
-    let norm = Normalization {
-        action: Normalizer::new([-1.5; 10], [1.5; 10]).unwrap(),
-        proprio: Normalizer::new([-1.5; 10], [1.5; 10]).unwrap(),
-        point: Normalizer::new([-1.0, -1.0, 0.0], [1.0, 1.0, 0.5]).unwrap(),
-    };
-    let model = PolicyModel::new(&tiny(), 5).unwrap();
-    write_policy_package(&base_dir, "pick-place", &model, &norm, toml::Table::new()).unwrap();
+    write_base(&base_dir);
     let data = root.join("episodes");
     std::fs::create_dir_all(&data).unwrap();
     write_episode(&data.join("b-anchor.mcap"), EpisodeKind::Rollout, 2, |_| {
         false
     });
     let out = root.join("adapter");
-    let err = correct(&CorrectArgs::new(&data, &base_dir, &out)).unwrap_err();
+    let err = correct(&FlowCorrectConfig::new(&data, &base_dir, &out)).unwrap_err();
     assert!(
         format!("{err:#}").contains("no corrected chunks"),
         "{err:#}"
     );
     assert!(!out.exists(), "nothing may be written on failure");
-    let _ = std::fs::remove_dir_all(&root);
 }

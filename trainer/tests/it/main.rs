@@ -1,5 +1,6 @@
-//! The trainer's integration tests, one binary: datasets, base-policy training, FlowCorrect's losses and gradients, export and its parity with ONNX Runtime.
+//! The trainer's integration tests, one binary: configuration files, datasets, base-policy training, FlowCorrect's losses and gradients, `trainer correct`'s settings, export and its parity with ONNX Runtime.
 
+mod config_files;
 mod export_package;
 mod export_parity;
 mod flowcorrect_anchor_weight;

@@ -84,9 +84,11 @@ fn write_demo(path: &Path, seed: u64, task: &str) {
 
 #[test]
 fn base_trains_from_demonstration_files_and_writes_a_package() {
-    let root =
-        std::env::temp_dir().join(format!("flowcorrect-trainer-base-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
+    let tmp = tempfile::Builder::new()
+        .prefix("flowcorrect-trainer-base-")
+        .tempdir()
+        .unwrap();
+    let root = tmp.path();
     let demos = root.join("demos");
     std::fs::create_dir_all(&demos).unwrap();
     for s in 0..3 {
@@ -155,5 +157,4 @@ fn base_trains_from_demonstration_files_and_writes_a_package() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("pour"), "{e}");
-    let _ = std::fs::remove_dir_all(&root);
 }

@@ -58,15 +58,14 @@ fn write_episode(dir: &std::path::Path, name: &str, kind: EpisodeKind, n: usize)
 
 #[test]
 fn windows_follow_maniflow_cutting() {
-    let dir = std::env::temp_dir().join(format!(
-        "flowcorrect-trainer-windows-{}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    write_episode(&dir, "a.mcap", EpisodeKind::Demonstration, 20);
-    write_episode(&dir, "b.mcap", EpisodeKind::Rollout, 5);
-    let eps = load_demonstrations(&dir).unwrap();
+    let tmp = tempfile::Builder::new()
+        .prefix("flowcorrect-trainer-windows-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path();
+    write_episode(dir, "a.mcap", EpisodeKind::Demonstration, 20);
+    write_episode(dir, "b.mcap", EpisodeKind::Rollout, 5);
+    let eps = load_demonstrations(dir).unwrap();
     assert_eq!(eps.len(), 1, "rollouts are not demonstrations");
     let w = windows(&eps[0], 8);
     assert_eq!(w.len(), 20);
@@ -94,17 +93,16 @@ fn windows_follow_maniflow_cutting() {
             .chain(&set.proprio)
             .all(|v| (-1.0..=1.0).contains(v))
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn empty_folder_is_a_clear_error() {
-    let dir =
-        std::env::temp_dir().join(format!("flowcorrect-trainer-empty-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let e = load_demonstrations(&dir).unwrap_err().to_string();
+    let tmp = tempfile::Builder::new()
+        .prefix("flowcorrect-trainer-empty-")
+        .tempdir()
+        .unwrap();
+    let e = load_demonstrations(tmp.path()).unwrap_err().to_string();
     assert!(e.contains("no demonstration episodes"), "{e}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

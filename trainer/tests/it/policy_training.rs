@@ -3,7 +3,9 @@
 
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng, rngs::StdRng};
-use trainer::dataset::{Frame, Normalization, RawSample, TrainingSet};
+use trainer::dataset::{
+    Frame, Normalization, RawSample, SampleError, TrainingSet, TrainingSetError,
+};
 use trainer::policy::{PolicyConfig, PolicyModel, PolicyTrainer, TrainConfig};
 
 fn tiny() -> PolicyConfig {
@@ -136,12 +138,23 @@ fn bad_samples_are_refused() {
     let good = sample(&mut rng, 0.1, 0.1);
     let norm = Normalization::fit(&[good.downsampled(8)]).unwrap();
     let e = TrainingSet::from_samples(&[good.clone(), s], &norm, 8).unwrap_err();
-    assert!(e.contains("sample 1") && e.contains("non-finite"), "{e}");
+    assert_eq!(
+        e,
+        TrainingSetError::Sample {
+            index: 1,
+            source: SampleError::NonFinite
+        }
+    );
+    let chain = format!("{:#}", anyhow::Error::from(e));
+    assert!(
+        chain.contains("sample 1") && chain.contains("non-finite"),
+        "{chain}"
+    );
     let mut short = good;
     short.actions.pop();
-    assert!(
-        TrainingSet::from_samples(&[short], &norm, 8)
-            .unwrap_err()
-            .contains("13 actions")
-    );
+    let e = TrainingSet::from_samples(&[short], &norm, 8).unwrap_err();
+    let TrainingSetError::Sample { index: 0, source } = e else {
+        panic!("{e:?}");
+    };
+    assert!(source.to_string().contains("13 actions"), "{source}");
 }

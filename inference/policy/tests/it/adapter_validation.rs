@@ -14,13 +14,12 @@ const SIZE: FixtureSize = FixtureSize {
     trunk_blocks: 1,
 };
 
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "fc-inference-adapters-{name}-{}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A fresh folder, removed when the guard drops.
+fn temp(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("fc-inference-adapters-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn check(
@@ -33,7 +32,8 @@ fn check(
 
 #[test]
 fn good_adapter_loads_and_every_corruption_is_refused() {
-    let root = temp("all");
+    let tmp = temp("all");
+    let root = tmp.path();
     let fx = write_policy(&root.join("policy"), 5, SIZE).unwrap();
     let pkg = PolicyPackage::load(&root.join("policy")).unwrap();
     let mut probe = PolicyRunner::new(&pkg, 1).unwrap();
@@ -123,5 +123,4 @@ fn good_adapter_loads_and_every_corruption_is_refused() {
         }
         assert!(probe.adapter().is_none());
     }
-    let _ = std::fs::remove_dir_all(root);
 }

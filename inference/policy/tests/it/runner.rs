@@ -7,12 +7,14 @@ use policy::fixture::{FixtureSize, PolicyFixture, adapter_parts, write_policy};
 use policy::package::{AdapterPackage, PolicyPackage};
 use policy::{Adapter, ChunkMatrix, GateMode, PolicyRunner, Sample};
 use shm_types::dims::{ACTION_DIM, H_PRED};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fc-inference-runner-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A fresh folder, removed when the guard drops.
+fn temp(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("fc-inference-runner-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 const SIZE: FixtureSize = FixtureSize {
@@ -22,10 +24,10 @@ const SIZE: FixtureSize = FixtureSize {
     trunk_blocks: 1,
 };
 
-fn policy(name: &str) -> (PathBuf, PolicyFixture, PolicyPackage) {
+fn policy(name: &str) -> (tempfile::TempDir, PolicyFixture, PolicyPackage) {
     let dir = temp(name);
-    let fx = write_policy(&dir.join("policy"), 7, SIZE).unwrap();
-    let pkg = PolicyPackage::load(&dir.join("policy")).unwrap();
+    let fx = write_policy(&dir.path().join("policy"), 7, SIZE).unwrap();
+    let pkg = PolicyPackage::load(&dir.path().join("policy")).unwrap();
     (dir, fx, pkg)
 }
 
@@ -64,7 +66,7 @@ fn manual(
 
 #[test]
 fn sample_equals_the_ode_composed_by_hand_and_head_matches_reference() {
-    let (dir, fx, pkg) = policy("compose");
+    let (_dir, fx, pkg) = policy("compose");
     let mut r = PolicyRunner::new(&pkg, 1).unwrap();
     let x0 = probe_x0();
     let mut s = Sample::default();
@@ -88,12 +90,12 @@ fn sample_equals_the_ode_composed_by_hand_and_head_matches_reference() {
             assert!((got - w).abs() < 1e-4, "token {h} dim {j}: {got} vs {w}");
         }
     }
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn closed_gate_gives_the_base_policy_exactly_and_open_gate_the_merged_head() {
-    let (dir, fx, pkg) = policy("gate");
+    let (tmp, fx, pkg) = policy("gate");
+    let dir = tmp.path();
     let obs = probe_observation(&pkg);
     let x0 = probe_x0();
     let mut base = PolicyRunner::new(&pkg, 1).unwrap();
@@ -101,7 +103,7 @@ fn closed_gate_gives_the_base_policy_exactly_and_open_gate_the_merged_head() {
     base.sample(&obs, &x0, &mut sb).unwrap();
 
     let mut gated = PolicyRunner::new(&pkg, 1).unwrap();
-    let closed = adapter(&dir, &fx, &pkg, -40.0);
+    let closed = adapter(dir, &fx, &pkg, -40.0);
     let closed_id = closed.id;
     gated.swap_adapter(Some(closed));
     let mut sc = Sample::default();
@@ -125,17 +127,17 @@ fn closed_gate_gives_the_base_policy_exactly_and_open_gate_the_merged_head() {
     assert_eq!(so.x_final, manual(&mut gated, &pkg, &x0, true));
 
     // An adapter whose gate opens on its own.
-    gated.swap_adapter(Some(adapter(&dir, &fx, &pkg, 40.0)));
+    gated.swap_adapter(Some(adapter(dir, &fx, &pkg, 40.0)));
     let mut sa = Sample::default();
     gated.sample(&obs, &x0, &mut sa).unwrap();
     assert!(sa.alpha > 0.5 && sa.gate_open, "α = {}", sa.alpha);
     assert_eq!(sa.x_final, manual(&mut gated, &pkg, &x0, true));
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn graphs_that_break_the_contract_are_refused() {
-    let (dir, _fx, _pkg) = policy("contract");
+    let (tmp, _fx, _pkg) = policy("contract");
+    let dir = tmp.path();
     // A policy whose trunk is 40 wide but whose manifest says 48.
     let other = write_policy(
         &dir.join("narrow"),
@@ -162,7 +164,6 @@ fn graphs_that_break_the_contract_are_refused() {
         .expect("truncated model must be refused")
         .to_string();
     assert!(e.contains("encoder.onnx"), "{e}");
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]

@@ -31,8 +31,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 use trainer::dataset::Normalization;
 use trainer::dataset::corrections::{Selection, load_corrections};
-use trainer::flowcorrect::command::{CorrectArgs, correct};
-use trainer::retrain::{RetrainArgs, retrain, retrain_samples};
+use trainer::flowcorrect::command::correct;
+use trainer::flowcorrect::config::FlowCorrectConfig;
+use trainer::retrain::{
+    DEFAULT_RETRAIN_EPOCHS, DEFAULT_RETRAIN_LR, RetrainArgs, retrain, retrain_samples,
+};
 
 #[derive(Debug, Parser)]
 struct Args {
@@ -51,22 +54,22 @@ struct Args {
     /// Generated data: anchor chunks per case.
     #[arg(long, default_value_t = 5)]
     anchors: u64,
-    /// FlowCorrect stage 1 epochs.
-    #[arg(long, default_value_t = 200)]
+    /// FlowCorrect stage 1 epochs (`trainer correct`'s default when absent).
+    #[arg(long, default_value_t = FlowCorrectConfig::default().flow_edit.epochs)]
     fc_epochs: usize,
-    /// FlowCorrect stage 2 epochs.
-    #[arg(long, default_value_t = 300)]
+    /// FlowCorrect stage 2 epochs (`trainer correct`'s default when absent).
+    #[arg(long, default_value_t = FlowCorrectConfig::default().gate.epochs)]
     gate_epochs: usize,
-    /// Retrain epochs.
-    #[arg(long, default_value_t = 50)]
+    /// Retrain epochs (`trainer retrain`'s default when absent).
+    #[arg(long, default_value_t = DEFAULT_RETRAIN_EPOCHS)]
     rt_epochs: usize,
     /// ONNX Runtime threads for FlowCorrect's trunk (faer and RT's candle use every core by
     /// default; 2 gives both methods the whole 2-core machine).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = FlowCorrectConfig::default().threads)]
     threads: usize,
     /// Samples per trunk call in FlowCorrect (its working memory is set by this; 0 sizes it
     /// from the policy, as `trainer correct` does).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = FlowCorrectConfig::default().trunk_batch)]
     trunk_batch: usize,
     /// Generated data: a trainer configuration file whose `[policy]` section sizes the base
     /// policy (the default size when absent).
@@ -256,14 +259,16 @@ fn run_one(data: &Path, base: &Path, a: &Args, method: &str) -> anyhow::Result<(
     let start = Instant::now();
     let (params, corrections, anchors) = match method {
         "fc" => {
-            let out = std::env::temp_dir().join(format!("bench-fc-adapter-{}", std::process::id()));
-            let mut args = CorrectArgs::new(data, base, &out);
-            args.epochs = a.fc_epochs;
-            args.gate_epochs = a.gate_epochs;
-            args.threads = a.threads;
-            args.trunk_batch = a.trunk_batch;
-            let s = correct(&args)?;
-            let _ = std::fs::remove_dir_all(&out);
+            // The adapter package is written into a folder removed when the run ends.
+            let scratch = tempfile::Builder::new()
+                .prefix("bench-fc-adapter-")
+                .tempdir()?;
+            let mut cfg = FlowCorrectConfig::new(data, base, &scratch.path().join("adapter"));
+            cfg.flow_edit.epochs = a.fc_epochs;
+            cfg.gate.epochs = a.gate_epochs;
+            cfg.threads = a.threads;
+            cfg.trunk_batch = a.trunk_batch;
+            let s = correct(&cfg)?;
             (s.adapter.parameter_count(), s.counts.0, s.counts.1)
         }
         "rt" => {
@@ -277,7 +282,7 @@ fn run_one(data: &Path, base: &Path, a: &Args, method: &str) -> anyhow::Result<(
                 max_anchors: None,
                 no_anchors: false,
                 epochs: a.rt_epochs,
-                lr: 3e-4,
+                lr: DEFAULT_RETRAIN_LR,
                 seed: 0,
             };
             let (t, _, _) = retrain(base, &samples, &args.train_config(), &mut |_| {})?;
@@ -304,50 +309,38 @@ fn field(line: &str, key: &str) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-fn main() -> anyhow::Result<()> {
-    let a = Args::parse();
-    let root = std::env::temp_dir().join(format!("bench-fc-vs-rt-{}", std::process::id()));
-    let (data, base) = match (&a.data, &a.base, &a.only) {
-        (Some(d), Some(b), _) => (d.clone(), b.clone()),
-        (None, None, None) => generate(&a, &root)?,
-        _ => anyhow::bail!("give both --data and --base, or neither"),
-    };
-    if let Some(m) = &a.only {
-        return run_one(&data, &base, &a, m);
-    }
-    let exe = std::env::current_exe()?;
-    let mut results = Vec::new();
-    for method in ["fc", "rt"] {
-        let out = Command::new(&exe)
-            .arg("--data")
-            .arg(&data)
-            .arg("--base")
-            .arg(&base)
-            .args(["--fc-epochs", &a.fc_epochs.to_string()])
-            .args(["--gate-epochs", &a.gate_epochs.to_string()])
-            .args(["--rt-epochs", &a.rt_epochs.to_string()])
-            .args(["--threads", &a.threads.to_string()])
-            .args(["--trunk-batch", &a.trunk_batch.to_string()])
-            .args(["--only", method])
-            .output()?;
-        let text = String::from_utf8_lossy(&out.stdout).into_owned();
-        anyhow::ensure!(
-            out.status.success(),
-            "{method} run failed:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let line = text
-            .lines()
-            .find(|l| l.starts_with("RESULT"))
-            .ok_or_else(|| anyhow::anyhow!("{method}: no RESULT line"))?
-            .to_owned();
-        println!("{line}");
-        results.push(line);
-    }
-    if a.data.is_none() {
-        let _ = std::fs::remove_dir_all(&root);
-    }
-    let (fc, rt) = (&results[0], &results[1]);
+/// Runs `method` (`fc` or `rt`) in a child process of this binary on `data` and `base`;
+/// returns its RESULT line.
+fn run_child(a: &Args, data: &Path, base: &Path, method: &str) -> anyhow::Result<String> {
+    let out = Command::new(std::env::current_exe()?)
+        .arg("--data")
+        .arg(data)
+        .arg("--base")
+        .arg(base)
+        .args(["--fc-epochs", &a.fc_epochs.to_string()])
+        .args(["--gate-epochs", &a.gate_epochs.to_string()])
+        .args(["--rt-epochs", &a.rt_epochs.to_string()])
+        .args(["--threads", &a.threads.to_string()])
+        .args(["--trunk-batch", &a.trunk_batch.to_string()])
+        .args(["--only", method])
+        .output()?;
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    anyhow::ensure!(
+        out.status.success(),
+        "{method} run failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("RESULT"))
+        .ok_or_else(|| anyhow::anyhow!("{method}: no RESULT line"))?
+        .to_owned();
+    Ok(line)
+}
+
+/// Prints the comparison of the RESULT lines of FlowCorrect (`fc`) and the retrain
+/// baseline (`rt`).
+fn print_comparison(fc: &str, rt: &str) {
     let (tf, tr) = (field(fc, "wall_s"), field(rt, "wall_s"));
     let (mf, mr) = (field(fc, "peak_rss_kb"), field(rt, "peak_rss_kb"));
     let (bf, br) = (field(fc, "base_rss_kb"), field(rt, "base_rss_kb"));
@@ -380,5 +373,34 @@ fn main() -> anyhow::Result<()> {
         (mf - bf) / (mr - br),
         (af - abf) / (ar - abr)
     );
+}
+
+fn main() -> anyhow::Result<()> {
+    let a = Args::parse();
+    // Generated data lives in a folder removed when main returns (on an error too).
+    let mut scratch = None;
+    let (data, base) = match (&a.data, &a.base, &a.only) {
+        (Some(d), Some(b), _) => (d.clone(), b.clone()),
+        (None, None, None) => {
+            let dir = tempfile::Builder::new()
+                .prefix("bench-fc-vs-rt-")
+                .tempdir()?;
+            let paths = generate(&a, dir.path())?;
+            scratch = Some(dir);
+            paths
+        }
+        _ => anyhow::bail!("give both --data and --base, or neither"),
+    };
+    if let Some(m) = &a.only {
+        return run_one(&data, &base, &a, m);
+    }
+    let mut results = Vec::new();
+    for method in ["fc", "rt"] {
+        let line = run_child(&a, &data, &base, method)?;
+        println!("{line}");
+        results.push(line);
+    }
+    drop(scratch);
+    print_comparison(&results[0], &results[1]);
     Ok(())
 }

@@ -148,53 +148,14 @@ fn measure<L: RobotLink>(
         "bench-jitter: {} s at 125 Hz, priority {}, CPU {}, load {} thread(s) on CPU {}",
         cli.duration_s, cli.priority, cli.cpu, cli.load_threads, cli.load_cpu
     );
-    let cyclictest = if cli.no_cyclictest {
-        None
-    } else {
-        match spawn_cyclictest(
-            cli.priority,
-            Some(cli.cpu),
-            CONTROL_PERIOD_NS / 1000,
-            cli.duration_s,
-            10_000,
-        ) {
-            Ok(c) => Some(c),
-            Err(e) => {
-                eprintln!("bench-jitter: WARNING: cyclictest not started ({e}); install rt-tests");
-                None
-            }
-        }
-    };
+    let cyclictest = start_cyclictest(cli);
     let stop = Arc::new(AtomicBool::new(false));
-    let timer = {
-        let (s, d) = (stop.clone(), cli.duration_s);
-        std::thread::spawn(move || {
-            std::thread::sleep(Duration::from_secs(d));
-            s.store(true, Ordering::Relaxed);
-        })
-    };
+    let timer = stop_after(stop.clone(), Duration::from_secs(cli.duration_s));
     let drain = std::thread::scope(|scope| {
         let done = Arc::new(AtomicBool::new(false));
         let d = done.clone();
-        let drainer = scope.spawn(move || {
-            let mut n = 0u64;
-            while !d.load(Ordering::Relaxed) {
-                while consumer.dequeue().is_some() {
-                    n += 1;
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            n
-        });
-        let rt = apply(&RtConfig {
-            priority: cli.priority,
-            cpu: cli.cpu as i32,
-            lock_memory: true,
-            prefault_stack_kib: 256,
-        });
-        for line in rt.lines() {
-            eprintln!("{line}");
-        }
+        let drainer = scope.spawn(move || drain_records(&d, || consumer.dequeue().is_some()));
+        apply_rt(cli);
         let reason = lp.run_observed(&stop, |w, c| {
             if wake.len() < wake.capacity() {
                 wake.push(w.min(u32::MAX as u64) as u32);
@@ -226,28 +187,98 @@ fn measure<L: RobotLink>(
         lp.core().envelope().clamps
     );
     if let Some(child) = cyclictest {
-        let out = child.wait_with_output()?;
-        match parse_cyclictest(&String::from_utf8_lossy(&out.stdout), period / 1000) {
-            Ok(ct) => {
-                println!("{TABLE_HEADER}");
-                println!("{}", ct.row("cyclictest latency"));
-                if ct.p99_us > 0.0 {
-                    println!(
-                        "\nwake-up p99 ratio rt-loop / cyclictest: {:.2} (target ≤ 1.5)",
-                        wake_s.p99_us / ct.p99_us
-                    );
-                }
-                println!("compute p99: {:.1} µs (target < 50 µs)", compute_s.p99_us);
+        compare_with_cyclictest(child, &wake_s, &compute_s, c.deadline_misses)?;
+    }
+    Ok(())
+}
+
+/// cyclictest at the loop's priority, CPU and period for the run's length; `None` (with a
+/// warning) when it is not wanted or could not start.
+fn start_cyclictest(cli: &Cli) -> Option<std::process::Child> {
+    if cli.no_cyclictest {
+        return None;
+    }
+    match spawn_cyclictest(
+        cli.priority,
+        Some(cli.cpu),
+        CONTROL_PERIOD_NS / 1000,
+        cli.duration_s,
+        10_000,
+    ) {
+        Ok(c) => Some(c),
+        Err(e) => {
+            eprintln!("bench-jitter: WARNING: cyclictest not started ({e}); install rt-tests");
+            None
+        }
+    }
+}
+
+/// A thread that sets `stop` after `d`.
+fn stop_after(stop: Arc<AtomicBool>, d: Duration) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        std::thread::sleep(d);
+        stop.store(true, Ordering::Relaxed);
+    })
+}
+
+/// Empties the record queue (`take_one` takes one item out, false when it is empty) every
+/// 20 ms until `done`; the number of records taken.
+fn drain_records(done: &AtomicBool, mut take_one: impl FnMut() -> bool) -> u64 {
+    let mut n = 0u64;
+    while !done.load(Ordering::Relaxed) {
+        while take_one() {
+            n += 1;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    n
+}
+
+/// Puts this thread at the loop's priority and CPU, memory locked and stack prefaulted; prints
+/// what was set.
+fn apply_rt(cli: &Cli) {
+    let rt = apply(&RtConfig {
+        priority: cli.priority,
+        cpu: cli.cpu as i32,
+        lock_memory: true,
+        prefault_stack_kib: 256,
+    });
+    for line in rt.lines() {
+        eprintln!("{line}");
+    }
+}
+
+/// Waits for cyclictest and prints its latency next to the loop's, with the targets.
+fn compare_with_cyclictest(
+    child: std::process::Child,
+    wake_s: &LatencySummary,
+    compute_s: &LatencySummary,
+    deadline_misses: u64,
+) -> anyhow::Result<()> {
+    let out = child.wait_with_output()?;
+    match parse_cyclictest(
+        &String::from_utf8_lossy(&out.stdout),
+        CONTROL_PERIOD_NS / 1000,
+    ) {
+        Ok(ct) => {
+            println!("{TABLE_HEADER}");
+            println!("{}", ct.row("cyclictest latency"));
+            if ct.p99_us > 0.0 {
                 println!(
-                    "deadline misses: rt-loop {}, cyclictest samples over 8 ms {}",
-                    c.deadline_misses, ct.misses
+                    "\nwake-up p99 ratio rt-loop / cyclictest: {:.2} (target ≤ 1.5)",
+                    wake_s.p99_us / ct.p99_us
                 );
             }
-            Err(e) => eprintln!(
-                "bench-jitter: cyclictest output unreadable: {e}\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            ),
+            println!("compute p99: {:.1} µs (target < 50 µs)", compute_s.p99_us);
+            println!(
+                "deadline misses: rt-loop {}, cyclictest samples over 8 ms {}",
+                deadline_misses, ct.misses
+            );
         }
+        Err(e) => eprintln!(
+            "bench-jitter: cyclictest output unreadable: {e}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        ),
     }
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! input package (the servo command), ns per package, with allocations counted by a counting
 //! global allocator. Baseline in the same run: copying the same bytes (memcpy).
 //!
-//! Run: `cargo run --release -p tools --bin bench-rtde-codec`.
+//! Run: `cargo run --release -p bench --bin bench-rtde-codec`.
 
 use shm_types::alloc_count::{CountingAllocator, allocations};
 use std::hint::black_box;

@@ -90,23 +90,17 @@ fn chunk_latencies(
 }
 
 fn iceoryx2_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
-    use iceoryx2::prelude::*;
+    use shm_types::bus::{self, Signals, Topic};
+    const PING: Topic<ActionChunk> = Topic::new("ping");
+    const PONG: Topic<ActionChunk> = Topic::new("pong");
     let prefix = format!("fc-bench-{}", std::process::id());
     let p2 = prefix.clone();
     let ready = std::sync::Arc::new(std::sync::Barrier::new(2));
     let r2 = ready.clone();
     let echo = std::thread::spawn(move || -> anyhow::Result<()> {
-        let node = NodeBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let ping = inference::ipc::pubsub::<ActionChunk>(&node, &p2, "ping")?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let pong = inference::ipc::pubsub::<ActionChunk>(&node, &p2, "pong")?
-            .publisher_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let node = bus::node(Signals::Handled)?;
+        let ping = PING.subscriber(&node, &p2)?;
+        let pong = PONG.publisher(&node, &p2)?;
         r2.wait();
         let mut left = n + 100;
         while left > 0 {
@@ -117,17 +111,9 @@ fn iceoryx2_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
         }
         Ok(())
     });
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let ping = inference::ipc::pubsub::<ActionChunk>(&node, &prefix, "ping")?
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let pong = inference::ipc::pubsub::<ActionChunk>(&node, &prefix, "pong")?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let node = bus::node(Signals::Handled)?;
+    let ping = PING.publisher(&node, &prefix)?;
+    let pong = PONG.subscriber(&node, &prefix)?;
     ready.wait();
     let chunk = ActionChunk::default();
     let mut out = Vec::with_capacity(n);
@@ -255,8 +241,8 @@ fn swap_times(
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let root = std::env::temp_dir().join(format!("fc-inference-bench-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
+    let tmp = tempfile::tempdir()?;
+    let root = tmp.path();
     let fx = write_policy(&root.join("policy"), 1, FixtureSize::default())?;
     let fixture_pkg = PolicyPackage::load(&root.join("policy"))?;
     adapter_parts(&fx, 2, 1, 40.0).write(&root.join("adapter"))?;
@@ -318,7 +304,7 @@ fn main() -> anyhow::Result<()> {
         i99 as f64 / u99 as f64
     );
 
-    let swaps = swap_times(&root, &fixture_pkg, &fx, args.threads, args.swaps)?;
+    let swaps = swap_times(root, &fixture_pkg, &fx, args.threads, args.swaps)?;
     let (s50, _) = percentiles(swaps.clone());
     println!(
         "adapter announcement -> first chunk using it (validation incl. probe run, chunks every 10 ms): median {:.1} ms  max {:.1} ms over {} swaps",
@@ -326,6 +312,5 @@ fn main() -> anyhow::Result<()> {
         swaps.iter().max().copied().unwrap_or(0) as f64 / 1000.0,
         swaps.len()
     );
-    let _ = std::fs::remove_dir_all(&root);
     Ok(())
 }

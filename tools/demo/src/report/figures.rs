@@ -1,8 +1,13 @@
 //! The report's pictures (plotters, PNG).
 
-use super::{Phase, ReportInput, StoryEpisode, positions, success_of};
+use super::{Phase, ReportInput, positions, success_of};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
+
+mod paths;
+
+pub use paths::trajectories;
 
 /// A picture writer: draws `input` into the PNG at the path.
 pub type Figure = fn(&Path, &ReportInput) -> anyhow::Result<()>;
@@ -12,6 +17,10 @@ fn pe<E: std::fmt::Debug>(e: E) -> anyhow::Error {
 }
 
 const FONT: &str = "sans-serif";
+
+/// A chart of f64 against f64 on a bitmap.
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Bars of the success rate per position, before (base policy) and after (with the adapter).
 pub fn success_before_after(path: &Path, input: &ReportInput) -> anyhow::Result<()> {
@@ -47,46 +56,7 @@ pub fn success_before_after(path: &Path, input: &ReportInput) -> anyhow::Result<
         (Phase::After, RGBColor(60, 140, 80), 0.52),
     ];
     for (phase, color, left) in bars {
-        let mut rects = Vec::new();
-        for (i, p) in pos.iter().enumerate() {
-            let (s, n) = success_of(input, phase, p);
-            if n == 0 {
-                continue;
-            }
-            let r = s as f64 / n as f64;
-            let x0 = i as f64 + left;
-            rects.push(Rectangle::new(
-                [(x0, 0.0), (x0 + 0.33, r.max(0.005))],
-                color.filled(),
-            ));
-        }
-        chart
-            .draw_series(rects)
-            .map_err(pe)?
-            .label(format!(
-                "{} ({})",
-                phase.name(),
-                if phase == Phase::Before {
-                    "base policy"
-                } else {
-                    "with adapter"
-                }
-            ))
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], color.filled()));
-        for (i, p) in pos.iter().enumerate() {
-            let (s, n) = success_of(input, phase, p);
-            if n > 0 {
-                let x = i as f64 + left + 0.08;
-                let y = (s as f64 / n as f64).max(0.005) + 0.02;
-                chart
-                    .draw_series(std::iter::once(Text::new(
-                        format!("{s}/{n}"),
-                        (x, y),
-                        (FONT, 16),
-                    )))
-                    .map_err(pe)?;
-            }
-        }
+        success_bars(&mut chart, input, &pos, phase, color, left)?;
     }
     chart
         .configure_series_labels()
@@ -99,141 +69,62 @@ pub fn success_before_after(path: &Path, input: &ReportInput) -> anyhow::Result<
     Ok(())
 }
 
-/// A named, coloured path of (x, y, z) points.
-type Path3 = (String, RGBColor, Vec<(f64, f64, f64)>);
-
-fn path_of(
-    e: &StoryEpisode,
-    pick: impl Fn(&shm_types::episode::StepRecord) -> Option<[f32; 10]>,
-) -> Vec<(f64, f64, f64)> {
-    e.episode
-        .steps
-        .iter()
-        .filter_map(|s| pick(s).map(|v| (v[0] as f64, v[1] as f64, v[2] as f64)))
-        .collect()
+/// The success bars of one phase, `left` into each position's slot, each with its count
+/// (successes/episodes) above it; positions without episodes of the phase get none.
+fn success_bars(
+    chart: &mut Chart<'_, '_>,
+    input: &ReportInput,
+    pos: &[String],
+    phase: Phase,
+    color: RGBColor,
+    left: f64,
+) -> anyhow::Result<()> {
+    let mut rects = Vec::new();
+    for (i, p) in pos.iter().enumerate() {
+        let (s, n) = success_of(input, phase, p);
+        if n == 0 {
+            continue;
+        }
+        let r = s as f64 / n as f64;
+        let x0 = i as f64 + left;
+        rects.push(Rectangle::new(
+            [(x0, 0.0), (x0 + 0.33, r.max(0.005))],
+            color.filled(),
+        ));
+    }
+    chart
+        .draw_series(rects)
+        .map_err(pe)?
+        .label(format!(
+            "{} ({})",
+            phase.name(),
+            if phase == Phase::Before {
+                "base policy"
+            } else {
+                "with adapter"
+            }
+        ))
+        .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], color.filled()));
+    for (i, p) in pos.iter().enumerate() {
+        let (s, n) = success_of(input, phase, p);
+        if n > 0 {
+            let x = i as f64 + left + 0.08;
+            let y = (s as f64 / n as f64).max(0.005) + 0.02;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("{s}/{n}"),
+                    (x, y),
+                    (FONT, 16),
+                )))
+                .map_err(pe)?;
+        }
+    }
+    Ok(())
 }
 
-/// Executed versus policy (uncorrected) paths: top view and height over time, for the first
-/// corrected rollout and the first rollout with the adapter at the same position.
-pub fn trajectories(path: &Path, input: &ReportInput) -> anyhow::Result<()> {
-    let corrected = input
-        .episodes
-        .iter()
-        .find(|e| e.phase == Phase::Corrected && e.corrected_steps() > 0);
-    let before = input.episodes.iter().find(|e| e.phase == Phase::Before);
-    let focus = corrected
-        .or(before)
-        .ok_or_else(|| anyhow::anyhow!("no rollout to draw"))?;
-    let after = input
-        .episodes
-        .iter()
-        .find(|e| e.phase == Phase::After && e.position == focus.position);
-    let base_before = input
-        .episodes
-        .iter()
-        .find(|e| e.phase == Phase::Before && e.position == focus.position);
-    let mut series: Vec<Path3> = Vec::new();
-    if let Some(b) = base_before {
-        series.push((
-            format!("{} executed (base)", b.name),
-            RGBColor(200, 80, 60),
-            path_of(b, |s| Some(s.executed)),
-        ));
-    }
-    if focus.phase == Phase::Corrected {
-        series.push((
-            format!("{} policy a_base", focus.name),
-            RGBColor(150, 150, 150),
-            path_of(focus, |s| s.a_base),
-        ));
-        series.push((
-            format!("{} executed a_base ⊕ b", focus.name),
-            RGBColor(40, 90, 200),
-            path_of(focus, |s| Some(s.executed)),
-        ));
-    }
-    if let Some(a) = after {
-        series.push((
-            format!("{} executed (adapter)", a.name),
-            RGBColor(60, 140, 80),
-            path_of(a, |s| Some(s.executed)),
-        ));
-    }
-    series.retain(|s| !s.2.is_empty());
-    anyhow::ensure!(!series.is_empty(), "no steps recorded");
-    let all = series.iter().flat_map(|s| s.2.iter());
-    let (mut x0, mut x1, mut y0, mut y1, mut z0, mut z1) =
-        (f64::MAX, f64::MIN, f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y, z) in all {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-        z0 = z0.min(z);
-        z1 = z1.max(z);
-    }
-    let pad = |a: f64, b: f64| {
-        let m = ((b - a) * 0.08).max(0.01);
-        (a - m)..(b + m)
-    };
-    let root = BitMapBackend::new(path, (1200, 520)).into_drawing_area();
-    root.fill(&WHITE).map_err(pe)?;
-    let (left, right) = root.split_horizontally(600);
-    let mut top = ChartBuilder::on(&left)
-        .caption(
-            format!("Top view at the {} position", focus.position),
-            (FONT, 20),
-        )
-        .margin(12)
-        .x_label_area_size(35)
-        .y_label_area_size(55)
-        .build_cartesian_2d(pad(x0, x1), pad(y0, y1))
-        .map_err(pe)?;
-    top.configure_mesh()
-        .x_desc("x (m)")
-        .y_desc("y (m)")
-        .draw()
-        .map_err(pe)?;
-    for (name, color, pts) in &series {
-        let c = *color;
-        top.draw_series(LineSeries::new(
-            pts.iter().map(|p| (p.0, p.1)),
-            c.stroke_width(2),
-        ))
-        .map_err(pe)?
-        .label(name.clone())
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
-    }
-    top.configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 12))
-        .draw()
-        .map_err(pe)?;
-    let steps_max = series.iter().map(|s| s.2.len()).max().unwrap_or(1) as f64;
-    let mut height = ChartBuilder::on(&right)
-        .caption("Height over the episode", (FONT, 20))
-        .margin(12)
-        .x_label_area_size(35)
-        .y_label_area_size(55)
-        .build_cartesian_2d(0f64..steps_max / 10.0, pad(z0, z1))
-        .map_err(pe)?;
-    height
-        .configure_mesh()
-        .x_desc("time (s)")
-        .y_desc("z (m)")
-        .draw()
-        .map_err(pe)?;
-    for (_, color, pts) in &series {
-        height
-            .draw_series(LineSeries::new(
-                pts.iter().enumerate().map(|(i, p)| (i as f64 / 10.0, p.2)),
-                color.stroke_width(2),
-            ))
-            .map_err(pe)?;
-    }
-    root.present().map_err(pe)?;
-    Ok(())
+/// Seconds from `t0` to `ns` (0 before it).
+fn secs_since(t0: u64, ns: u64) -> f64 {
+    ns.saturating_sub(t0) as f64 / 1e9
 }
 
 /// Gate α per chunk and correction activity per step over the run, episodes marked.
@@ -250,7 +141,7 @@ pub fn gate_activity(path: &Path, input: &ReportInput) -> anyhow::Result<()> {
         })
         .min()
         .ok_or_else(|| anyhow::anyhow!("no chunks recorded"))?;
-    let secs = |ns: u64| ns.saturating_sub(t0) as f64 / 1e9;
+    let secs = |ns: u64| secs_since(t0, ns);
     let t_end = input
         .episodes
         .iter()
@@ -277,6 +168,31 @@ pub fn gate_activity(path: &Path, input: &ReportInput) -> anyhow::Result<()> {
         .y_desc("gate α")
         .draw()
         .map_err(pe)?;
+    episode_shades(&mut chart, input, t0)?;
+    chart
+        .draw_series(LineSeries::new(
+            [(0.0, 0.5), (t_end * 1.02, 0.5)],
+            BLACK.mix(0.4),
+        ))
+        .map_err(pe)?
+        .label("threshold 0.5")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.4)));
+    gate_alphas(&mut chart, input, t0)?;
+    corrected_steps(&mut chart, input, t0)?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::MiddleRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(pe)?;
+    root.present().map_err(pe)?;
+    Ok(())
+}
+
+/// Each episode's span as an alternately shaded band, named by its phase and position.
+fn episode_shades(chart: &mut Chart<'_, '_>, input: &ReportInput, t0: u64) -> anyhow::Result<()> {
+    let secs = |ns: u64| secs_since(t0, ns);
     for (i, e) in input.episodes.iter().enumerate() {
         let Some(first) = e.episode.steps.first().map(|s| secs(s.stamp_ns)) else {
             continue;
@@ -306,14 +222,12 @@ pub fn gate_activity(path: &Path, input: &ReportInput) -> anyhow::Result<()> {
             )))
             .map_err(pe)?;
     }
-    chart
-        .draw_series(LineSeries::new(
-            [(0.0, 0.5), (t_end * 1.02, 0.5)],
-            BLACK.mix(0.4),
-        ))
-        .map_err(pe)?
-        .label("threshold 0.5")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.4)));
+    Ok(())
+}
+
+/// The gate α of every chunk, filled where the adapted head ran.
+fn gate_alphas(chart: &mut Chart<'_, '_>, input: &ReportInput, t0: u64) -> anyhow::Result<()> {
+    let secs = |ns: u64| secs_since(t0, ns);
     let alphas: Vec<(f64, f64, bool)> = input
         .episodes
         .iter()
@@ -337,6 +251,11 @@ pub fn gate_activity(path: &Path, input: &ReportInput) -> anyhow::Result<()> {
         .map_err(pe)?
         .label("gate α per chunk (filled: adapted head ran)")
         .legend(move |(x, y)| Circle::new((x + 8, y), 3, blue.filled()));
+    Ok(())
+}
+
+/// A mark below the axis at every corrected step (mask set).
+fn corrected_steps(chart: &mut Chart<'_, '_>, input: &ReportInput, t0: u64) -> anyhow::Result<()> {
     let red = RGBColor(200, 60, 60);
     chart
         .draw_series(
@@ -348,21 +267,13 @@ pub fn gate_activity(path: &Path, input: &ReportInput) -> anyhow::Result<()> {
                         .steps
                         .iter()
                         .filter(|s| s.mask)
-                        .map(|s| secs(s.stamp_ns))
+                        .map(|s| secs_since(t0, s.stamp_ns))
                 })
                 .map(|t| Rectangle::new([(t - 0.04, -0.13), (t + 0.04, -0.05)], red.filled())),
         )
         .map_err(pe)?
         .label("corrected step (mask)")
         .legend(move |(x, y)| Rectangle::new([(x, y - 4), (x + 12, y + 4)], red.filled()));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::MiddleRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(pe)?;
-    root.present().map_err(pe)?;
     Ok(())
 }
 

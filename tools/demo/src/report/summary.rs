@@ -28,14 +28,6 @@ pub fn wilson_interval(s: usize, n: usize) -> Option<(f64, f64)> {
     Some(((centre - half).max(0.0), (centre + half).min(1.0)))
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i]
-}
-
 /// The summary text.
 pub fn markdown(input: &ReportInput, files: &ReportFiles) -> String {
     let mut m = String::new();
@@ -48,6 +40,30 @@ pub fn markdown(input: &ReportInput, files: &ReportFiles) -> String {
             &input.title
         }
     );
+    success_section(&mut m, input);
+    episodes_section(&mut m, input);
+    control_loop_section(&mut m, input);
+    figures_section(&mut m, files);
+    if let Some(r) = &input.recordings {
+        let _ = writeln!(
+            m,
+            "\n## Recordings\n\nEpisode files (MCAP, JSON messages with JSON schemas; Foxglove opens them) are in `{}`. `target/release/episode-foxglove <episode.mcap> <out.mcap>` adds the point clouds and paths as Foxglove's own `foxglove.PointCloud` and `foxglove.PosesInFrame` messages for its 3D panel.",
+            r.display()
+        );
+    }
+    if !input.timings.is_empty() {
+        let _ = writeln!(m, "\n## Wall time\n\n| stage | s |\n|---|---|");
+        for (k, v) in &input.timings {
+            let _ = writeln!(m, "| {k} | {v:.1} |");
+        }
+    }
+    list_section(&mut m, "What ran", &input.log);
+    list_section(&mut m, "Processes", &input.exits);
+    m
+}
+
+/// "Success before and after": the success rate of each phase at each position.
+fn success_section(m: &mut String, input: &ReportInput) {
     let _ = writeln!(m, "## Success before and after\n");
     let _ = writeln!(
         m,
@@ -74,6 +90,10 @@ pub fn markdown(input: &ReportInput, files: &ReportFiles) -> String {
          tries pin the rate down. The rate itself is measured on the simulated clock with fixed \
          seeds (`eval-correct`)."
     );
+}
+
+/// "Episodes": one table row per episode in story order.
+fn episodes_section(m: &mut String, input: &ReportInput) {
     let _ = writeln!(m, "\n## Episodes\n");
     let _ = writeln!(
         m,
@@ -106,28 +126,36 @@ pub fn markdown(input: &ReportInput, files: &ReportFiles) -> String {
             }
         );
     }
+}
+
+/// "Control loop": the wake-up latency and deadline misses from rt-loop's telemetry.
+fn control_loop_section(m: &mut String, input: &ReportInput) {
     let _ = writeln!(m, "\n## Control loop\n");
     if input.telemetry.is_empty() {
         let _ = writeln!(m, "No telemetry was received from rt-loop.");
-    } else {
-        let mut p99: Vec<f64> = input.telemetry.iter().map(|t| t.wake_p99_us).collect();
-        let mut max: Vec<f64> = input.telemetry.iter().map(|t| t.wake_max_us).collect();
-        p99.sort_by(f64::total_cmp);
-        max.sort_by(f64::total_cmp);
-        let misses: u64 = input
-            .telemetry
-            .iter()
-            .map(|t| t.deadline_misses)
-            .max()
-            .unwrap_or(0);
-        let _ = writeln!(
-            m,
-            "{} telemetry windows. Wake-up latency: median window p99 {:.0} µs, worst window max {:.0} µs. Deadline misses (highest count one rt-loop run reported): {misses}.",
-            input.telemetry.len(),
-            percentile(&p99, 0.5),
-            max.last().copied().unwrap_or(f64::NAN)
-        );
+        return;
     }
+    let mut p99: Vec<f64> = input.telemetry.iter().map(|t| t.wake_p99_us).collect();
+    let mut max: Vec<f64> = input.telemetry.iter().map(|t| t.wake_max_us).collect();
+    p99.sort_by(f64::total_cmp);
+    max.sort_by(f64::total_cmp);
+    let misses: u64 = input
+        .telemetry
+        .iter()
+        .map(|t| t.deadline_misses)
+        .max()
+        .unwrap_or(0);
+    let _ = writeln!(
+        m,
+        "{} telemetry windows. Wake-up latency: median window p99 {:.0} µs, worst window max {:.0} µs. Deadline misses (highest count one rt-loop run reported): {misses}.",
+        input.telemetry.len(),
+        shm_types::stats::nearest_rank(&p99, 0.5).unwrap_or(f64::NAN),
+        max.last().copied().unwrap_or(f64::NAN)
+    );
+}
+
+/// "Figures": each picture drawn, then those that could not be drawn and why.
+fn figures_section(m: &mut String, files: &ReportFiles) {
     let _ = writeln!(m, "\n## Figures\n");
     for f in &files.figures {
         let name = f
@@ -139,30 +167,15 @@ pub fn markdown(input: &ReportInput, files: &ReportFiles) -> String {
     for e in &files.figure_errors {
         let _ = writeln!(m, "- not drawn: {e}");
     }
-    if let Some(r) = &input.recordings {
-        let _ = writeln!(
-            m,
-            "\n## Recordings\n\nEpisode files (MCAP, JSON messages with JSON schemas; Foxglove opens them) are in `{}`. `target/release/episode-foxglove <episode.mcap> <out.mcap>` adds the point clouds and paths as Foxglove's own `foxglove.PointCloud` and `foxglove.PosesInFrame` messages for its 3D panel.",
-            r.display()
-        );
+}
+
+/// A section of one bullet per line, left out when there are none.
+fn list_section(m: &mut String, title: &str, lines: &[String]) {
+    if lines.is_empty() {
+        return;
     }
-    if !input.timings.is_empty() {
-        let _ = writeln!(m, "\n## Wall time\n\n| stage | s |\n|---|---|");
-        for (k, v) in &input.timings {
-            let _ = writeln!(m, "| {k} | {v:.1} |");
-        }
+    let _ = writeln!(m, "\n## {title}\n");
+    for l in lines {
+        let _ = writeln!(m, "- {l}");
     }
-    if !input.log.is_empty() {
-        let _ = writeln!(m, "\n## What ran\n");
-        for l in &input.log {
-            let _ = writeln!(m, "- {l}");
-        }
-    }
-    if !input.exits.is_empty() {
-        let _ = writeln!(m, "\n## Processes\n");
-        for l in &input.exits {
-            let _ = writeln!(m, "- {l}");
-        }
-    }
-    m
 }

@@ -158,7 +158,8 @@ fn histogram_bins_and_clamps() {
 
 #[test]
 fn writes_every_picture_and_the_summary() {
-    let dir = std::env::temp_dir().join(format!("fc-report-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("report");
     let files = write_report(&dir, &story()).unwrap();
     assert!(files.figure_errors.is_empty(), "{:?}", files.figure_errors);
     assert_eq!(files.figures.len(), 4);
@@ -186,14 +187,15 @@ fn writes_every_picture_and_the_summary() {
     );
     assert!(md.contains("![gate.png](gate.png)"));
     assert!(md.contains("50 telemetry windows"));
-    if std::env::var_os("KEEPREPORT").is_none() {
-        std::fs::remove_dir_all(&dir).ok();
+    if std::env::var_os("KEEPREPORT").is_some() {
+        eprintln!("report kept in {}", tmp.keep().join("report").display());
     }
 }
 
 #[test]
 fn a_missing_input_is_reported_not_fatal() {
-    let dir = std::env::temp_dir().join(format!("fc-report-empty-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("report");
     let files = write_report(
         &dir,
         &ReportInput {
@@ -207,7 +209,6 @@ fn a_missing_input_is_reported_not_fatal() {
     let md = std::fs::read_to_string(&files.summary).unwrap();
     assert!(md.contains("not run: missing binaries"));
     assert!(md.contains("not drawn: jitter.png"));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -1,8 +1,7 @@
 //! The story's live output: the status line, redrawn in place or printed once a second, and
 //! the story's messages, which also go into the report's log.
 
-use super::super::status::{InferenceStatus, StatusLine};
-use super::super::supervisor::{ChildId, Supervisor};
+use super::super::status::StatusLine;
 use super::super::telemetry_tap::TelemetryTap;
 use crate::report::{ReportInput, TelemetrySample};
 use shm_types::rt_to_tools::Telemetry;
@@ -20,29 +19,20 @@ pub(super) struct Live {
 }
 
 impl Live {
-    pub(super) fn tick(
-        &mut self,
-        tap: &mut Option<TelemetryTap>,
-        sup: &Supervisor,
-        inference: Option<ChildId>,
-    ) {
-        if let Some(t) = tap.as_mut() {
-            for s in t.drain() {
-                self.telemetry.push(TelemetrySample::from_payload(&s));
-                self.status.telemetry = Some(s);
-                self.latest = Some((s, Instant::now()));
-            }
+    pub(super) fn tick(&mut self, tap: &mut TelemetryTap) {
+        for s in tap.drain() {
+            self.telemetry.push(TelemetrySample::from_payload(&s));
+            self.status.telemetry = Some(s);
+            self.latest = Some((s, Instant::now()));
+        }
+        if tap.inference_status.is_some() {
+            self.status.inference = tap.inference_status;
         }
         if self.last_draw.elapsed() < Duration::from_millis(if self.live_line { 200 } else { 1000 })
         {
             return;
         }
         self.last_draw = Instant::now();
-        if let Some(id) = inference
-            && let Some(s) = InferenceStatus::parse_latest(&sup.log_text(id))
-        {
-            self.status.inference = Some(s);
-        }
         self.status.elapsed_s = self.started.elapsed().as_secs_f64();
         let line = self.status.render();
         let mut out = std::io::stdout().lock();

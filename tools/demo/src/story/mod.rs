@@ -21,12 +21,13 @@ use super::stack::RunLayout;
 use super::status::StatusLine;
 use super::story_file::StoryFacts;
 use super::supervisor::{ChildId, Supervisor};
-use super::telemetry_tap::TelemetryTap;
+use super::telemetry_tap::{Readiness, TelemetryTap};
 use crate::report::{Phase, ReportInput, TelemetrySample};
 use anchors::record_anchors;
 use live::Live;
 use rollout::During;
 pub use rollout::find_inference_record;
+use shm_types::bus::AdapterAnnouncer;
 use shm_types::episode::Outcome;
 use shm_types::trainer_progress::WrittenAdapter;
 use std::path::PathBuf;
@@ -158,10 +159,10 @@ struct Story<'a> {
     sup: &'a mut Supervisor,
     world: &'a mut dyn EpisodeWorld,
     live: &'a mut Live,
-    tap: Option<TelemetryTap>,
+    tap: TelemetryTap,
     inference: ChildId,
     /// The demo's own publisher on the `adapter` service, open from the story's start.
-    announcer: inference::ipc::AdapterAnnouncer,
+    announcer: AdapterAnnouncer,
     out: &'a mut StoryOutcome,
     stop: &'a AtomicBool,
     /// Number of the next episode.
@@ -379,16 +380,21 @@ fn story_body(
     if s.anchors > 0 && !record_anchors(s, sup, live, out, &stopped)? {
         return Ok(());
     }
+    // Subscribed before inference starts: its first status sample is its readiness.
+    let mut tap = TelemetryTap::open(&s.layout.prefix)?;
     let t = Instant::now();
     let inference = sup.spawn(&s.layout.inference(&s.policy, s.seed))?;
-    if !sup.wait_for_log(
-        inference,
-        "inference: ready",
+    let readiness = tap.wait_ready(
         Duration::from_secs(60),
+        &mut || sup.alive(inference),
         &stopped,
-    ) {
+    );
+    if readiness != Readiness::Ready {
+        if readiness == Readiness::Stopped {
+            return Ok(());
+        }
         let why = format!(
-            "inference did not get ready; its log:\n{}",
+            "inference did not get ready ({readiness:?}); its log:\n{}",
             sup.log_text(inference)
         );
         live.say(&mut out.report, why.clone());
@@ -402,14 +408,7 @@ fn story_body(
         &mut out.report,
         format!("inference ready with {}", s.policy.display()),
     );
-    let tap = match TelemetryTap::open(&s.layout.prefix) {
-        Ok(t) => Some(t),
-        Err(e) => {
-            live.say(&mut out.report, format!("no telemetry subscription: {e}"));
-            None
-        }
-    };
-    let announcer = inference::ipc::AdapterAnnouncer::open(&s.layout.prefix)?;
+    let announcer = AdapterAnnouncer::open(&s.layout.prefix)?;
     let mut story = Story {
         s,
         sup,

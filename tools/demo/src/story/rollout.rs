@@ -4,6 +4,7 @@
 //! own publisher, open since the story began: nothing starts or ends near the swap).
 
 use super::super::episode_join::{EpisodeFacts, join_episode};
+use super::super::supervisor::ChildId;
 use super::training::{Training, TrainingState};
 use super::{RolloutPlan, Story, tail};
 use crate::report::StoryEpisode;
@@ -145,6 +146,14 @@ impl<'t> During<'t> {
     }
 }
 
+/// How the drive of a try ended.
+struct Drive {
+    /// rt-loop ended by itself.
+    died: bool,
+    /// Why the story cannot go on (inference ended).
+    fatal: Option<String>,
+}
+
 /// How one try of a rollout ended.
 enum Try {
     /// It ran; its joined episode.
@@ -210,20 +219,9 @@ impl Story<'_> {
         let name = format!("{n:02}-{}-{}", p.phase.name(), p.position);
         self.live.status.phase = format!("{} {} #{n}", p.phase.name(), p.position);
         let sim = if s.simulated {
-            let id = self.sup.spawn(&s.layout.ur_sim())?;
-            let stop = self.stop;
-            let stopped = || stop.load(std::sync::atomic::Ordering::Relaxed);
-            if !self
-                .sup
-                .wait_for_log(id, "ur-sim: rtde", Duration::from_secs(10), &stopped)
-            {
-                let why = format!(
-                    "simulator did not start: {}",
-                    tail(&self.sup.log_text(id), 10)
-                );
-                self.fail(why);
+            let Some(id) = self.start_simulator()? else {
                 return Ok(Try::CannotGoOn);
-            }
+            };
             Some(id)
         } else {
             None
@@ -237,17 +235,87 @@ impl Story<'_> {
             s.rt_config.as_deref(),
         ))?;
         let started = Instant::now();
+        let drive = self.drive(rt, during, started)?;
+        let (outcome, presses) = self.end_try(n, rt, sim, drive.died)?;
+        let rt_files = list_episodes(&s.layout.rt_records(n)).unwrap_or_default();
+        let Some(rt_file) = rt_files.last() else {
+            self.say(format!("rollout {n}: rt-loop recorded nothing"));
+            if drive.died && drive.fatal.is_none() {
+                return Ok(Try::RtLoopStopped);
+            }
+            self.fail(
+                drive
+                    .fatal
+                    .unwrap_or_else(|| format!("rollout {n}: rt-loop recorded nothing")),
+            );
+            return Ok(Try::CannotGoOn);
+        };
+        let episode = self.join_try(n, &name, p, outcome, drive.died, rt_file)?;
+        self.say(format!(
+            "rollout {name}: {outcome:?} after {:.1} s, {} steps, {} chunks, {} corrected steps, {presses} teacher presses",
+            started.elapsed().as_secs_f64(),
+            episode.steps.len(),
+            episode.chunks.len(),
+            episode.steps.iter().filter(|x| x.mask).count()
+        ));
+        if let Some(why) = drive.fatal {
+            self.fail(why);
+            return Ok(Try::CannotGoOn);
+        }
+        if let Some(TrainingState::Failed(why)) = &during.training_state {
+            self.fail(why.clone());
+            return Ok(Try::CannotGoOn);
+        }
+        Ok(if drive.died {
+            Try::RtLoopStopped
+        } else {
+            Try::Finished(Box::new(episode))
+        })
+    }
+
+    /// Starts the simulator for a try and waits for its RTDE server; `None` when it did not
+    /// start (the story fails, the reason said).
+    fn start_simulator(&mut self) -> anyhow::Result<Option<ChildId>> {
+        let id = self.sup.spawn(&self.s.layout.ur_sim())?;
+        let stop = self.stop;
+        let stopped = || stop.load(std::sync::atomic::Ordering::Relaxed);
+        if !self
+            .sup
+            .wait_for_log(id, "ur-sim: rtde", Duration::from_secs(10), &stopped)
+        {
+            let why = format!(
+                "simulator did not start: {}",
+                tail(&self.sup.log_text(id), 10)
+            );
+            self.fail(why);
+            return Ok(None);
+        }
+        Ok(Some(id))
+    }
+
+    /// Runs the try until the user stops, rt-loop or inference ends, the trainer fails, or
+    /// the scene's success has held (or the episode's time is up) with nothing holding the
+    /// rollout on.
+    fn drive(
+        &mut self,
+        rt: ChildId,
+        during: &mut During<'_>,
+        started: Instant,
+    ) -> anyhow::Result<Drive> {
+        let episode_s = self.s.episode_s;
         let mut success_since: Option<Instant> = None;
-        let mut died = false;
-        let mut fatal = None;
+        let mut drive = Drive {
+            died: false,
+            fatal: None,
+        };
         while !self.stopped() {
             self.tick();
             if !self.sup.alive(rt) {
-                died = true;
+                drive.died = true;
                 break;
             }
             if !self.sup.alive(self.inference) {
-                fatal = Some(format!(
+                drive.fatal = Some(format!(
                     "inference ended: {}",
                     tail(&self.sup.log_text(self.inference), 10)
                 ));
@@ -256,19 +324,31 @@ impl Story<'_> {
             if !during.tick(self, started)? {
                 break;
             }
-            let holds = during.holds(started, s.episode_s);
+            let holds = during.holds(started, episode_s);
             if self.world.success_now() {
                 let since = *success_since.get_or_insert_with(Instant::now);
                 if since.elapsed() > SUCCESS_HOLD && !holds {
                     break;
                 }
             }
-            if started.elapsed().as_secs_f64() > s.episode_s && !holds {
+            if started.elapsed().as_secs_f64() > episode_s && !holds {
                 break;
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        // rt-loop first: it brings the robot to rest and finishes its recording.
+        Ok(drive)
+    }
+
+    /// Ends the try: rt-loop first (it brings the robot to rest and finishes its recording),
+    /// then the simulator and the scene. The outcome (aborted when the user stopped) and the
+    /// teacher's presses; the outcome goes on the status line.
+    fn end_try(
+        &mut self,
+        n: u64,
+        rt: ChildId,
+        sim: Option<ChildId>,
+        died: bool,
+    ) -> anyhow::Result<(Outcome, u32)> {
         let rt_exit = self.sup.stop(rt, Duration::from_secs(5));
         if let Some(id) = sim {
             self.sup.stop(id, Duration::from_secs(3));
@@ -294,15 +374,22 @@ impl Story<'_> {
             Outcome::Failure => 'F',
             Outcome::Aborted => 'A',
         });
-        let rt_files = list_episodes(&s.layout.rt_records(n)).unwrap_or_default();
-        let Some(rt_file) = rt_files.last() else {
-            self.say(format!("rollout {n}: rt-loop recorded nothing"));
-            if died && fatal.is_none() {
-                return Ok(Try::RtLoopStopped);
-            }
-            self.fail(fatal.unwrap_or_else(|| format!("rollout {n}: rt-loop recorded nothing")));
-            return Ok(Try::CannotGoOn);
-        };
+        Ok((outcome, presses))
+    }
+
+    /// Joins rt-loop's recording of the try (`rt_file`) and inference's into the episode file
+    /// `<name>.mcap`; a stopped try's is kept, but out of the trainer's data and the story's
+    /// episodes (in `episodes/stopped/`).
+    fn join_try(
+        &self,
+        n: u64,
+        name: &str,
+        p: &RolloutPlan,
+        outcome: Outcome,
+        died: bool,
+        rt_file: &Path,
+    ) -> anyhow::Result<shm_types::episode::Episode> {
+        let s = self.s;
         let inf_file = find_inference_record(&s.layout.inference_records(), n);
         let facts = EpisodeFacts {
             task: s.layout.task.clone(),
@@ -315,7 +402,6 @@ impl Story<'_> {
             ],
             config_hash: String::new(),
         };
-        // A stopped try is kept, but out of the trainer's data and the story's episodes.
         let folder = if died {
             s.layout.episodes().join("stopped")
         } else {
@@ -323,33 +409,12 @@ impl Story<'_> {
         };
         std::fs::create_dir_all(&folder)?;
         let joined = folder.join(format!("{name}.mcap"));
-        let episode = join_episode(rt_file, inf_file.as_deref(), &facts, &joined)?;
-        self.say(format!(
-            "rollout {name}: {outcome:?} after {:.1} s, {} steps, {} chunks, {} corrected steps, {presses} teacher presses",
-            started.elapsed().as_secs_f64(),
-            episode.steps.len(),
-            episode.chunks.len(),
-            episode.steps.iter().filter(|x| x.mask).count()
-        ));
-        if let Some(why) = fatal {
-            self.fail(why);
-            return Ok(Try::CannotGoOn);
-        }
-        if let Some(TrainingState::Failed(why)) = &during.training_state {
-            self.fail(why.clone());
-            return Ok(Try::CannotGoOn);
-        }
-        Ok(if died {
-            Try::RtLoopStopped
-        } else {
-            Try::Finished(Box::new(episode))
-        })
+        join_episode(rt_file, inf_file.as_deref(), &facts, &joined)
     }
 
     /// One tick of the live status.
     fn tick(&mut self) {
-        self.live
-            .tick(&mut self.tap, self.sup, Some(self.inference));
+        self.live.tick(&mut self.tap);
     }
 }
 

@@ -6,7 +6,8 @@ use std::process::Command;
 
 #[test]
 fn without_the_stack_it_reports_what_did_not_run() {
-    let tmp = std::env::temp_dir().join(format!("fc-demo-cli-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let tmp = tmp.path();
     let bins = tmp.join("no-binaries");
     std::fs::create_dir_all(&bins).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_flowcorrect-demo"))
@@ -36,16 +37,14 @@ fn without_the_stack_it_reports_what_did_not_run() {
     assert!(md.contains("shared memory:"), "{md}");
     let story = std::fs::read_to_string(tmp.join("run/report/story.json")).unwrap();
     assert!(story.contains("\"complete\": false"), "{story}");
-    std::fs::remove_dir_all(&tmp).ok();
 }
 
 #[test]
 fn check_lists_what_is_not_built() {
-    let tmp = std::env::temp_dir().join(format!("fc-demo-check-{}", std::process::id()));
-    std::fs::create_dir_all(&tmp).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_flowcorrect-demo"))
         .args(["--check", "--bin-dir"])
-        .arg(&tmp)
+        .arg(tmp.path())
         .output()
         .expect("run flowcorrect-demo");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -54,5 +53,4 @@ fn check_lists_what_is_not_built() {
         stdout.contains("set-up verified; not built yet: ur-sim"),
         "{stdout}"
     );
-    std::fs::remove_dir_all(&tmp).ok();
 }

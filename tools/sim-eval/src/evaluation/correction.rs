@@ -8,7 +8,6 @@ use super::policy_source::PolicyChunkSource;
 use super::recording::record_rollout;
 use super::rollout::{RolloutConfig, RolloutResult};
 use anyhow::Context;
-use clap::Parser;
 use policy::downsample::farthest_point_sample;
 use policy::runner::{Observation, PolicyRunner};
 use shm_types::dims::POINT_CAPACITY;
@@ -17,7 +16,8 @@ use std::path::{Path, PathBuf};
 use tabletop::task::{Placement, TaskGeometry, grid_placements};
 use tabletop::teacher::TeacherConfig;
 use trainer::flowcorrect::base::BasePolicy;
-use trainer::flowcorrect::command::{Conditioner, CorrectArgs, CorrectSummary, run_correct};
+use trainer::flowcorrect::command::{Conditioner, CorrectSummary, run_correct};
+use trainer::flowcorrect::config::FlowCorrectConfig;
 
 /// The frozen encoder of a policy runner as the trainer's conditioner: each frame's recorded
 /// cloud downsampled by the inference process's farthest-point sampling, then the encoder.
@@ -150,29 +150,17 @@ pub fn collect_anchors(
     Ok(out)
 }
 
-/// The trainer's `correct` options with their defaults for these folders.
-pub fn correct_args(data: &Path, base: &Path, out: &Path) -> anyhow::Result<CorrectArgs> {
-    #[derive(Parser)]
-    struct Wrap {
-        #[command(flatten)]
-        args: CorrectArgs,
-    }
-    let w = Wrap::try_parse_from([
-        "correct".as_ref(),
-        "--data".as_ref(),
-        data.as_os_str(),
-        "--base".as_ref(),
-        base.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-    ])?;
-    Ok(w.args)
+/// The trainer's `correct` settings with their defaults for these folders (what `trainer
+/// correct --data DATA --base BASE --out OUT` runs with). It cannot fail; the `Result` keeps
+/// the callers that `?` it unchanged.
+pub fn correct_args(data: &Path, base: &Path, out: &Path) -> anyhow::Result<FlowCorrectConfig> {
+    Ok(FlowCorrectConfig::new(data, base, out))
 }
 
-/// Trains an adapter package at `out` from the episodes in `data` with the base package at
-/// `base`, the encoder of `runner` conditioning the samples.
-pub fn train(args: &CorrectArgs, runner: &mut PolicyRunner) -> anyhow::Result<CorrectSummary> {
-    let base = BasePolicy::load(&args.base)
-        .with_context(|| format!("loading base policy {}", args.base.display()))?;
-    run_correct(args, &base, RunnerConditioner::new(runner))
+/// Trains an adapter package at `cfg.out` from the episodes in `cfg.data` with the base
+/// package at `cfg.base`, the encoder of `runner` conditioning the samples.
+pub fn train(cfg: &FlowCorrectConfig, runner: &mut PolicyRunner) -> anyhow::Result<CorrectSummary> {
+    let base = BasePolicy::load(&cfg.base)
+        .with_context(|| format!("loading base policy {}", cfg.base.display()))?;
+    run_correct(cfg, &base, RunnerConditioner::new(runner))
 }

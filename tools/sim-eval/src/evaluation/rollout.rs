@@ -14,10 +14,11 @@
 use super::chunk_source::{ChunkSource, empty_chunk};
 use crate::sim_world::{SimWorld, WorldConfig};
 use rt_loop::control_core::{
-    Command, ControlCore, CoreConfig, CycleInput, LoopState, RobotFeedback, StopReason,
+    Command, ControlCore, CoreConfig, CycleInput, CycleOutput, LoopState, StopReason,
 };
 use rt_loop::nudge_packet::NudgeIntake;
 use rt_loop::recorder::{chunk_record, step_record};
+use rt_loop::robot_link::feedback_of;
 use shm_types::episode::{EpisodeError, EpisodeWriter, ObservationRecord};
 use shm_types::header::Header;
 use shm_types::inference_to_rt::ActionChunk;
@@ -101,16 +102,6 @@ fn robot_state(world: &SimWorld, seq: u64) -> RobotState {
     }
 }
 
-fn feedback(state: &RobotState) -> RobotFeedback {
-    RobotFeedback {
-        received_ns: state.header.stamp_ns,
-        tcp_pose: shm_types::pose::Pose::from_rtde(&state.tcp_pose),
-        gripper: state.gripper,
-        robot_mode: state.robot_mode,
-        safety_mode: state.safety_mode,
-    }
-}
-
 /// Runs one episode. The source is reset with the world's seed first. With a teacher its
 /// packets go through the nudge intake and filter; with a writer the episode is recorded (the
 /// caller finishes the writer with the outcome).
@@ -121,87 +112,20 @@ pub fn run_rollout(
     mut writer: Option<&mut EpisodeWriter>,
 ) -> Result<RolloutResult, EpisodeError> {
     source.reset(crate::sim_world::sub_seed(cfg.world.seed, 7));
-    let mut world = SimWorld::new(cfg.world);
-    let mut seq = 1u64;
-    let mut state = robot_state(&world, seq);
-    let mut core = ControlCore::new(cfg.core, &feedback(&state), world.now_ns(), cfg.episode);
-    let mut intake = NudgeIntake::new();
-    let mut pending: Box<ActionChunk> = Box::new(empty_chunk());
-    let mut pending_due: Option<u64> = None;
-    let mut result = RolloutResult {
-        judgement: world.scene().judge(),
-        duration_ns: 0,
-        chunks: 0,
-        source_errors: 0,
-        steps: 0,
-        corrected_steps: 0,
-        presses: 0,
-        stop_reason: None,
-        protective_stop: false,
-    };
+    let mut ep = Episode::new(cfg);
     let mut success_since: Option<u64> = None;
-    let mut cloud_seen = 0u64;
     loop {
-        let now = world.now_ns();
-        source.push_state(&state);
-        let cloud = world.point_cloud();
-        if cloud.header.seq != cloud_seen && cfg.world.camera_on {
-            cloud_seen = cloud.header.seq;
-            source.push_cloud(cloud);
-            if let Some(w) = writer.as_deref_mut() {
-                w.observation(&ObservationRecord {
-                    stamp_ns: cloud.header.stamp_ns,
-                    points: cloud.valid().to_vec(),
-                    proprio: world.proprio(),
-                })?;
-            }
-        }
+        let now = ep.world.now_ns();
+        ep.sense(cfg, source, writer.as_deref_mut())?;
         if let Some(t) = teacher.as_deref_mut()
-            && let Some(sample) = t.step(now, world.scene())
+            && let Some(sample) = t.step(now, ep.world.scene())
         {
-            intake.offer(&sample.to_packet(), now);
+            ep.intake.offer(&sample.to_packet(), now);
         }
-        let arrived = pending_due.is_some_and(|due| now >= due);
-        if arrived {
-            pending_due = None;
-        }
-        let out = core.step(&CycleInput {
-            now_ns: now,
-            robot: &feedback(&state),
-            nudge: intake.latest(),
-            chunk: arrived.then_some(&*pending),
-        });
-        if out.chunk_accepted {
-            result.chunks += 1;
-            if let Some(w) = writer.as_deref_mut() {
-                w.chunk(&chunk_record(&pending))?;
-            }
-        }
-        if let Some(req) = out.request {
-            match source.answer(&req, &mut pending) {
-                Ok(()) => pending_due = Some(now + source.latency_ns()),
-                Err(_) => result.source_errors += 1,
-            }
-        }
-        if let Some(s) = out.step {
-            result.steps += 1;
-            result.corrected_steps += u32::from(s.mask);
-            if let Some(w) = writer.as_deref_mut() {
-                w.step(&step_record(&s))?;
-            }
-        }
-        let step = match out.command {
-            Command::Servo { pose, gripper } => {
-                world.step(&shm_types::action::Action::new(pose, gripper))
-            }
-            Command::Stop => world.step_stop(),
-            Command::Idle => world.step_idle(),
-        };
-        result.protective_stop |= step.fault.is_some();
-        seq += 1;
-        state = robot_state(&world, seq);
-        let now = world.now_ns();
-        let judged = world.scene().judge();
+        let out = ep.control(now, source, writer.as_deref_mut())?;
+        ep.actuate(out.command);
+        let now = ep.world.now_ns();
+        let judged = ep.world.scene().judge();
         if judged.success {
             let since = *success_since.get_or_insert(now);
             if now - since >= cfg.success_hold_ns {
@@ -210,14 +134,144 @@ pub fn run_rollout(
         } else {
             success_since = None;
         }
-        let stopped = out.state == LoopState::Stopped && !world.arm().physics().moving();
+        let stopped = out.state == LoopState::Stopped && !ep.world.arm().physics().moving();
         if now >= cfg.max_duration_ns || stopped {
             break;
         }
     }
-    result.judgement = world.scene().judge();
-    result.duration_ns = world.now_ns();
-    result.stop_reason = core.stop_reason();
+    let mut result = ep.result;
+    result.judgement = ep.world.scene().judge();
+    result.duration_ns = ep.world.now_ns();
+    result.stop_reason = ep.core.stop_reason();
     result.presses = teacher.map_or(0, |t| t.presses());
     Ok(result)
+}
+
+/// A rollout under way: the world, rt-loop's core with its nudge intake, the chunk on its
+/// way from the source, and the counts so far.
+struct Episode {
+    world: SimWorld,
+    core: ControlCore,
+    intake: NudgeIntake,
+    /// The last chunk the source answered, offered to the core once `pending_due` is reached.
+    pending: Box<ActionChunk>,
+    pending_due: Option<u64>,
+    /// Sequence number of `state`.
+    seq: u64,
+    /// The robot state measured at the start of this cycle.
+    state: RobotState,
+    /// Sequence number of the last point cloud handed to the source.
+    cloud_seen: u64,
+    result: RolloutResult,
+}
+
+impl Episode {
+    /// The world and the core at the start of the episode.
+    fn new(cfg: &RolloutConfig) -> Self {
+        let world = SimWorld::new(cfg.world);
+        let seq = 1u64;
+        let state = robot_state(&world, seq);
+        let core = ControlCore::new(cfg.core, &feedback_of(&state), world.now_ns(), cfg.episode);
+        let result = RolloutResult {
+            judgement: world.scene().judge(),
+            duration_ns: 0,
+            chunks: 0,
+            source_errors: 0,
+            steps: 0,
+            corrected_steps: 0,
+            presses: 0,
+            stop_reason: None,
+            protective_stop: false,
+        };
+        Self {
+            world,
+            core,
+            intake: NudgeIntake::new(),
+            pending: Box::new(empty_chunk()),
+            pending_due: None,
+            seq,
+            state,
+            cloud_seen: 0,
+            result,
+        }
+    }
+
+    /// The robot state to the source, and a new point cloud (with the camera on), recorded
+    /// as an observation with the proprio at its stamp.
+    fn sense(
+        &mut self,
+        cfg: &RolloutConfig,
+        source: &mut dyn ChunkSource,
+        writer: Option<&mut EpisodeWriter>,
+    ) -> Result<(), EpisodeError> {
+        source.push_state(&self.state);
+        let cloud = self.world.point_cloud();
+        if cloud.header.seq != self.cloud_seen && cfg.world.camera_on {
+            self.cloud_seen = cloud.header.seq;
+            source.push_cloud(cloud);
+            if let Some(w) = writer {
+                w.observation(&ObservationRecord {
+                    stamp_ns: cloud.header.stamp_ns,
+                    points: cloud.valid().to_vec(),
+                    proprio: self.world.proprio(),
+                })?;
+            }
+        }
+        Ok(())
+    }
+
+    /// One step of the core, offered the pending chunk once its latency has passed; the
+    /// accepted chunk and the executed step are counted and recorded, a chunk request goes to
+    /// the source.
+    fn control(
+        &mut self,
+        now: u64,
+        source: &mut dyn ChunkSource,
+        mut writer: Option<&mut EpisodeWriter>,
+    ) -> Result<CycleOutput, EpisodeError> {
+        let arrived = self.pending_due.is_some_and(|due| now >= due);
+        if arrived {
+            self.pending_due = None;
+        }
+        let out = self.core.step(&CycleInput {
+            now_ns: now,
+            robot: &feedback_of(&self.state),
+            nudge: self.intake.latest(),
+            chunk: arrived.then_some(&*self.pending),
+        });
+        if out.chunk_accepted {
+            self.result.chunks += 1;
+            if let Some(w) = writer.as_deref_mut() {
+                w.chunk(&chunk_record(&self.pending))?;
+            }
+        }
+        if let Some(req) = out.request {
+            match source.answer(&req, &mut self.pending) {
+                Ok(()) => self.pending_due = Some(now + source.latency_ns()),
+                Err(_) => self.result.source_errors += 1,
+            }
+        }
+        if let Some(s) = out.step {
+            self.result.steps += 1;
+            self.result.corrected_steps += u32::from(s.mask);
+            if let Some(w) = writer {
+                w.step(&step_record(&s))?;
+            }
+        }
+        Ok(out)
+    }
+
+    /// Drives the world one cycle with the core's command and measures the next robot state.
+    fn actuate(&mut self, command: Command) {
+        let step = match command {
+            Command::Servo { pose, gripper } => self
+                .world
+                .step(&shm_types::action::Action::new(pose, gripper)),
+            Command::Stop => self.world.step_stop(),
+            Command::Idle => self.world.step_idle(),
+        };
+        self.result.protective_stop |= step.fault.is_some();
+        self.seq += 1;
+        self.state = robot_state(&self.world, self.seq);
+    }
 }

@@ -34,8 +34,8 @@ fn workspace_root() -> PathBuf {
 fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
     let root = workspace_root();
     let policy = root.join("policies/pick-place/base");
-    let out = std::env::temp_dir().join(format!("fc-correction-rate-{}", std::process::id()));
-    std::fs::remove_dir_all(&out).ok();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path();
     let g = TaskGeometry::paper(TaskKind::PickPlace);
     let cells = grid_placements();
     let mut src = PolicyChunkSource::load(&policy, None, 1).unwrap();
@@ -85,5 +85,4 @@ fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
         fixed_easy.successes + 1 >= base_easy.successes,
         "the adapter keeps the easy cell"
     );
-    std::fs::remove_dir_all(&out).ok();
 }

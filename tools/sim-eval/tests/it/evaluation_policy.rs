@@ -11,7 +11,8 @@ use tabletop::task::{Placement, TaskGeometry, TaskKind};
 
 #[test]
 fn a_policy_package_drives_a_recorded_rollout() {
-    let root = std::env::temp_dir().join(format!("fc-eval-policy-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path();
     let size = FixtureSize {
         points_per_frame: 32,
         cond_dim: 32,
@@ -45,5 +46,4 @@ fn a_policy_package_drives_a_recorded_rollout() {
     let (r2, ep2) = run("b.mcap");
     assert_eq!(r, r2);
     assert_eq!(ep.chunks, ep2.chunks);
-    std::fs::remove_dir_all(&root).unwrap();
 }

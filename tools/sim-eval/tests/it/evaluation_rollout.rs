@@ -50,8 +50,8 @@ fn the_teacher_rescues_an_off_aim_grasp_through_the_nudge_path() {
 
 #[test]
 fn a_corrected_rollout_records_what_the_trainer_joins_and_repeats_bit_for_bit() {
-    let dir = std::env::temp_dir().join(format!("fc-eval-rec-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let run = |name: &str| {
         let (cfg, mut src) = setup([0.0, 0.016], 5);
         let path = dir.join(name);
@@ -118,5 +118,4 @@ fn a_corrected_rollout_records_what_the_trainer_joins_and_repeats_bit_for_bit() 
         let (a, b) = (s.a_base.unwrap(), s.a_corr.unwrap());
         (0..3).any(|i| (a[i] - b[i]).abs() > 1e-3)
     }));
-    std::fs::remove_dir_all(&dir).unwrap();
 }

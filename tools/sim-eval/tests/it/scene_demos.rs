@@ -9,7 +9,8 @@ use tabletop::task::{TaskGeometry, TaskKind};
 
 #[test]
 fn demonstrations_are_readable_episodes_at_10_hz() {
-    let dir = std::env::temp_dir().join(format!("scene-demos-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("demos");
     let files =
         record_demonstrations(TaskGeometry::paper(TaskKind::PickPlace), 2, 7, &dir).unwrap();
     assert_eq!(files.len(), 2);
@@ -45,5 +46,4 @@ fn demonstrations_are_readable_episodes_at_10_hz() {
         durations[0], durations[1],
         "two demonstrations with the same timing"
     );
-    std::fs::remove_dir_all(&dir).ok();
 }

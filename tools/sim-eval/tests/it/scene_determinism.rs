@@ -6,7 +6,8 @@ use tabletop::task::{TaskGeometry, TaskKind};
 
 #[test]
 fn same_seed_same_episode_bit_for_bit() {
-    let dir = std::env::temp_dir().join(format!("scene-determinism-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let g = TaskGeometry::paper(TaskKind::Insertion);
     let a = record_demonstrations(g, 1, 42, &dir.join("a")).unwrap();
     let b = record_demonstrations(g, 1, 42, &dir.join("b")).unwrap();
@@ -22,5 +23,4 @@ fn same_seed_same_episode_bit_for_bit() {
     assert_eq!(ea.steps, eb.steps);
     assert_eq!(std::fs::read(&a[0]).unwrap(), std::fs::read(&b[0]).unwrap());
     assert_ne!(ea.observations, ec.observations);
-    std::fs::remove_dir_all(&dir).ok();
 }
