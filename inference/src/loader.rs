@@ -88,7 +88,7 @@ impl Loader {
         let (events_tx, events_rx) = channel::<LoaderEvent>();
         let (retire_tx, retire_rx) = channel::<Adapter>();
         let thread = std::thread::Builder::new()
-            .name("inference-loader".into())
+            .name("inf-loader".into())
             .spawn(move || loader_loop(policy, probe, cfg, jobs_rx, events_tx, retire_rx))?;
         Ok(Self {
             jobs: Some(jobs_tx),

@@ -88,7 +88,7 @@ impl Recorder {
         }
         let folder = folder.to_path_buf();
         let thread = std::thread::Builder::new()
-            .name("inference-recorder".into())
+            .name("inf-recorder".into())
             .spawn(move || record_loop(&folder, filled_rx, free_tx))?;
         Ok(Self {
             filled: Some(filled_tx),

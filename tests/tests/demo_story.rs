@@ -24,6 +24,9 @@
 //! It uses the stack's binaries of its own build profile (`cargo test` builds them with
 //! `--all-targets`), else the release ones.
 
+// Test scenarios read top to bottom: long test functions are allowed.
+#![allow(clippy::too_many_lines)]
+
 use demo::story_file::StoryFile;
 use policy::package::AdapterPackage;
 use shm_types::episode::{Episode, EpisodeKind, list_episodes};

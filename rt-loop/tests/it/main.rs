@@ -1,5 +1,8 @@
 //! rt-loop's integration tests, one binary: the core against scripted robots and inference, the nudge codec and filter, the config file, the set-up order and the zero-allocation loop.
 
+// Test scenarios read top to bottom: long test functions are allowed.
+#![allow(clippy::too_many_lines)]
+
 mod common;
 mod config_file;
 mod control_core;

@@ -82,22 +82,25 @@ fn a_panic_in_the_loop_ends_rt_loop_and_keeps_its_recording() {
     );
     config.recorder.directory = dir.clone();
     let (done_tx, done_rx) = std::sync::mpsc::channel();
-    let runner = std::thread::spawn(move || {
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            run_with_link(
-                &config,
-                || {
-                    Ok(PanickingLink {
-                        polls: 0,
-                        cycles: 200,
-                    })
-                },
-                1,
-                Arc::new(AtomicBool::new(false)),
-            )
-        }));
-        done_tx.send(r.is_err()).ok();
-    });
+    let runner = std::thread::Builder::new()
+        .name("loop-runner".into())
+        .spawn(move || {
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                run_with_link(
+                    &config,
+                    || {
+                        Ok(PanickingLink {
+                            polls: 0,
+                            cycles: 200,
+                        })
+                    },
+                    1,
+                    Arc::new(AtomicBool::new(false)),
+                )
+            }));
+            done_tx.send(r.is_err()).ok();
+        })
+        .expect("spawn loop-runner thread");
     // Before the fix the scope waited for the recorder thread forever.
     let panicked = done_rx
         .recv_timeout(std::time::Duration::from_secs(20))

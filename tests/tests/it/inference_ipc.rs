@@ -10,6 +10,10 @@
 //!
 //! Needs the `inference` binary built (`cargo build -p inference`; `tools/test.sh` builds it).
 
+// Test scenarios read top to bottom: long test functions are allowed. (The crate root,
+// main.rs, is the place for this once it is free to edit.)
+#![allow(clippy::too_many_lines)]
+
 use inference::observation::ObservationHistory;
 use inference::peer::Peer;
 use inference::server::fill_chunk;
@@ -423,9 +427,14 @@ fn adapters_swap_while_chunks_stream_and_corrupt_ones_are_rejected() {
             0 if k == 4 => {
                 switch(a_id, None, &mut expected);
                 let (prefix, dir, sha) = (stack.prefix.clone(), a_dir.clone(), a_sha.clone());
-                announcer = Some(std::thread::spawn(move || {
-                    trainer::flowcorrect::announce::announce_adapter(&prefix, &dir, 1, &sha)
-                }));
+                announcer = Some(
+                    std::thread::Builder::new()
+                        .name("announcer".into())
+                        .spawn(move || {
+                            trainer::flowcorrect::announce::announce_adapter(&prefix, &dir, 1, &sha)
+                        })
+                        .expect("spawn announcer thread"),
+                );
                 phase = 1;
             }
             // One announcement per tick: the adapter subscriber keeps the newest two commands

@@ -134,11 +134,14 @@ impl Rig {
         let stop_source = Arc::new(AtomicBool::new(false));
         let source = {
             let (a, s) = (answer.clone(), stop_source.clone());
-            std::thread::spawn(move || {
-                serve_chunks(&prefix, Duration::from_millis(40), &s, &a, |t| {
-                    path_at(start, t0_ns, t)
+            std::thread::Builder::new()
+                .name("chunk-source".into())
+                .spawn(move || {
+                    serve_chunks(&prefix, Duration::from_millis(40), &s, &a, |t| {
+                        path_at(start, t0_ns, t)
+                    })
                 })
-            })
+                .expect("spawn chunk-source thread")
         };
         Self {
             _server: server,

@@ -58,12 +58,15 @@ fn newest_package_wins_after_a_pause() {
     let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
     let frozen = {
         let server = server.clone();
-        std::thread::spawn(move || {
-            server.with_sim(|sim| {
-                locked_tx.send(sim.timestamp()).unwrap();
-                release_rx.recv().ok();
+        std::thread::Builder::new()
+            .name("frozen-sim".into())
+            .spawn(move || {
+                server.with_sim(|sim| {
+                    locked_tx.send(sim.timestamp()).unwrap();
+                    release_rx.recv().ok();
+                })
             })
-        })
+            .expect("spawn frozen-sim thread")
     };
     let frozen_at = locked_rx.recv().unwrap();
     assert!(frozen_at > first, "packages queued during the pause");
@@ -99,12 +102,15 @@ fn a_silent_controller_is_a_timeout() {
     let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
     let frozen = {
         let server = server.clone();
-        std::thread::spawn(move || {
-            server.with_sim(|_| {
-                locked_tx.send(()).unwrap();
-                release_rx.recv_timeout(Duration::from_secs(10)).ok();
+        std::thread::Builder::new()
+            .name("frozen-sim".into())
+            .spawn(move || {
+                server.with_sim(|_| {
+                    locked_tx.send(()).unwrap();
+                    release_rx.recv_timeout(Duration::from_secs(10)).ok();
+                })
             })
-        })
+            .expect("spawn frozen-sim thread")
     };
     locked_rx.recv().unwrap();
     // Packages sent before the freeze may still be read; then silence past the timeout.

@@ -66,34 +66,37 @@ impl CpuLoad {
         let threads = (0..threads)
             .map(|i| {
                 let stop = stop.clone();
-                std::thread::spawn(move || {
-                    if let Some(cpu) = cpu {
-                        // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes in it.
-                        unsafe {
-                            let mut set: libc::cpu_set_t = std::mem::zeroed();
-                            libc::CPU_SET(cpu, &mut set);
-                            libc::sched_setaffinity(
-                                0,
-                                std::mem::size_of::<libc::cpu_set_t>(),
-                                &set,
-                            );
-                        }
-                    }
-                    let mut buf = vec![1.0f64 + i as f64; 1 << 20];
-                    let mut k = 0usize;
-                    while !stop.load(Ordering::Relaxed) {
-                        for _ in 0..4096 {
-                            let j = (k.wrapping_mul(2654435761)) & (buf.len() - 1);
-                            buf[j] = buf[j].mul_add(1.000001, 1e-9).sqrt() + 1.0;
-                            k += 1;
-                        }
-                    }
-                    std::hint::black_box(&buf);
-                })
+                std::thread::Builder::new()
+                    .name(format!("cpu-load-{i}"))
+                    .spawn(move || spin(i, cpu, &stop))
+                    .expect("spawn cpu-load thread")
             })
             .collect();
         Self { stop, threads }
     }
+}
+
+/// One thread of [`CpuLoad`] (the `i`th): pinned to `cpu` when given, it churns an 8 MB
+/// buffer until `stop`.
+fn spin(i: usize, cpu: Option<usize>, stop: &AtomicBool) {
+    if let Some(cpu) = cpu {
+        // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes in it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+        }
+    }
+    let mut buf = vec![1.0f64 + i as f64; 1 << 20];
+    let mut k = 0usize;
+    while !stop.load(Ordering::Relaxed) {
+        for _ in 0..4096 {
+            let j = (k.wrapping_mul(2654435761)) & (buf.len() - 1);
+            buf[j] = buf[j].mul_add(1.000001, 1e-9).sqrt() + 1.0;
+            k += 1;
+        }
+    }
+    std::hint::black_box(&buf);
 }
 
 impl Drop for CpuLoad {

@@ -36,6 +36,12 @@ pub const STACK_BINARIES: [&str; 6] = [
 ];
 
 impl RunLayout {
+    /// The simulator's dashboard address. It binds the dashboard last of its ports, so once a
+    /// connection there is accepted the RTDE and script ports are open too.
+    pub fn simulator_dashboard(&self) -> std::net::SocketAddr {
+        std::net::SocketAddr::from(([127, 0, 0, 1], 29_999 + self.port_offset))
+    }
+
     /// Path of a binary.
     pub fn bin(&self, name: &str) -> PathBuf {
         self.bin_dir.join(name)

@@ -2,5 +2,6 @@
 //! depth camera stepped together ([`sim_world`]), and the evaluation that runs the stack's real
 //! cores in it ([`evaluation`]): rollouts, the 6 × 5 grid, FlowCorrect correction experiments.
 
+pub mod cli;
 pub mod evaluation;
 pub mod sim_world;

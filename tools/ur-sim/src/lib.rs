@@ -15,6 +15,7 @@
 //! [`arm::Arm::gripper_opening`].
 
 pub mod arm;
+pub mod cli;
 pub mod dashboard;
 pub mod fields;
 pub mod kinematics;

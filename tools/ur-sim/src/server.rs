@@ -206,6 +206,18 @@ enum Kind {
     Dashboard,
 }
 
+impl Kind {
+    /// The name of the thread that serves one client of this interface (under 16 bytes,
+    /// so Linux's comm shows it whole).
+    fn worker_name(self) -> &'static str {
+        match self {
+            Kind::Rtde => "ur-sim-rtde",
+            Kind::Script => "ur-sim-script",
+            Kind::Dashboard => "ur-sim-dash",
+        }
+    }
+}
+
 fn accept(l: TcpListener, kind: Kind, s: Arc<Shared>) {
     let mut workers: Vec<JoinHandle<()>> = Vec::new();
     while !s.stop.load(Ordering::Acquire) {
@@ -215,11 +227,14 @@ fn accept(l: TcpListener, kind: Kind, s: Arc<Shared>) {
                 let _ = stream.set_nodelay(true);
                 let _ = stream.set_read_timeout(Some(Duration::from_millis(100)));
                 let s2 = s.clone();
-                let h = std::thread::spawn(move || match kind {
-                    Kind::Rtde => serve_rtde(stream, s2),
-                    Kind::Script => serve_script(stream, s2),
-                    Kind::Dashboard => dashboard::serve(stream, &s2),
-                });
+                let h = std::thread::Builder::new()
+                    .name(kind.worker_name().into())
+                    .spawn(move || match kind {
+                        Kind::Rtde => serve_rtde(stream, s2),
+                        Kind::Script => serve_script(stream, s2),
+                        Kind::Dashboard => dashboard::serve(stream, &s2),
+                    })
+                    .expect("spawn ur-sim client thread");
                 workers.push(h);
                 workers.retain(|h| !h.is_finished());
             }

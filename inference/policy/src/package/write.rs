@@ -137,16 +137,19 @@ mod tests {
         let reader = {
             let (stop, missing, seen, dir) =
                 (stop.clone(), missing.clone(), seen.clone(), dir.clone());
-            std::thread::spawn(move || {
-                while !stop.load(Ordering::Relaxed) {
-                    for f in ["m.toml", "data.bin"] {
-                        seen.fetch_add(1, Ordering::Relaxed);
-                        if !dir.join(f).is_file() {
-                            missing.fetch_add(1, Ordering::Relaxed);
+            std::thread::Builder::new()
+                .name("package-reader".into())
+                .spawn(move || {
+                    while !stop.load(Ordering::Relaxed) {
+                        for f in ["m.toml", "data.bin"] {
+                            seen.fetch_add(1, Ordering::Relaxed);
+                            if !dir.join(f).is_file() {
+                                missing.fetch_add(1, Ordering::Relaxed);
+                            }
                         }
                     }
-                }
-            })
+                })
+                .expect("spawn package-reader thread")
         };
         for k in 1..=30 {
             write(k);

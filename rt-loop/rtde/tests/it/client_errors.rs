@@ -12,20 +12,23 @@ use rtde::{FieldType, PackageType, RtdeClient, RtdeConfig, RtdeError};
 fn fake(replies: Vec<Vec<u8>>) -> RtdeConfig {
     let l = TcpListener::bind("127.0.0.1:0").unwrap();
     let port = l.local_addr().unwrap().port();
-    std::thread::spawn(move || {
-        let (mut s, _) = l.accept().unwrap();
-        let mut buf = [0u8; 4096];
-        for r in replies {
-            if s.read(&mut buf).unwrap_or(0) == 0 {
-                return;
+    std::thread::Builder::new()
+        .name("fake-controller".into())
+        .spawn(move || {
+            let (mut s, _) = l.accept().unwrap();
+            let mut buf = [0u8; 4096];
+            for r in replies {
+                if s.read(&mut buf).unwrap_or(0) == 0 {
+                    return;
+                }
+                if s.write_all(&r).is_err() {
+                    return;
+                }
             }
-            if s.write_all(&r).is_err() {
-                return;
-            }
-        }
-        // Then hold the connection until the client drops it.
-        while s.read(&mut buf).unwrap_or(0) > 0 {}
-    });
+            // Then hold the connection until the client drops it.
+            while s.read(&mut buf).unwrap_or(0) > 0 {}
+        })
+        .expect("spawn fake-controller thread");
     RtdeConfig {
         rtde_port: port,
         // Far beyond any scheduling delay of the fake's thread: a reply the fake sends is
@@ -147,18 +150,21 @@ fn a_controller_that_talks_but_never_replies_times_out() {
     // controller version: every read gets data, so only the request's deadline ends it.
     let l = TcpListener::bind("127.0.0.1:0").unwrap();
     let port = l.local_addr().unwrap().port();
-    std::thread::spawn(move || {
-        let (mut s, _) = l.accept().unwrap();
-        let mut buf = [0u8; 4096];
-        if s.read(&mut buf).unwrap_or(0) == 0 || s.write_all(&version_ok()).is_err() {
-            return;
-        }
-        let text = pkg(|b| encode::text(b, "still here", "fake", 1));
-        let end = std::time::Instant::now() + Duration::from_secs(10);
-        while std::time::Instant::now() < end && s.write_all(&text).is_ok() {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-    });
+    std::thread::Builder::new()
+        .name("talking-fake".into())
+        .spawn(move || {
+            let (mut s, _) = l.accept().unwrap();
+            let mut buf = [0u8; 4096];
+            if s.read(&mut buf).unwrap_or(0) == 0 || s.write_all(&version_ok()).is_err() {
+                return;
+            }
+            let text = pkg(|b| encode::text(b, "still here", "fake", 1));
+            let end = std::time::Instant::now() + Duration::from_secs(10);
+            while std::time::Instant::now() < end && s.write_all(&text).is_ok() {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        })
+        .expect("spawn talking-fake thread");
     let cfg = RtdeConfig {
         rtde_port: port,
         read_timeout: Duration::from_millis(100),

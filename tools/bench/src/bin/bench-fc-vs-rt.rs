@@ -103,14 +103,17 @@ impl AnonPeak {
     fn start() -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
-        let thread = std::thread::spawn(move || {
-            let mut peak = 0;
-            while !flag.load(Ordering::Relaxed) {
-                peak = peak.max(status_kb("RssAnon:"));
-                std::thread::sleep(std::time::Duration::from_millis(2));
-            }
-            peak.max(status_kb("RssAnon:"))
-        });
+        let thread = std::thread::Builder::new()
+            .name("rss-sampler".into())
+            .spawn(move || {
+                let mut peak = 0;
+                while !flag.load(Ordering::Relaxed) {
+                    peak = peak.max(status_kb("RssAnon:"));
+                    std::thread::sleep(std::time::Duration::from_millis(2));
+                }
+                peak.max(status_kb("RssAnon:"))
+            })
+            .expect("spawn rss-sampler thread");
         Self { stop, thread }
     }
 

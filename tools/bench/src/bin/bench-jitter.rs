@@ -77,23 +77,25 @@ fn main() -> anyhow::Result<()> {
         let start = shm_types::Pose::from_rtde(&start);
         let source = {
             let (p, s) = (prefix.clone(), stop_source.clone());
-            std::thread::spawn(move || {
-                let t0 = shm_types::clock::monotonic_now_ns();
-                let answer = AtomicBool::new(true);
-                serve_chunks(&p, latency, &s, &answer, |t_ns| {
-                    let t = t_ns.saturating_sub(t0) as f64 * 1e-9;
-                    let w = 0.3;
-                    let d = nalgebra::Vector3::new(
-                        0.05 * (w * t).sin(),
-                        0.05 * ((w * t).cos() - 1.0),
-                        0.0,
-                    );
-                    shm_types::Action::new(
-                        shm_types::Pose::new(start.position + d, start.rotation),
-                        1.0,
-                    )
-                })
-            })
+            std::thread::Builder::new()
+                .name("chunk-source".into())
+                .spawn(move || {
+                    let t0 = shm_types::clock::monotonic_now_ns();
+                    let answer = AtomicBool::new(true);
+                    serve_chunks(&p, latency, &s, &answer, |t_ns| {
+                        let t = t_ns.saturating_sub(t0) as f64 * 1e-9;
+                        let w = 0.3;
+                        let d = nalgebra::Vector3::new(
+                            0.05 * (w * t).sin(),
+                            0.05 * ((w * t).cos() - 1.0),
+                            0.0,
+                        );
+                        shm_types::Action::new(
+                            shm_types::Pose::new(start.position + d, start.rotation),
+                            1.0,
+                        )
+                    })
+                })?
         };
         eprintln!(
             "bench-jitter: robot = UR10 simulator over RTDE at {}",
@@ -103,7 +105,9 @@ fn main() -> anyhow::Result<()> {
     } else {
         let source = {
             let (p, s) = (prefix.clone(), stop_source.clone());
-            std::thread::spawn(move || run_chunk_source(&p, [0.45, -0.15, 0.35], latency, s))
+            std::thread::Builder::new()
+                .name("chunk-source".into())
+                .spawn(move || run_chunk_source(&p, [0.45, -0.15, 0.35], latency, s))?
         };
         let start_pose = [0.45, -0.15, 0.35, std::f64::consts::PI, 0.0, 0.0];
         eprintln!("bench-jitter: robot = in-process first-order model");
@@ -154,7 +158,12 @@ fn measure<L: RobotLink>(
     let drain = std::thread::scope(|scope| {
         let done = Arc::new(AtomicBool::new(false));
         let d = done.clone();
-        let drainer = scope.spawn(move || drain_records(&d, || consumer.dequeue().is_some()));
+        let drainer = std::thread::Builder::new()
+            .name("record-drain".into())
+            .spawn_scoped(scope, move || {
+                drain_records(&d, || consumer.dequeue().is_some())
+            })
+            .expect("spawn record-drain thread");
         apply_rt(cli);
         let reason = lp.run_observed(&stop, |w, c| {
             if wake.len() < wake.capacity() {
@@ -215,10 +224,13 @@ fn start_cyclictest(cli: &Cli) -> Option<std::process::Child> {
 
 /// A thread that sets `stop` after `d`.
 fn stop_after(stop: Arc<AtomicBool>, d: Duration) -> std::thread::JoinHandle<()> {
-    std::thread::spawn(move || {
-        std::thread::sleep(d);
-        stop.store(true, Ordering::Relaxed);
-    })
+    std::thread::Builder::new()
+        .name("stop-timer".into())
+        .spawn(move || {
+            std::thread::sleep(d);
+            stop.store(true, Ordering::Relaxed);
+        })
+        .expect("spawn stop-timer thread")
 }
 
 /// Empties the record queue (`take_one` takes one item out, false when it is empty) every

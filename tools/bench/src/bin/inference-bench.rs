@@ -97,20 +97,22 @@ fn iceoryx2_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
     let p2 = prefix.clone();
     let ready = std::sync::Arc::new(std::sync::Barrier::new(2));
     let r2 = ready.clone();
-    let echo = std::thread::spawn(move || -> anyhow::Result<()> {
-        let node = bus::node(Signals::Handled)?;
-        let ping = PING.subscriber(&node, &p2)?;
-        let pong = PONG.publisher(&node, &p2)?;
-        r2.wait();
-        let mut left = n + 100;
-        while left > 0 {
-            if let Some(s) = ping.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
-                pong.send_copy(*s).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-                left -= 1;
+    let echo = std::thread::Builder::new()
+        .name("iceoryx2-echo".into())
+        .spawn(move || -> anyhow::Result<()> {
+            let node = bus::node(Signals::Handled)?;
+            let ping = PING.subscriber(&node, &p2)?;
+            let pong = PONG.publisher(&node, &p2)?;
+            r2.wait();
+            let mut left = n + 100;
+            while left > 0 {
+                if let Some(s) = ping.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
+                    pong.send_copy(*s).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                    left -= 1;
+                }
             }
-        }
-        Ok(())
-    });
+            Ok(())
+        })?;
     let node = bus::node(Signals::Handled)?;
     let ping = PING.publisher(&node, &prefix)?;
     let pong = PONG.subscriber(&node, &prefix)?;
@@ -142,14 +144,16 @@ fn iceoryx2_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
 fn unix_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
     let (mut a, mut b) = std::os::unix::net::UnixStream::pair()?;
     let size = std::mem::size_of::<ActionChunk>();
-    let echo = std::thread::spawn(move || -> std::io::Result<()> {
-        let mut buf = vec![0u8; size];
-        for _ in 0..n + 100 {
-            b.read_exact(&mut buf)?;
-            b.write_all(&buf)?;
-        }
-        Ok(())
-    });
+    let echo = std::thread::Builder::new().name("unix-echo".into()).spawn(
+        move || -> std::io::Result<()> {
+            let mut buf = vec![0u8; size];
+            for _ in 0..n + 100 {
+                b.read_exact(&mut buf)?;
+                b.write_all(&buf)?;
+            }
+            Ok(())
+        },
+    )?;
     let mut buf = vec![0u8; size];
     let mut out = Vec::with_capacity(n);
     for i in 0..n + 100 {

@@ -273,16 +273,25 @@ impl Story<'_> {
         })
     }
 
-    /// Starts the simulator for a try and waits for its RTDE server; `None` when it did not
-    /// start (the story fails, the reason said).
+    /// Starts the simulator for a try and waits until its ports accept connections; `None`
+    /// when it did not start (the story fails, the reason said).
     fn start_simulator(&mut self) -> anyhow::Result<Option<ChildId>> {
         let id = self.sup.spawn(&self.s.layout.ur_sim())?;
-        let stop = self.stop;
-        let stopped = || stop.load(std::sync::atomic::Ordering::Relaxed);
-        if !self
-            .sup
-            .wait_for_log(id, "ur-sim: rtde", Duration::from_secs(10), &stopped)
-        {
+        let dashboard = self.s.layout.simulator_dashboard();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let listening = loop {
+            let probe =
+                std::net::TcpStream::connect_timeout(&dashboard, Duration::from_millis(100));
+            if probe.is_ok() {
+                break true;
+            }
+            let stopping = self.stop.load(std::sync::atomic::Ordering::Relaxed);
+            if stopping || !self.sup.alive(id) || Instant::now() >= deadline {
+                break false;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        if !listening {
             let why = format!(
                 "simulator did not start: {}",
                 tail(&self.sup.log_text(id), 10)

@@ -1,33 +1,15 @@
 //! Keyboard nudge tool: steer rt-loop's correction from a terminal (see `nudge::keyboard`
 //! for the keys).
 
-use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
+use nudge::cli::KeyboardArgs;
 use nudge::keyboard::{KeyEffect, KeyStep, RawTerminal, apply_key};
 use nudge::{DeviceState, NudgeSender};
 
-/// Nudge rt-loop from the keyboard.
-#[derive(Parser)]
-#[command(version)]
-struct Cli {
-    /// rt-loop's nudge address.
-    #[arg(long, default_value = rt_loop::nudge_input::DEFAULT_NUDGE_ADDR)]
-    to: SocketAddr,
-    /// Packets per second.
-    #[arg(long, default_value_t = 60.0)]
-    rate_hz: f64,
-    /// Translation per key press, mm.
-    #[arg(long, default_value_t = 5.0)]
-    step_mm: f64,
-    /// Rotation per key press, degrees.
-    #[arg(long, default_value_t = 2.0)]
-    step_deg: f64,
-}
-
 fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+    let cli = KeyboardArgs::parse();
     if !(cli.rate_hz.is_finite() && cli.rate_hz >= 1.0) {
         anyhow::bail!("--rate-hz must be at least 1");
     }

@@ -1,29 +1,12 @@
 //! Record scripted expert demonstrations of the tabletop tasks as episode files.
 
 use clap::Parser;
+use sim_eval::cli::SceneDemosArgs;
 use sim_eval::sim_world::record_demonstrations;
-use std::path::PathBuf;
 use tabletop::task::{TaskGeometry, TaskKind};
 
-/// Record expert demonstrations (simulated clock) in the episode format.
-#[derive(Parser)]
-struct Args {
-    /// Task: pick-place, pouring, cup-upright, insertion, or all.
-    #[arg(long, default_value = "all")]
-    task: String,
-    /// Demonstrations per task.
-    #[arg(long, default_value_t = 8)]
-    count: usize,
-    /// Seed (placements, the expert's variety, camera noise).
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Output folder (one sub-folder per task).
-    #[arg(long, default_value = "data/demos")]
-    out: PathBuf,
-}
-
 fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
+    let args = SceneDemosArgs::parse();
     let tasks: Vec<TaskKind> = if args.task == "all" {
         TaskKind::ALL.to_vec()
     } else {

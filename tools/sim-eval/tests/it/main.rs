@@ -1,5 +1,8 @@
 //! The simulated clock's integration tests, one binary: the scene's tasks, determinism, teacher and allocation; the world's arm; rollouts, grids and the correction rate.
 
+// Test scenarios read top to bottom: long test functions are allowed.
+#![allow(clippy::too_many_lines)]
+
 mod correction_rate;
 mod evaluation_grid;
 mod evaluation_policy;

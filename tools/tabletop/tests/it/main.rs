@@ -1,3 +1,6 @@
 //! The tabletop scene's integration tests, one binary.
 
+// Test scenarios read top to bottom: long test functions are allowed.
+#![allow(clippy::too_many_lines)]
+
 mod camera;

@@ -1,0 +1,42 @@
+//! The command lines of `scene-demos` and `scene-anchors` (in the library, so that whoever
+//! starts them can check the command line it builds against them).
+
+use crate::evaluation::PolicyTaskArgs;
+use std::path::PathBuf;
+
+/// Record expert demonstrations (simulated clock) in the episode format.
+#[derive(Debug, clap::Parser)]
+pub struct SceneDemosArgs {
+    /// Task: pick-place, pouring, cup-upright, insertion, or all.
+    #[arg(long, default_value = "all")]
+    pub task: String,
+    /// Demonstrations per task.
+    #[arg(long, default_value_t = 8)]
+    pub count: usize,
+    /// Seed (placements, the expert's variety, camera noise).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder (one sub-folder per task).
+    #[arg(long, default_value = "data/demos")]
+    pub out: PathBuf,
+}
+
+/// Record successful uncorrected rollouts of a policy (FlowCorrect's anchors).
+#[derive(Debug, clap::Parser)]
+pub struct SceneAnchorsArgs {
+    /// The policy package and the task it runs.
+    #[command(flatten)]
+    pub policy: PolicyTaskArgs,
+    /// Anchor rollouts to keep.
+    #[arg(long, default_value_t = 15)]
+    pub count: usize,
+    /// Leave out the grid cells within 2 cm of this position (x y, m): the one being corrected.
+    #[arg(long, num_args = 2, value_names = ["X", "Y"], allow_negative_numbers = true)]
+    pub exclude_near: Option<Vec<f64>>,
+    /// Seed of the scenes and of inference's noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+}
