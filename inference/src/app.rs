@@ -1,12 +1,13 @@
 //! The inference process: command-line settings and the serving loop over the iceoryx2 ports.
 
 use crate::ipc::Ports;
-use crate::loader::{LoadJob, Loader, LoaderConfig, LoaderEvent};
+use crate::loader::{AdapterTrust, LoadJob, Loader, LoaderConfig, LoaderEvent};
 use crate::recorder::Recorder;
 use crate::server::Server;
 use policy::adapter_check::{DEFAULT_MAX_PROBE_VELOCITY, load_adapter};
 use policy::package::PolicyPackage;
 use policy::runner::PolicyRunner;
+use policy::signing::AdapterVerifier;
 use shm_types::clock::MonotonicClock;
 use shm_types::clock::monotonic_now_ns;
 use shm_types::header::Header;
@@ -55,6 +56,13 @@ pub struct Args {
     /// Bound on |velocity| in an adapter's probe run.
     #[arg(long, default_value_t = DEFAULT_MAX_PROBE_VELOCITY)]
     pub max_probe_velocity: f32,
+    /// Load adapters only from inside this folder (announced paths elsewhere are refused).
+    #[arg(long)]
+    pub adapter_dir: Option<PathBuf>,
+    /// Load adapters only when signed by the trainer key whose public half is in this file
+    /// (64 hexadecimal digits; `trainer correct --signing-key`).
+    #[arg(long)]
+    pub adapter_public_key: Option<PathBuf>,
 }
 
 /// `--status-every-s`: a finite number of seconds in [0, 86 400].
@@ -162,12 +170,22 @@ fn start(args: &Args) -> anyhow::Result<Serving> {
     if let Some(n) = args.ode_steps {
         runner.set_ode_steps(n)?;
     }
+    let trust = AdapterTrust {
+        folder: args.adapter_dir.clone(),
+        verifier: args
+            .adapter_public_key
+            .as_deref()
+            .map(AdapterVerifier::from_file)
+            .transpose()?,
+    };
     let loader_cfg = LoaderConfig {
         threads: args.threads,
         max_probe_velocity: args.max_probe_velocity,
         watch: args.watch.clone(),
+        trust: trust.clone(),
     };
     if let Some(dir) = &args.adapter {
+        trust.check(dir)?;
         let mut probe = PolicyRunner::new(&policy, args.threads)?;
         let a = load_adapter(
             dir,

@@ -5,6 +5,7 @@
 use policy::adapter_check::load_adapter;
 use policy::package::{ADAPTER_MANIFEST, PolicyPackage};
 use policy::runner::{Adapter, PolicyRunner};
+use policy::signing::AdapterVerifier;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
@@ -52,6 +53,44 @@ pub struct LoaderConfig {
     pub max_probe_velocity: f32,
     /// Folder to watch for new packages (its subfolders holding `adapter.toml`).
     pub watch: Option<PathBuf>,
+    /// Who may supply adapters.
+    pub trust: AdapterTrust,
+}
+
+/// Who may supply adapters: where packages may come from and whose signature they must carry.
+/// An announcement arrives on a bus any local process can publish on, so without these the
+/// package's own checks (hashes, finite weights, the probe run) are all that stand between a
+/// path and the robot.
+#[derive(Clone, Debug, Default)]
+pub struct AdapterTrust {
+    /// Packages load only from inside this folder (resolved, links followed).
+    pub folder: Option<PathBuf>,
+    /// Packages load only with a signature of the trainer's key ([`policy::signing`]).
+    pub verifier: Option<AdapterVerifier>,
+}
+
+impl AdapterTrust {
+    /// Whether the package at `dir` may be loaded: inside the folder, signed by the key.
+    pub fn check(&self, dir: &Path) -> anyhow::Result<()> {
+        if let Some(folder) = &self.folder {
+            let resolved = dir
+                .canonicalize()
+                .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+            let allowed = folder
+                .canonicalize()
+                .map_err(|e| anyhow::anyhow!("adapter folder {}: {e}", folder.display()))?;
+            anyhow::ensure!(
+                resolved.starts_with(&allowed) && resolved != allowed,
+                "{}: outside the adapter folder {} (packages load only from there)",
+                dir.display(),
+                allowed.display()
+            );
+        }
+        if let Some(v) = &self.verifier {
+            v.verify_package(dir, ADAPTER_MANIFEST)?;
+        }
+        Ok(())
+    }
 }
 
 /// The serving thread's end of the loader.
@@ -147,21 +186,26 @@ fn loader_loop(
         .collect();
     let validate = |probe: &mut PolicyRunner, job: LoadJob| {
         let start = std::time::Instant::now();
-        let r = load_adapter(
-            &job.path,
-            &policy,
-            probe,
-            cfg.threads,
-            cfg.max_probe_velocity,
-        )
-        .and_then(|a| match &job.sha256 {
-            Some(want) if *want != a.sha256 => Err(anyhow::anyhow!(
-                "{}: manifest sha256 {} differs from the announced {want}",
-                job.path.display(),
-                a.sha256
-            )),
-            _ => Ok(a),
-        });
+        let r = cfg
+            .trust
+            .check(&job.path)
+            .and_then(|()| {
+                load_adapter(
+                    &job.path,
+                    &policy,
+                    probe,
+                    cfg.threads,
+                    cfg.max_probe_velocity,
+                )
+            })
+            .and_then(|a| match &job.sha256 {
+                Some(want) if *want != a.sha256 => Err(anyhow::anyhow!(
+                    "{}: manifest sha256 {} differs from the announced {want}",
+                    job.path.display(),
+                    a.sha256
+                )),
+                _ => Ok(a),
+            });
         match r {
             Ok(adapter) => LoaderEvent::Ready {
                 adapter: Box::new(adapter),

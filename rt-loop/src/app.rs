@@ -206,9 +206,21 @@ fn open_ports(services: &ServicesConfig) -> anyhow::Result<LoopPorts> {
 /// Binds the nudge socket (taking only the configured device's datagrams, if one is set) and
 /// warns when any host that reaches it could steer the arm.
 fn open_nudge_input(cfg: &NudgeInputConfig) -> anyhow::Result<NudgeInput> {
+    let key = cfg
+        .key_file
+        .as_deref()
+        .map(crate::nudge_auth::NudgeKey::from_file)
+        .transpose()?;
     let nudge = NudgeInput::bind(cfg.listen)
         .map_err(|e| anyhow::anyhow!("nudge input {}: {e}", cfg.listen))?
-        .only_from(cfg.device);
+        .only_from(cfg.device)
+        .with_key(key);
+    if let Some(f) = &cfg.key_file {
+        eprintln!(
+            "rt-loop: nudge packets must be signed with the key in {}",
+            f.display()
+        );
+    }
     match cfg.device {
         Some(d) => eprintln!(
             "rt-loop: nudge packets on udp {}, only from {d}",
@@ -216,10 +228,11 @@ fn open_nudge_input(cfg: &NudgeInputConfig) -> anyhow::Result<NudgeInput> {
         ),
         None => eprintln!("rt-loop: nudge packets on udp {}", nudge.local_addr()?),
     }
-    if cfg.device.is_none() && !cfg.listen.ip().is_loopback() {
+    if cfg.device.is_none() && cfg.key_file.is_none() && !cfg.listen.ip().is_loopback() {
         eprintln!(
             "rt-loop: WARNING: nudge input listens on {} with no device address \
-             ([nudge_input] device): any host that reaches it can steer the arm",
+             ([nudge_input] device) and no key ([nudge_input] key_file): any host that \
+             reaches it can steer the arm",
             cfg.listen
         );
     }

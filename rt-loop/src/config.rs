@@ -42,6 +42,11 @@ pub struct NudgeInputConfig {
     /// not a loopback address.
     #[serde(default)]
     pub device: Option<SocketAddr>,
+    /// File holding the key shared with the nudge device (64 hexadecimal digits, readable by
+    /// its owner only). Set, only datagrams signed with it are taken (`rt_loop::nudge_auth`);
+    /// a bad tag or a replayed packet is dropped and counted, never recorded.
+    #[serde(default)]
+    pub key_file: Option<std::path::PathBuf>,
 }
 
 impl Default for NudgeInputConfig {
@@ -51,6 +56,7 @@ impl Default for NudgeInputConfig {
                 .parse()
                 .expect("valid default"),
             device: None,
+            key_file: None,
         }
     }
 }

@@ -86,12 +86,16 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
         }
         let now = monotonic_now_ns().max(state.header.stamp_ns);
         let core = ControlCore::new(config, &feedback_of(&state), now, episode);
+        let intake = nudge
+            .as_ref()
+            .and_then(|n| n.key().cloned())
+            .map_or_else(NudgeIntake::new, NudgeIntake::with_key);
         Ok(Self {
             core,
             link,
             ports,
             nudge,
-            intake: NudgeIntake::new(),
+            intake,
             sink,
             state,
             chunk: ActionChunk::default(),

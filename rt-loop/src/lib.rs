@@ -1,7 +1,8 @@
 //! The 125 Hz control loop: sans-IO core (chunk scheduling and interpolation, nudge filter, safety envelope, watchdogs) and its edges (RTDE client, UDP nudge input, iceoryx2 ports, recorder, real-time set-up).
 //!
 //! - Core (no IO, clock passed in): [`control_core`] over [`chunk_schedule`], [`nudge_filter`],
-//!   [`envelope`]; the nudge packet codec [`nudge_packet`].
+//!   [`envelope`]; the nudge packet codec [`nudge_packet`] and its optional shared-key
+//!   authentication [`nudge_auth`].
 //! - Edges: [`robot_link`] (the robot as the loop sees it), [`rtde_link`] (the loop's robot over RTDE), [`nudge_input`] (UDP), [`ports`]
 //!   (iceoryx2), [`recorder`] (SPSC queue and episode writer thread), [`rt_setup`]
 //!   (SCHED_FIFO, mlockall, affinity, stack), [`control_loop`] (one cycle and the 125 Hz pacing),
@@ -14,6 +15,7 @@ pub mod control_core;
 pub mod control_loop;
 pub mod envelope;
 pub mod latency_stats;
+pub mod nudge_auth;
 pub mod nudge_filter;
 pub mod nudge_input;
 pub mod nudge_packet;

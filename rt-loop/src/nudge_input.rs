@@ -5,7 +5,8 @@
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
 
-use crate::nudge_packet::{NudgeIntake, PACKET_LEN};
+use crate::nudge_auth::{AUTH_PACKET_LEN, NudgeKey};
+use crate::nudge_packet::NudgeIntake;
 
 /// Default address the loop listens on for nudge packets.
 pub const DEFAULT_NUDGE_ADDR: &str = "127.0.0.1:30110";
@@ -16,8 +17,9 @@ pub const MAX_DATAGRAMS_PER_CYCLE: usize = 64;
 /// A bound, non-blocking nudge socket.
 pub struct NudgeInput {
     socket: UdpSocket,
-    buffer: [u8; 2 * PACKET_LEN],
+    buffer: [u8; 2 * AUTH_PACKET_LEN],
     device: Option<SocketAddr>,
+    key: Option<NudgeKey>,
     /// Receive errors other than "would block".
     pub errors: u64,
     /// Datagrams dropped because another address than the device sent them.
@@ -31,8 +33,9 @@ impl NudgeInput {
         socket.set_nonblocking(true)?;
         Ok(Self {
             socket,
-            buffer: [0; 2 * PACKET_LEN],
+            buffer: [0; 2 * AUTH_PACKET_LEN],
             device: None,
+            key: None,
             errors: 0,
             foreign: 0,
         })
@@ -44,6 +47,18 @@ impl NudgeInput {
     pub fn only_from(mut self, device: Option<SocketAddr>) -> Self {
         self.device = device;
         self
+    }
+
+    /// Requires datagrams signed with `key` ([`crate::nudge_auth`]); the loop's intake takes
+    /// the key from here.
+    pub fn with_key(mut self, key: Option<NudgeKey>) -> Self {
+        self.key = key;
+        self
+    }
+
+    /// The shared key datagrams must be signed with, when one is configured.
+    pub fn key(&self) -> Option<&NudgeKey> {
+        self.key.as_ref()
     }
 
     fn accepts(&self, from: SocketAddr) -> bool {

@@ -13,6 +13,7 @@
 //! | 44 | f64 × 4 | device orientation quaternion w, x, y, z (unit) |
 //! | 76 | f64 | gripper command, 0 closed … 1 open |
 
+use crate::nudge_auth::NudgeKey;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 /// Size of one packet, bytes.
@@ -191,10 +192,14 @@ pub struct NudgeSample {
 }
 
 /// Sans-IO intake of nudge datagrams: decodes, drops malformed and out-of-order packets (and
-/// counts them), keeps the newest sample.
+/// counts them), keeps the newest sample. With a shared key ([`NudgeIntake::with_key`]) it
+/// takes only authenticated datagrams ([`crate::nudge_auth`]) whose sender stamp is later
+/// than every one taken before.
 #[derive(Clone, Debug, Default)]
 pub struct NudgeIntake {
+    key: Option<NudgeKey>,
     last_sequence: Option<u32>,
+    last_stamp_ns: Option<u64>,
     last_accept_ns: u64,
     latest: Option<NudgeSample>,
     /// Datagrams that did not decode.
@@ -203,6 +208,10 @@ pub struct NudgeIntake {
     pub out_of_order: u64,
     /// Packets accepted.
     pub accepted: u64,
+    /// Datagrams refused by the key: unsigned, of another length, or a wrong tag.
+    pub bad_mac: u64,
+    /// Authenticated packets whose sender stamp is not later than one already taken (a replay).
+    pub replayed: u64,
 }
 
 /// After this long without an accepted packet any sequence number is taken (the sender may
@@ -210,13 +219,36 @@ pub struct NudgeIntake {
 pub const SEQUENCE_RESET_NS: u64 = 500_000_000;
 
 impl NudgeIntake {
-    /// An empty intake.
+    /// An empty intake that takes unauthenticated packets.
     pub fn new() -> Self {
         Self::default()
     }
 
+    /// An empty intake that takes only datagrams signed with `key`.
+    pub fn with_key(key: NudgeKey) -> Self {
+        Self {
+            key: Some(key),
+            ..Self::default()
+        }
+    }
+
+    /// Whether the intake requires signed datagrams.
+    pub fn keyed(&self) -> bool {
+        self.key.is_some()
+    }
+
     /// Offers one datagram received at `now_ns`; returns whether it was accepted.
     pub fn offer(&mut self, bytes: &[u8], now_ns: u64) -> bool {
+        let bytes = match &self.key {
+            None => bytes,
+            Some(key) => match key.verify(bytes) {
+                Some(packet) => packet,
+                None => {
+                    self.bad_mac += 1;
+                    return false;
+                }
+            },
+        };
         let packet = match NudgePacket::decode(bytes) {
             Ok(p) => p,
             Err(_) => {
@@ -224,6 +256,10 @@ impl NudgeIntake {
                 return false;
             }
         };
+        if self.key.is_some() && self.last_stamp_ns.is_some_and(|s| packet.stamp_ns <= s) {
+            self.replayed += 1;
+            return false;
+        }
         if let Some(last) = self.last_sequence {
             let newer = (packet.sequence.wrapping_sub(last) as i32) > 0;
             let restarted = now_ns.saturating_sub(self.last_accept_ns) > SEQUENCE_RESET_NS;
@@ -233,6 +269,7 @@ impl NudgeIntake {
             }
         }
         self.last_sequence = Some(packet.sequence);
+        self.last_stamp_ns = Some(packet.stamp_ns);
         self.last_accept_ns = now_ns;
         self.accepted += 1;
         self.latest = Some(NudgeSample {
@@ -250,8 +287,8 @@ impl NudgeIntake {
         self.latest.as_ref()
     }
 
-    /// All packets dropped (malformed and out of order).
+    /// All packets dropped (malformed, out of order, refused by the key, replayed).
     pub fn dropped(&self) -> u64 {
-        self.malformed + self.out_of_order
+        self.malformed + self.out_of_order + self.bad_mac + self.replayed
     }
 }

@@ -31,6 +31,20 @@ pub enum Command {
     Retrain(RetrainArgs),
     /// Announce an adapter package already written (by `correct`) to inference.
     Announce(AnnounceArgs),
+    /// Make an ed25519 key pair for signing adapters (`correct --signing-key`) and checking
+    /// them (inference's `--adapter-public-key`).
+    Keygen(KeygenArgs),
+}
+
+/// Arguments of `trainer keygen`.
+#[derive(Debug, Args)]
+pub struct KeygenArgs {
+    /// The secret key file to create (mode 600; refused if it exists).
+    #[arg(long)]
+    pub secret: PathBuf,
+    /// The public key file to create.
+    #[arg(long)]
+    pub public: PathBuf,
 }
 
 /// Arguments of `trainer announce`.
@@ -126,6 +140,9 @@ pub struct CorrectArgs {
     /// Keep a progress report (JSON) in this file: `progress`.
     #[arg(long)]
     pub progress: Option<PathBuf>,
+    /// Sign the package with the ed25519 key in this file: `signing_key`.
+    #[arg(long)]
+    pub signing_key: Option<PathBuf>,
 }
 
 impl CorrectArgs {
@@ -182,6 +199,9 @@ impl CorrectArgs {
         if self.progress.is_some() {
             c.progress.clone_from(&self.progress);
         }
+        if self.signing_key.is_some() {
+            c.signing_key.clone_from(&self.signing_key);
+        }
     }
 }
 
@@ -220,6 +240,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Correct(a) => run_correct_command(&a),
         Command::Retrain(a) => run_retrain_command(&a),
         Command::Announce(a) => announce(a),
+        Command::Keygen(a) => keygen(&a),
     }
 }
 
@@ -237,6 +258,33 @@ fn run_correct_command(a: &CorrectArgs) -> anyhow::Result<()> {
         s.counts.2,
         s.adapter.parameter_count(),
         s.train_seconds
+    );
+    Ok(())
+}
+
+/// `trainer keygen`: a fresh ed25519 key pair from the operating system's random source.
+fn keygen(a: &KeygenArgs) -> anyhow::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut seed = [0u8; 32];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut seed))
+        .context("reading /dev/urandom")?;
+    let signer = policy::signing::AdapterSigner::new(&seed);
+    let hex: String = seed.iter().map(|b| format!("{b:02x}")).collect();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(&a.secret)
+        .and_then(|mut f| writeln!(f, "{hex}"))
+        .with_context(|| a.secret.display().to_string())?;
+    std::fs::write(&a.public, format!("{}\n", signer.public_key_hex()))
+        .with_context(|| a.public.display().to_string())?;
+    println!(
+        "secret key {} (keep it on the training machine), public key {}",
+        a.secret.display(),
+        a.public.display()
     );
     Ok(())
 }

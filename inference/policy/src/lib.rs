@@ -8,6 +8,7 @@
 //! - [`bound_session`], [`runner`]: the in-process runner (encoder, trunk, heads, gate, the
 //!   N-step ODE).
 //! - [`adapter_check`]: validating an adapter package before it may serve.
+//! - [`signing`]: ed25519 signatures over adapter manifests (trainer signs, inference checks).
 //! - [`downsample`]: farthest-point sampling of a point cloud to the policy's M points.
 //! - `fixture` (feature `testing`): packages from random weights with the policy's ONNX
 //!   contract, for tests and benchmarks.
@@ -22,5 +23,6 @@ pub mod onnx_graph;
 pub mod package;
 pub mod runner;
 pub mod runtime;
+pub mod signing;
 
 pub use runner::{Adapter, ChunkMatrix, GateMode, Observation, PolicyRunner, Sample};

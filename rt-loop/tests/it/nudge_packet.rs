@@ -1,5 +1,6 @@
 //! The nudge packet codec and intake: layout, validation, ordering.
 
+use rt_loop::nudge_auth::{AUTH_PACKET_LEN, KEY_LEN, NudgeKey};
 use rt_loop::nudge_packet::{NudgeIntake, NudgePacket, PACKET_LEN, PacketError, SEQUENCE_RESET_NS};
 
 fn packet(sequence: u32) -> NudgePacket {
@@ -101,4 +102,53 @@ fn intake_drops_and_counts_out_of_order_and_malformed() {
     assert!(intake.offer(&bytes(&packet(500)), 2));
     assert!(!intake.offer(&bytes(&packet(1)), 3));
     assert!(intake.offer(&bytes(&packet(1)), 3 + SEQUENCE_RESET_NS + 1));
+}
+
+/// A packet stamped `stamp_ns` with sequence `sequence`, signed with `key`.
+fn signed(key: &NudgeKey, sequence: u32, stamp_ns: u64) -> [u8; AUTH_PACKET_LEN] {
+    key.sign(&bytes(&NudgePacket {
+        stamp_ns,
+        ..packet(sequence)
+    }))
+}
+
+#[test]
+fn a_keyed_intake_takes_only_signed_fresh_packets_and_counts_the_rest() {
+    let key = NudgeKey::new(&[0x5a; KEY_LEN]);
+    let mut intake = NudgeIntake::with_key(key.clone());
+    assert!(intake.keyed());
+    let t = 1_000_000_000u64;
+    let first = signed(&key, 1, 10);
+    assert!(intake.offer(&first, t));
+    let taken = *intake.latest().unwrap();
+    // An unsigned packet, one signed with another key, one with a flipped bit: refused.
+    assert!(!intake.offer(&bytes(&packet(2)), t + 1));
+    assert!(!intake.offer(&signed(&NudgeKey::new(&[0x5b; KEY_LEN]), 3, 20), t + 2));
+    let mut tampered = signed(&key, 4, 30);
+    tampered[20] ^= 0x01;
+    assert!(!intake.offer(&tampered, t + 3));
+    assert_eq!(intake.bad_mac, 3);
+    // The recorded first packet sent again after a silence that lets the sequence restart:
+    // its stamp is not later than the last one taken, so it is a replay.
+    let later = t + SEQUENCE_RESET_NS + 1;
+    assert!(!intake.offer(&first, later));
+    assert_eq!(intake.replayed, 1);
+    assert_eq!(
+        intake.latest(),
+        Some(&taken),
+        "nothing refused changed the sample"
+    );
+    assert_eq!(intake.accepted, 1);
+    assert_eq!(intake.dropped(), 4);
+    // The device restarting its sequence numbers with a later stamp is taken.
+    assert!(intake.offer(&signed(&key, 1, 40), later + 1));
+    assert_eq!(intake.accepted, 2);
+}
+
+#[test]
+fn an_open_intake_refuses_signed_datagrams_as_malformed() {
+    let key = NudgeKey::new(&[1; KEY_LEN]);
+    let mut intake = NudgeIntake::new();
+    assert!(!intake.offer(&signed(&key, 1, 10), 0));
+    assert_eq!((intake.malformed, intake.bad_mac), (1, 0));
 }

@@ -19,7 +19,9 @@ use inference::peer::Peer;
 use inference::server::fill_chunk;
 use integration_tests::{ChildGuard, binary};
 use policy::fixture::{AdapterParts, FixtureSize, PolicyFixture, adapter_parts, write_policy};
+use policy::package::ADAPTER_MANIFEST;
 use policy::package::{AdapterPackage, PolicyPackage};
+use policy::signing::AdapterSigner;
 use policy::{Adapter, Observation, PolicyRunner, Sample};
 use shm_types::camera_to_inference::PointCloud;
 use shm_types::clock::monotonic_now_ns;
@@ -532,4 +534,90 @@ fn adapters_swap_while_chunks_stream_and_corrupt_ones_are_rejected() {
         "watched-folder package rejected: {log}"
     );
     stack.stop();
+}
+
+#[test]
+fn only_signed_adapters_from_the_adapter_folder_serve() {
+    let _serial = integration_tests::one_at_a_time();
+    let signer = AdapterSigner::new(&[21; 32]);
+    let public_hex = signer.public_key_hex();
+    let stack = Stack::start("signed", |root, _| {
+        std::fs::create_dir_all(root.join("trusted")).unwrap();
+        std::fs::write(root.join("adapter.pub"), &public_hex).unwrap();
+        vec![
+            "--adapter-dir".into(),
+            root.join("trusted").to_str().unwrap().into(),
+            "--adapter-public-key".into(),
+            root.join("adapter.pub").to_str().unwrap().into(),
+        ]
+    });
+    let fx = stack.fx.clone();
+    let write = |dir: &Path, seed: u64, sign_with: Option<&AdapterSigner>| {
+        let sha = adapter_parts(&fx, seed, 1, 40.0).write(dir).unwrap();
+        if let Some(s) = sign_with {
+            let manifest = std::fs::read(dir.join(ADAPTER_MANIFEST)).unwrap();
+            let (name, bytes) = s.seal(&manifest);
+            std::fs::write(dir.join(name), bytes).unwrap();
+        }
+        sha
+    };
+    let trusted = stack.root.join("trusted");
+    let other_key = AdapterSigner::new(&[22; 32]);
+    // Refused: unsigned; signed with another key; signed right but outside the folder.
+    let bad = [
+        (
+            trusted.join("unsigned"),
+            write(&trusted.join("unsigned"), 40, None),
+        ),
+        (
+            trusted.join("forged"),
+            write(&trusted.join("forged"), 41, Some(&other_key)),
+        ),
+        (
+            stack.root.join("elsewhere"),
+            write(&stack.root.join("elsewhere"), 42, Some(&signer)),
+        ),
+    ];
+    let good_dir = trusted.join("good");
+    let good_sha = write(&good_dir, 43, Some(&signer));
+    let good_id = policy::package::id_from_sha256_hex(&good_sha);
+    let mut hist = ObservationHistory::new();
+    let (mut sent, mut served_good, mut k) = (0, false, 0u64);
+    while !served_good {
+        assert!(k < 400, "the signed adapter never served: {}", stack.log());
+        let (req, chunk, _) = tick(&stack.peer, &mut hist, k);
+        k += 1;
+        let chunk =
+            chunk.unwrap_or_else(|| panic!("request {} lost: {}", req.request_seq, stack.log()));
+        let rejected = stack.log().matches("adapter rejected").count();
+        if chunk.adapter_id != 0 {
+            assert_eq!(
+                chunk.adapter_id, good_id,
+                "only the signed package in the folder serves"
+            );
+            assert_eq!(rejected, bad.len(), "each refused package was reported");
+            served_good = true;
+        } else if sent < bad.len() {
+            stack
+                .peer
+                .adapter(&load_cmd(&bad[sent].0, 1, &bad[sent].1))
+                .unwrap();
+            sent += 1;
+        } else if rejected == bad.len() && sent == bad.len() {
+            stack
+                .peer
+                .adapter(&load_cmd(&good_dir, 1, &good_sha))
+                .unwrap();
+            sent += 1;
+        }
+        std::thread::sleep(TICK);
+    }
+    let log = stack.log();
+    for why in [
+        "unsigned",
+        "signature does not match",
+        "outside the adapter folder",
+    ] {
+        assert!(log.contains(why), "{why:?} missing in the log:\n{log}");
+    }
 }

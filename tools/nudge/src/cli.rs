@@ -19,4 +19,7 @@ pub struct KeyboardArgs {
     /// Rotation per key press, degrees.
     #[arg(long, default_value_t = 2.0)]
     pub step_deg: f64,
+    /// Sign every packet with the key in this file (rt-loop's `[nudge_input] key_file`).
+    #[arg(long)]
+    pub key_file: Option<std::path::PathBuf>,
 }

@@ -3,6 +3,7 @@
 use std::net::{SocketAddr, UdpSocket};
 
 use nalgebra::{UnitQuaternion, Vector3};
+use rt_loop::nudge_auth::NudgeKey;
 use rt_loop::nudge_packet::{NudgePacket, PACKET_LEN};
 use shm_types::clock::monotonic_now_ns;
 
@@ -51,6 +52,7 @@ pub struct NudgeSender {
     socket: UdpSocket,
     to: SocketAddr,
     sequence: u32,
+    key: Option<NudgeKey>,
 }
 
 impl NudgeSender {
@@ -65,7 +67,14 @@ impl NudgeSender {
             socket: UdpSocket::bind(local)?,
             to,
             sequence: 0,
+            key: None,
         })
+    }
+
+    /// Signs every packet with `key` (rt-loop's `[nudge_input] key_file`).
+    pub fn with_key(mut self, key: Option<NudgeKey>) -> Self {
+        self.key = key;
+        self
     }
 
     /// The local address packets leave from (what rt-loop's `[nudge_input] device` names).
@@ -80,7 +89,10 @@ impl NudgeSender {
         state
             .packet(self.sequence, monotonic_now_ns())
             .encode(&mut bytes);
-        self.socket.send_to(&bytes, self.to)?;
+        match &self.key {
+            Some(key) => self.socket.send_to(&key.sign(&bytes), self.to)?,
+            None => self.socket.send_to(&bytes, self.to)?,
+        };
         Ok(self.sequence)
     }
 }

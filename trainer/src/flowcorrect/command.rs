@@ -275,6 +275,11 @@ fn write_package(
     report: &mut ProgressReport,
 ) -> anyhow::Result<String> {
     let dims = &base.package.manifest.dims;
+    let signer = cfg
+        .signing_key
+        .as_deref()
+        .map(policy::signing::AdapterSigner::from_file)
+        .transpose()?;
     let contents = AdapterContents {
         base_policy_sha256: &base.package.sha256,
         version,
@@ -285,6 +290,7 @@ fn write_package(
         cond_tokens: dims.cond_tokens,
         gate_threshold: training.gate_threshold,
         training: table,
+        signer: signer.as_ref(),
     };
     let sha256 = write_adapter(&cfg.out, &contents)?;
     let abs = std::fs::canonicalize(&cfg.out).unwrap_or_else(|_| cfg.out.clone());

@@ -62,6 +62,10 @@ pub struct FlowCorrectConfig {
     /// Keep a progress report in this file (JSON, `shm_types::trainer_progress`), replaced as
     /// the training goes and naming the written package at the end; none when unset.
     pub progress: Option<PathBuf>,
+    /// Sign the package's manifest with the ed25519 key in this file (64 hexadecimal digits,
+    /// readable by its owner only; `trainer keygen` makes one), for an inference process
+    /// started with the public half (`--adapter-public-key`); unsigned when unset.
+    pub signing_key: Option<PathBuf>,
 }
 
 impl Default for FlowCorrectConfig {
@@ -82,6 +86,7 @@ impl Default for FlowCorrectConfig {
             announce: false,
             service_prefix: String::new(),
             progress: None,
+            signing_key: None,
         }
     }
 }

@@ -10,7 +10,7 @@ use policy::graphs::{GATE_HIDDEN_DIM, GATE_TOKEN_DIM, gate_graph, head_graph};
 use policy::onnx_graph::to_bytes;
 use policy::package::{
     ADAPTER_FORMAT, ADAPTER_MANIFEST, AdapterFiles, AdapterManifest, FileEntry, LoraSettings,
-    sha256_hex, write_package,
+    sha256_hex, write_sealed_package,
 };
 use safetensors::tensor::{Dtype, TensorView};
 use std::collections::HashMap;
@@ -43,6 +43,8 @@ pub struct AdapterContents<'a> {
     pub gate_threshold: f32,
     /// Training summary for the manifest.
     pub training: toml::Table,
+    /// Signs the manifest (`adapter.toml.sig` in the package), when set.
+    pub signer: Option<&'a policy::signing::AdapterSigner>,
 }
 
 fn f32_bytes(m: &Mat<f64>) -> Vec<u8> {
@@ -184,6 +186,8 @@ pub fn write_adapter(dir: &Path, c: &AdapterContents<'_>) -> anyhow::Result<Stri
         training: c.training.clone(),
     };
     let text = toml::to_string(&manifest)?;
-    let sha = write_package(dir, ADAPTER_MANIFEST, &files, |_| text)?;
+    let seal = c.signer.map(|s| move |m: &[u8]| s.seal(m));
+    let seal_ref = seal.as_ref().map(|f| f as policy::package::Seal<'_>);
+    let sha = write_sealed_package(dir, ADAPTER_MANIFEST, &files, |_| text, seal_ref)?;
     Ok(sha)
 }

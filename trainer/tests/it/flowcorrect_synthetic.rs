@@ -159,6 +159,7 @@ fn export(f: &Fixture, dir: &std::path::Path) -> AdapterPackage {
         cond_tokens: spec.cond_tokens,
         gate_threshold: 0.5,
         training: toml::Table::new(),
+        signer: None,
     };
     let sha = write_adapter(dir, &contents).unwrap();
     let pkg = AdapterPackage::load(dir).unwrap();

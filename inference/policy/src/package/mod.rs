@@ -12,7 +12,7 @@ use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 mod write;
-pub use write::write_package;
+pub use write::{Seal, write_package, write_sealed_package};
 
 /// Format tag of policy manifests.
 pub const POLICY_FORMAT: &str = "flowcorrect-policy/1";

@@ -17,6 +17,21 @@ pub fn write_package(
     files: &[(&str, &[u8])],
     manifest: impl FnOnce(&dyn Fn(&str) -> FileEntry) -> String,
 ) -> Result<String, PackageError> {
+    write_sealed_package(dir, manifest_name, files, manifest, None)
+}
+
+/// A file made from the manifest's bytes (a signature over them): its name and contents.
+pub type Seal<'a> = &'a dyn Fn(&[u8]) -> (String, Vec<u8>);
+
+/// [`write_package`], with `seal`'s file written beside the manifest inside the same atomic
+/// replacement, so the package never appears without it.
+pub fn write_sealed_package(
+    dir: &Path,
+    manifest_name: &str,
+    files: &[(&str, &[u8])],
+    manifest: impl FnOnce(&dyn Fn(&str) -> FileEntry) -> String,
+    seal: Option<Seal<'_>>,
+) -> Result<String, PackageError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |source| PackageError::Io { path, source }
@@ -49,6 +64,10 @@ pub fn write_package(
     let text = manifest(&entry);
     write_synced(&tmp.join(manifest_name), text.as_bytes())
         .map_err(io(&tmp.join(manifest_name)))?;
+    if let Some(seal) = seal {
+        let (name, bytes) = seal(text.as_bytes());
+        write_synced(&tmp.join(&name), &bytes).map_err(io(&tmp.join(&name)))?;
+    }
     sync_dir(&tmp).map_err(io(&tmp))?;
     if dir.exists() {
         match exchange(&tmp, dir) {

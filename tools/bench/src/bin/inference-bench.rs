@@ -184,6 +184,7 @@ fn swap_times(
             threads,
             max_probe_velocity: 50.0,
             watch: None,
+            trust: inference::loader::AdapterTrust::default(),
         },
     )?;
     server.set_retire(loader.retire_sender());

@@ -21,6 +21,9 @@ struct Cli {
     /// (displacement and rotation from the start, reached at the segment's end). Repeat it.
     #[arg(long = "step", required = true, value_parser = parse_segment)]
     steps: Vec<nudge::script::Segment>,
+    /// Sign every packet with the key in this file (rt-loop's `[nudge_input] key_file`).
+    #[arg(long)]
+    key_file: Option<std::path::PathBuf>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -28,7 +31,12 @@ fn main() -> anyhow::Result<()> {
     if !(cli.rate_hz.is_finite() && cli.rate_hz >= 1.0) {
         anyhow::bail!("--rate-hz must be at least 1");
     }
-    let mut sender = NudgeSender::new(cli.to)?;
+    let key = cli
+        .key_file
+        .as_deref()
+        .map(rt_loop::nudge_auth::NudgeKey::from_file)
+        .transpose()?;
+    let mut sender = NudgeSender::new(cli.to)?.with_key(key);
     eprintln!(
         "nudge-send: {:.2} s script to {} at {} Hz",
         duration_s(&cli.steps),

@@ -5,6 +5,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use nudge::keyboard::{KeyEffect, KeyStep, apply_key};
 use nudge::script::{parse_segment, play, state_at};
 use nudge::{DeviceState, NudgeSender};
+use rt_loop::nudge_auth::{KEY_LEN, NudgeKey};
 use rt_loop::nudge_input::NudgeInput;
 use rt_loop::nudge_packet::NudgeIntake;
 
@@ -90,6 +91,43 @@ fn with_a_device_address_another_sender_is_dropped_and_counted() {
     assert!(
         !intake.latest().unwrap().button,
         "the spoofer pressed nothing"
+    );
+}
+
+#[test]
+fn with_a_key_an_unsigned_or_wrongly_signed_sender_is_dropped_and_counted() {
+    let key = NudgeKey::new(&[0x42; KEY_LEN]);
+    let input = NudgeInput::bind("127.0.0.1:0".parse().unwrap())
+        .unwrap()
+        .with_key(Some(key.clone()));
+    let to = input.local_addr().unwrap();
+    let mut input = input;
+    let mut device = NudgeSender::new(to).unwrap().with_key(Some(key));
+    let mut unsigned = NudgeSender::new(to).unwrap();
+    let mut wrong = NudgeSender::new(to)
+        .unwrap()
+        .with_key(Some(NudgeKey::new(&[0x43; KEY_LEN])));
+    let pressed = DeviceState {
+        button: true,
+        ..DeviceState::default()
+    };
+    for _ in 0..2 {
+        unsigned.send(&pressed).unwrap();
+        wrong.send(&pressed).unwrap();
+    }
+    device.send(&DeviceState::default()).unwrap();
+    // The loop builds its intake from the input's key, as here.
+    let mut intake = NudgeIntake::with_key(input.key().unwrap().clone());
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while (intake.accepted < 1 || intake.bad_mac < 4) && std::time::Instant::now() < deadline {
+        input.poll(&mut intake, 1);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    assert_eq!(intake.bad_mac, 4, "the spoofed packets are counted");
+    assert_eq!(intake.accepted, 1, "only the device's packet is taken");
+    assert!(
+        !intake.latest().unwrap().button,
+        "the spoofers pressed nothing"
     );
 }
 
