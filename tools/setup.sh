@@ -4,7 +4,10 @@
 #     the onnx checker, the ur-rtde reference client);
 #   - Debian packages (rt-tests for cyclictest) when apt is available and we are root.
 # Idempotent: a second run checks a stamp and returns in well under a second.
+# `--system-only` does the Debian part alone (what the build needs), `--python-only` the .venv
+# alone (what the tests need at run time), so tools/test.sh can fill .venv while cargo builds.
 set -euo pipefail
+part="${1:-all}"
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 req="tools/requirements.txt"
@@ -17,7 +20,7 @@ if ! command -v "$python" >/dev/null 2>&1; then
   exit 1
 fi
 
-if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || [ ! -x .venv/bin/python ]; then
+if [ "$part" != --system-only ] && { [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || [ ! -x .venv/bin/python ]; }; then
   echo "setup: installing the Python packages of $req into .venv…"
   if [ ! -x .venv/bin/python ]; then
     "$python" -m venv .venv || {
@@ -32,6 +35,7 @@ fi
 
 # Debian packages: fontconfig headers and a font for the report pictures (plotters), and
 # rt-tests for cyclictest (the jitter benchmark). Only missing ones are installed.
+[ "$part" = --python-only ] && exit 0
 need=()
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
 pkg-config --exists fontconfig 2>/dev/null || need+=(libfontconfig1-dev)
