@@ -16,6 +16,7 @@
 use crate::nudge_packet::PACKET_LEN;
 use hmac::{Hmac, Mac};
 use sha2::Sha256;
+use shm_types::secret_file::{SecretFileError, read_owner_only};
 use std::path::Path;
 
 /// Length of the tag after the packet, bytes.
@@ -40,22 +41,9 @@ impl std::fmt::Debug for NudgeKey {
 /// Why a key file cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum KeyError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
-    Read {
-        /// The key file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// Others than its owner may read the file.
-    #[error("{path}: a nudge key must be readable by its owner only (chmod 600), mode is {mode:o}")]
-    Permissions {
-        /// The key file.
-        path: String,
-        /// Its permission bits.
-        mode: u32,
-    },
+    /// The file could not be read, or others than its owner may read it.
+    #[error(transparent)]
+    File(#[from] SecretFileError),
     /// The file does not hold 64 hexadecimal digits.
     #[error("{path}: a nudge key is {KEY_LEN} bytes as 64 hexadecimal digits")]
     Format {
@@ -75,24 +63,13 @@ impl NudgeKey {
     /// Reads a key file: 64 hexadecimal digits (surrounding whitespace allowed), readable by
     /// its owner only.
     pub fn from_file(path: &Path) -> Result<Self, KeyError> {
-        use std::os::unix::fs::PermissionsExt;
-        let shown = path.display().to_string();
-        let read_error = |source| KeyError::Read {
-            path: shown.clone(),
-            source,
-        };
-        let mode = std::fs::metadata(path)
-            .map_err(read_error)?
-            .permissions()
-            .mode();
-        if mode & 0o077 != 0 {
-            return Err(KeyError::Permissions {
-                path: shown,
-                mode: mode & 0o777,
-            });
-        }
-        let text = std::fs::read_to_string(path).map_err(read_error)?;
-        let key = decode_key(text.trim()).ok_or(KeyError::Format { path: shown })?;
+        let bytes = read_owner_only(path)?;
+        let key = std::str::from_utf8(&bytes)
+            .ok()
+            .and_then(|t| decode_key(t.trim()))
+            .ok_or_else(|| KeyError::Format {
+                path: path.display().to_string(),
+            })?;
         Ok(Self::new(&key))
     }
 
@@ -124,17 +101,9 @@ impl NudgeKey {
     }
 }
 
-fn decode_key(hex: &str) -> Option<[u8; KEY_LEN]> {
-    let bytes = hex.as_bytes();
-    if bytes.len() != 2 * KEY_LEN {
-        return None;
-    }
+fn decode_key(digits: &str) -> Option<[u8; KEY_LEN]> {
     let mut key = [0u8; KEY_LEN];
-    for (k, pair) in key.iter_mut().zip(bytes.chunks_exact(2)) {
-        let digit = |c: u8| (c as char).to_digit(16);
-        *k = (digit(pair[0])? * 16 + digit(pair[1])?) as u8;
-    }
-    Some(key)
+    hex::decode_to_slice(digits, &mut key).ok().map(|()| key)
 }
 
 #[cfg(test)]
@@ -166,7 +135,10 @@ mod tests {
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
         assert!(matches!(
             NudgeKey::from_file(&path),
-            Err(KeyError::Permissions { mode: 0o644, .. })
+            Err(KeyError::File(SecretFileError::Permissions {
+                mode: 0o644,
+                ..
+            }))
         ));
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
         let key = NudgeKey::from_file(&path).unwrap();
@@ -183,7 +155,7 @@ mod tests {
         ));
         assert!(matches!(
             NudgeKey::from_file(&dir.path().join("missing")),
-            Err(KeyError::Read { .. })
+            Err(KeyError::File(SecretFileError::Read { .. }))
         ));
     }
 }

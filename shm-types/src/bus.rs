@@ -342,17 +342,9 @@ impl AdapterAnnouncer {
 }
 
 /// 64 hexadecimal digits as 32 bytes.
-fn decode_sha256(hex: &str) -> Option<[u8; 32]> {
-    let bytes = hex.as_bytes();
-    if bytes.len() != 64 {
-        return None;
-    }
+fn decode_sha256(digits: &str) -> Option<[u8; 32]> {
     let mut out = [0u8; 32];
-    for (o, pair) in out.iter_mut().zip(bytes.chunks_exact(2)) {
-        let digit = |c: u8| (c as char).to_digit(16);
-        *o = (digit(pair[0])? * 16 + digit(pair[1])?) as u8;
-    }
-    Some(out)
+    hex::decode_to_slice(digits, &mut out).ok().map(|()| out)
 }
 
 #[cfg(test)]

@@ -9,6 +9,7 @@
 //!   vocabulary on nalgebra (rotation vectors at the RTDE edge, 6D rotations in policy space,
 //!   the correction offset with `⊕`/`⊖`).
 //! - [`trainer_progress`]: the trainer's progress file (JSON), read by whoever waits on it.
+//! - [`secret_file`]: reading keys that only their owner may read.
 //! - [`stats`]: the nearest-rank quantile every report uses.
 //! - [`clock`]: the clock the sans-IO cores take, real or simulated.
 //! - `bus` (feature `bus`): the iceoryx2 service registry (name + payload type + the helper
@@ -32,6 +33,7 @@ pub mod offset;
 pub mod pose;
 pub mod rt_to_inference;
 pub mod rt_to_tools;
+pub mod secret_file;
 pub mod services;
 pub mod stats;
 pub mod trainer_progress;

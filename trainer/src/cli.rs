@@ -271,7 +271,7 @@ fn keygen(a: &KeygenArgs) -> anyhow::Result<()> {
         .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut seed))
         .context("reading /dev/urandom")?;
     let signer = policy::signing::AdapterSigner::new(&seed);
-    let hex: String = seed.iter().map(|b| format!("{b:02x}")).collect();
+    let hex = hex::encode(seed);
     std::fs::OpenOptions::new()
         .write(true)
         .create_new(true)

@@ -9,6 +9,7 @@
 //! or the 32-byte public key ([`AdapterVerifier::from_file`]).
 
 use ed25519_dalek::{Signature, Signer, SigningKey, VerifyingKey};
+use shm_types::secret_file::{SecretFileError, read_owner_only};
 use std::path::{Path, PathBuf};
 
 /// The signature file inside an adapter package.
@@ -25,16 +26,9 @@ pub enum SignatureError {
         /// The cause.
         source: std::io::Error,
     },
-    /// A secret key file others than its owner may read.
-    #[error(
-        "{path}: a signing key must be readable by its owner only (chmod 600), mode is {mode:o}"
-    )]
-    Permissions {
-        /// The key file.
-        path: PathBuf,
-        /// Its permission bits.
-        mode: u32,
-    },
+    /// The secret key file could not be read, or others than its owner may read it.
+    #[error(transparent)]
+    SecretFile(#[from] SecretFileError),
     /// A key or signature file that does not hold the right number of hexadecimal digits, or
     /// a public key that is not a valid curve point.
     #[error("{path}: {what}")]
@@ -64,25 +58,15 @@ fn hex_bytes<const N: usize>(
     text: &[u8],
     what: &'static str,
 ) -> Result<[u8; N], SignatureError> {
-    let bad = || SignatureError::Format {
-        path: path.to_path_buf(),
-        what,
-    };
-    let text = std::str::from_utf8(text).map_err(|_| bad())?.trim();
-    let digits = text.as_bytes();
-    if digits.len() != 2 * N {
-        return Err(bad());
-    }
     let mut out = [0u8; N];
-    for (o, pair) in out.iter_mut().zip(digits.chunks_exact(2)) {
-        let d = |c: u8| (c as char).to_digit(16).ok_or_else(bad);
-        *o = (d(pair[0])? * 16 + d(pair[1])?) as u8;
-    }
-    Ok(out)
-}
-
-fn hex_string(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
+    std::str::from_utf8(text)
+        .ok()
+        .and_then(|t| hex::decode_to_slice(t.trim(), &mut out).ok())
+        .map(|()| out)
+        .ok_or_else(|| SignatureError::Format {
+            path: path.to_path_buf(),
+            what,
+        })
 }
 
 /// The trainer's side: signs manifests.
@@ -100,28 +84,18 @@ impl AdapterSigner {
 
     /// Reads a secret key file (64 hexadecimal digits, readable by its owner only).
     pub fn from_file(path: &Path) -> Result<Self, SignatureError> {
-        use std::os::unix::fs::PermissionsExt;
-        let mode = std::fs::metadata(path)
-            .map_err(|source| SignatureError::Read {
-                path: path.to_path_buf(),
-                source,
-            })?
-            .permissions()
-            .mode();
-        if mode & 0o077 != 0 {
-            return Err(SignatureError::Permissions {
-                path: path.to_path_buf(),
-                mode: mode & 0o777,
-            });
-        }
-        let seed = hex_bytes::<32>(path, &read(path)?, "a signing key is 64 hexadecimal digits")?;
+        let seed = hex_bytes::<32>(
+            path,
+            &read_owner_only(path)?,
+            "a signing key is 64 hexadecimal digits",
+        )?;
         Ok(Self::new(&seed))
     }
 
     /// The public key that verifies this signer's signatures, as 64 hexadecimal digits (what
     /// inference's `--adapter-public-key` file holds).
     pub fn public_key_hex(&self) -> String {
-        hex_string(self.key.verifying_key().as_bytes())
+        hex::encode(self.key.verifying_key().as_bytes())
     }
 
     /// The signature file's name and contents for `manifest`.
@@ -129,7 +103,7 @@ impl AdapterSigner {
         let signature = self.key.sign(manifest);
         (
             SIGNATURE_FILE.to_owned(),
-            format!("{}\n", hex_string(&signature.to_bytes())).into_bytes(),
+            format!("{}\n", hex::encode(signature.to_bytes())).into_bytes(),
         )
     }
 }
@@ -220,7 +194,9 @@ mod tests {
         std::fs::set_permissions(&secret, std::fs::Permissions::from_mode(0o640)).unwrap();
         assert!(matches!(
             AdapterSigner::from_file(&secret),
-            Err(SignatureError::Permissions { .. })
+            Err(SignatureError::SecretFile(
+                SecretFileError::Permissions { .. }
+            ))
         ));
         std::fs::set_permissions(&secret, std::fs::Permissions::from_mode(0o600)).unwrap();
         let signer = AdapterSigner::from_file(&secret).unwrap();
