@@ -4,7 +4,8 @@
 //! teacher corrects 8 rollouts through the nudge path, 15 anchors are recorded elsewhere, the
 //! trainer's library trains the adapter, and the cell is evaluated again on the same 10
 //! trial seeds; an easy cell (the base policy's best of the ones tried) is evaluated with and
-//! without the adapter too.
+//! without the adapter too. The base evaluation runs beside the recording, and the two
+//! evaluations with the adapter beside each other, each on its own policy source.
 //!
 //! Every draw (placement noise, camera noise, the policy's x0, the teacher) follows from the
 //! seeds, so the counts are the same on every run on a given machine: the thresholds below
@@ -30,6 +31,29 @@ fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// Runs `a` and `b` at once on two named threads (the machine's two cores), each with its own
+/// policy source: every rollout reseeds its source, so the counts are those of one source
+/// running both in turn.
+fn both<A: Send, B: Send>(
+    (src_a, a): (
+        &mut PolicyChunkSource,
+        impl FnOnce(&mut PolicyChunkSource) -> A + Send,
+    ),
+    (src_b, b): (
+        &mut PolicyChunkSource,
+        impl FnOnce(&mut PolicyChunkSource) -> B + Send,
+    ),
+) -> (A, B) {
+    std::thread::scope(|s| {
+        let ta = std::thread::Builder::new()
+            .name("rate-a".into())
+            .spawn_scoped(s, move || a(src_a))
+            .unwrap();
+        let rb = b(src_b);
+        (ta.join().unwrap(), rb)
+    })
+}
+
 #[test]
 fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
     let root = workspace_root();
@@ -39,29 +63,37 @@ fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
     let g = TaskGeometry::paper(TaskKind::PickPlace);
     let cells = grid_placements();
     let mut src = PolicyChunkSource::load(&policy, None, 1).unwrap();
-    let base_hard = evaluate_cell(g, cells[HARD], HARD, TRIALS, SEED, &mut src, None).unwrap();
-    let base_easy = evaluate_cell(g, cells[EASY], EASY, TRIALS, SEED, &mut src, None).unwrap();
+    let mut other = PolicyChunkSource::load(&policy, None, 1).unwrap();
     let episodes = out.join("episodes");
-    let got = collect(
-        g,
-        HARD,
-        8,
-        15,
-        SEED,
-        TeacherConfig::default(),
-        &mut src,
-        &episodes,
-    )
-    .unwrap();
+    // The base policy's evaluation beside the recording of corrections and anchors.
+    let ((base_hard, base_easy), got) = both(
+        (&mut other, |s: &mut PolicyChunkSource| {
+            let hard = evaluate_cell(g, cells[HARD], HARD, TRIALS, SEED, s, None).unwrap();
+            let easy = evaluate_cell(g, cells[EASY], EASY, TRIALS, SEED, s, None).unwrap();
+            (hard, easy)
+        }),
+        (&mut src, |s: &mut PolicyChunkSource| {
+            let teacher = TeacherConfig::default();
+            collect(g, HARD, 8, 15, SEED, teacher, s, &episodes).unwrap()
+        }),
+    );
     let rescued = got.corrected.iter().filter(|(r, _)| r.success()).count();
     let adapter_dir = out.join("adapter");
     let args = correct_args(&episodes, &policy, &adapter_dir).unwrap();
     let summary = train(&args, src.runner_mut()).unwrap();
     let pkg = AdapterPackage::load(&adapter_dir).unwrap();
-    let adapter = Adapter::new(&pkg, src.runner().dims(), 1).unwrap();
-    src.swap_adapter(Some(adapter));
-    let fixed_hard = evaluate_cell(g, cells[HARD], HARD, TRIALS, SEED, &mut src, None).unwrap();
-    let fixed_easy = evaluate_cell(g, cells[EASY], EASY, TRIALS, SEED, &mut src, None).unwrap();
+    for s in [&mut src, &mut other] {
+        let adapter = Adapter::new(&pkg, s.runner().dims(), 1).unwrap();
+        s.swap_adapter(Some(adapter));
+    }
+    let (fixed_hard, fixed_easy) = both(
+        (&mut other, |s: &mut PolicyChunkSource| {
+            evaluate_cell(g, cells[HARD], HARD, TRIALS, SEED, s, None).unwrap()
+        }),
+        (&mut src, |s: &mut PolicyChunkSource| {
+            evaluate_cell(g, cells[EASY], EASY, TRIALS, SEED, s, None).unwrap()
+        }),
+    );
     println!(
         "teacher rescued {rescued} of {}; {} anchors; {} corrections trained in {:.1} s",
         got.corrected.len(),
