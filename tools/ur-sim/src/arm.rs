@@ -20,6 +20,8 @@ pub mod safety_mode {
     pub const NORMAL: i32 = 1;
     /// Protective stop.
     pub const PROTECTIVE_STOP: i32 = 3;
+    /// The robot's emergency-stop button is pressed.
+    pub const ROBOT_EMERGENCY_STOP: i32 = 7;
 }
 
 /// Why the arm stopped on its own.
@@ -39,7 +41,7 @@ pub enum Fault {
     },
     /// A TCP target with no inverse-kinematics solution.
     Unreachable,
-    /// A script asked for a protective stop.
+    /// A script or a safety input asked for a protective stop.
     Requested,
 }
 
@@ -50,6 +52,8 @@ pub enum NotReady {
     NotRunning,
     /// In a protective stop.
     ProtectiveStop,
+    /// The emergency stop is pressed.
+    EmergencyStop,
 }
 
 /// servoj parameters.
@@ -169,6 +173,8 @@ impl Arm {
     pub fn ready(&self) -> Result<(), NotReady> {
         if self.safety_mode == safety_mode::PROTECTIVE_STOP {
             Err(NotReady::ProtectiveStop)
+        } else if self.safety_mode == safety_mode::ROBOT_EMERGENCY_STOP {
+            Err(NotReady::EmergencyStop)
         } else if self.robot_mode != robot_mode::RUNNING {
             Err(NotReady::NotRunning)
         } else {
@@ -233,6 +239,23 @@ impl Arm {
         self.motion = Motion::Stop(self.cfg.stop_decel);
         self.last_servo_target = None;
         fault
+    }
+
+    /// The emergency-stop button: the arm brakes to rest (stop category 1) and refuses motion
+    /// until the button is released and the arm powered on again.
+    pub fn emergency_stop(&mut self) {
+        self.safety_mode = safety_mode::ROBOT_EMERGENCY_STOP;
+        self.motion = Motion::Stop(self.cfg.stop_decel);
+        self.last_servo_target = None;
+    }
+
+    /// Releases the emergency-stop button: the arm is left powered off (power on and brake
+    /// release through the dashboard, as on a real controller).
+    pub fn release_emergency_stop(&mut self) {
+        if self.safety_mode == safety_mode::ROBOT_EMERGENCY_STOP {
+            self.safety_mode = safety_mode::NORMAL;
+            self.power_off();
+        }
     }
 
     /// Leaves a protective stop.

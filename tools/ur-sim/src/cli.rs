@@ -27,4 +27,8 @@ pub struct Args {
     /// stream then never waits on a page fault (for example after the OS dropped its caches).
     #[arg(long)]
     pub lock_memory: bool,
+    /// Write every controller cycle (measured TCP pose, modes) to this new file, for fault
+    /// tests and analysis (the format is `ur_sim::trace`'s).
+    #[arg(long, value_name = "FILE")]
+    pub trace: Option<std::path::PathBuf>,
 }

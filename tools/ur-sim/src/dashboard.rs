@@ -82,6 +82,20 @@ pub fn reply(cmd: &str, sim: &mut UrSim) -> Option<String> {
                 "Cannot unlock protective stop until 5s after occurrence. Always inspect cause of protective stop before unlocking".into()
             }
         }
+        // The simulator's own commands, no real controller's: faults a test injects the way
+        // a safety input or a person at the teach pendant would.
+        "sim protective stop" => {
+            sim.trigger_protective_stop();
+            "Protective stop triggered".into()
+        }
+        "sim emergency stop" => {
+            sim.press_emergency_stop();
+            "Emergency stop pressed".into()
+        }
+        "sim release emergency stop" => {
+            sim.arm.release_emergency_stop();
+            "Emergency stop released".into()
+        }
         "close safety popup" => "closing safety popup".into(),
         "close popup" => "closing popup".into(),
         "PolyscopeVersion" => format!(

@@ -7,7 +7,10 @@
 //!   control script and this project's servo program) and [`UrSim`], the whole controller as a
 //!   sans-IO struct stepped by a passed-in clock.
 //! - [`fields`], [`rtde_session`]: RTDE field table and the controller side of one connection.
-//! - [`dashboard`], [`server`]: the socket edge (RTDE 30004, script 30002/30003, dashboard 29999).
+//! - [`dashboard`], [`server`]: the socket edge (RTDE 30004, script 30002/30003, dashboard 29999);
+//!   the dashboard also takes the simulator's fault commands (`sim protective stop`,
+//!   `sim emergency stop`, `sim release emergency stop`).
+//! - [`trace`]: the per-cycle record of what the arm did (`--trace`), read by fault tests.
 //!
 //! In-process use (scene, evaluation): build a [`UrSim`], write the input registers (or call
 //! [`arm::Arm::servo_tcp`] / [`arm::Arm::set_gripper_target`] directly), call
@@ -24,6 +27,7 @@ pub mod registers;
 pub mod rtde_session;
 pub mod server;
 pub mod sim;
+pub mod trace;
 
 pub use arm::{Arm, ArmConfig, Fault, ServoParams};
 pub use server::{BoundAddrs, ServerConfig, UrSimServer};

@@ -21,6 +21,7 @@ fn main() -> anyhow::Result<()> {
     let mut cfg = ServerConfig::with_port_offset(a.bind, a.port_offset);
     cfg.sim.arm.start_running = !a.powered_off;
     cfg.sim.protective_unlock_delay_s = a.unlock_delay;
+    cfg.trace = a.trace.clone();
     if let Some(p) = &a.home_tcp {
         let pose: [f64; 6] = std::array::from_fn(|i| p[i]);
         cfg.sim.arm.initial_q = ur_sim::kinematics::inverse_near(&pose, &cfg.sim.arm.initial_q)

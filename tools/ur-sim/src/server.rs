@@ -16,6 +16,7 @@ use shm_types::clock::monotonic_now_ns;
 use super::dashboard;
 use super::rtde_session::{InputOwners, RtdeSession};
 use super::sim::{CYCLE_NS, SimConfig, UrSim};
+use super::trace::{TraceRecord, TraceWriter};
 
 /// Where the servers listen.
 #[derive(Clone, Debug)]
@@ -32,6 +33,8 @@ pub struct ServerConfig {
     pub dashboard_port: u16,
     /// The controller.
     pub sim: SimConfig,
+    /// Write a [`crate::trace`] of every controller cycle to this file (a new one).
+    pub trace: Option<std::path::PathBuf>,
 }
 
 impl Default for ServerConfig {
@@ -50,6 +53,7 @@ impl ServerConfig {
             secondary_port: 30003 + offset,
             dashboard_port: 29999 + offset,
             sim: SimConfig::default(),
+            trace: None,
         }
     }
 
@@ -141,12 +145,21 @@ impl UrSimServer {
             stop: AtomicBool::new(false),
             next_id: AtomicU64::new(1),
         });
+        let trace = cfg
+            .trace
+            .as_deref()
+            .map(|p| {
+                TraceWriter::create(p).map_err(|e| {
+                    std::io::Error::new(e.kind(), format!("trace {}: {e}", p.display()))
+                })
+            })
+            .transpose()?;
         let mut threads = Vec::new();
         let s = shared.clone();
         threads.push(
             std::thread::Builder::new()
                 .name("ur-sim-tick".into())
-                .spawn(move || tick(s))?,
+                .spawn(move || tick(s, trace))?,
         );
         for (l, kind) in [
             (rtde, Kind::Rtde),
@@ -252,7 +265,26 @@ fn accept(l: TcpListener, kind: Kind, s: Arc<Shared>) {
 /// A controller cycle later than this (wake-up or lock), ms, is reported on stderr.
 const LATE_TICK_MS: f64 = 20.0;
 
-fn tick(s: Arc<Shared>) {
+/// Appends this cycle to the trace; on a write error says so once and stops tracing.
+fn record_cycle(trace: &mut Option<TraceWriter>, sim: &UrSim) {
+    let Some(w) = trace.as_mut() else {
+        return;
+    };
+    let r = TraceRecord {
+        wall_ns: monotonic_now_ns(),
+        tcp: sim.arm.tcp_pose(),
+        robot_mode: sim.arm.robot_mode(),
+        safety_mode: sim.arm.safety_mode(),
+        program_running: sim.program_running(),
+        moving: sim.arm.moving(),
+    };
+    if let Err(e) = w.push(&r) {
+        eprintln!("ur-sim: trace stopped: {e}");
+        *trace = None;
+    }
+}
+
+fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>) {
     let mut buf = vec![0u8; rtde::wire::MAX_PACKAGE_LEN];
     let mut next = monotonic_now_ns() + CYCLE_NS;
     while !s.stop.load(Ordering::Acquire) {
@@ -276,6 +308,7 @@ fn tick(s: Arc<Shared>) {
         }
         let core = &mut *guard;
         core.sim.cycle();
+        record_cycle(&mut trace, &core.sim);
         let cycle = core.sim.cycles();
         let mut dead = Vec::new();
         let msgs: Vec<_> = std::iter::from_fn(|| core.sim.pop_log()).collect();
@@ -314,6 +347,9 @@ fn tick(s: Arc<Shared>) {
                 let _ = c.stream.shutdown(Shutdown::Both);
             }
         }
+    }
+    if let Some(w) = trace.as_mut() {
+        let _ = w.flush();
     }
 }
 

@@ -193,6 +193,21 @@ impl UrSim {
         self.program.take().is_some()
     }
 
+    /// A protective stop from outside the program (a safety input; `sim protective stop` on the
+    /// dashboard): the arm brakes and the program ends at the next cycle.
+    pub fn trigger_protective_stop(&mut self) {
+        self.arm.protective_stop(super::arm::Fault::Requested);
+    }
+
+    /// The emergency-stop button (`sim emergency stop` on the dashboard): the program ends and
+    /// the arm brakes to rest.
+    pub fn press_emergency_stop(&mut self) {
+        self.arm.emergency_stop();
+        if self.program.take().is_some() {
+            self.push_log(1, "emergency stop: program stopped".into());
+        }
+    }
+
     /// Dashboard `unlock protective stop`: allowed `protective_unlock_delay_s` after the stop.
     pub fn unlock_protective_stop(&mut self) -> bool {
         match self.protective_since_ns {
