@@ -70,6 +70,11 @@ pub struct Cli {
     /// Episode number carried in chunk requests.
     #[arg(long, default_value_t = 1)]
     pub episode: u64,
+    /// Fault drill: panic inside the loop body after this many cycles (about 8 ms each), to
+    /// check on the real stack that a bug in the loop stops the servo and keeps the recording
+    /// (the process then exits with Rust's panic code, 101).
+    #[arg(long, value_name = "CYCLES")]
+    pub drill_panic_after_cycles: Option<u64>,
 }
 
 impl Cli {
@@ -150,6 +155,15 @@ impl RunSummary {
     }
 }
 
+/// What one run of the loop is: the episode and the fault drill, if any.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RunOptions {
+    /// Episode number carried in chunk requests and the recording's name.
+    pub episode: u64,
+    /// Panic inside the loop body after this many cycles ([`Cli::drill_panic_after_cycles`]).
+    pub drill_panic_after_cycles: Option<u64>,
+}
+
 /// Finishes the recording (as aborted) when dropped, also while a panic unwinds.
 struct FinishOnDrop<'a>(&'a RecorderControl);
 
@@ -166,9 +180,10 @@ impl Drop for FinishOnDrop<'_> {
 pub fn run_with_link<L: RobotLink>(
     config: &LoopConfig,
     connect: impl FnOnce() -> anyhow::Result<L>,
-    episode: u64,
+    run: RunOptions,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<RunSummary> {
+    let episode = run.episode;
     let ports = open_ports(&config.services)?;
     let nudge = open_nudge_input(&config.nudge_input)?;
     let link = connect()?;
@@ -183,7 +198,7 @@ pub fn run_with_link<L: RobotLink>(
         // The recorder finishes its episode however the loop ends, a panic included: the
         // scope waits for the recorder thread, which waits for `finish`.
         let finish = FinishOnDrop(&control);
-        let result = run_loop(config, link, ports, nudge, sink, episode, &stop);
+        let result = run_loop(config, link, ports, nudge, sink, run, &stop);
         drop(finish);
         let mut summary = result?;
         if let Some(handle) = recorder {
@@ -286,7 +301,7 @@ fn run_loop<L: RobotLink>(
     ports: LoopPorts,
     nudge: NudgeInput,
     sink: Option<RecordSink<'_>>,
-    episode: u64,
+    run: RunOptions,
     stop: &AtomicBool,
 ) -> anyhow::Result<RunSummary> {
     let mut lp = ControlLoop::new(
@@ -295,10 +310,14 @@ fn run_loop<L: RobotLink>(
         Some(ports),
         Some(nudge),
         sink,
-        episode,
+        run.episode,
         5_000_000_000,
     )
     .map_err(|e| anyhow::anyhow!("no robot state: {e}"))?;
+    lp.set_panic_after_cycles(run.drill_panic_after_cycles);
+    if let Some(n) = run.drill_panic_after_cycles {
+        eprintln!("rt-loop: fault drill: the loop body panics after {n} cycles");
+    }
     apply_rt_setup(&config.rt);
     eprintln!("rt-loop: running at 125 Hz");
     print_ready_line();
@@ -386,7 +405,11 @@ pub fn run_robot(cli: &Cli, stop: Arc<AtomicBool>) -> anyhow::Result<RunSummary>
         );
         RtdeLink::new(client).map_err(|e| anyhow::anyhow!("robot state: {e}"))
     };
-    run_with_link(&config, connect, cli.episode, stop)
+    let run = RunOptions {
+        episode: cli.episode,
+        drill_panic_after_cycles: cli.drill_panic_after_cycles,
+    };
+    run_with_link(&config, connect, run, stop)
 }
 
 /// Installs the ctrlc / SIGTERM handler that raises the returned flag.

@@ -63,6 +63,8 @@ pub struct ControlLoop<'q, L: RobotLink> {
     pub compute: LatencyWindow<STATS_WINDOW>,
     /// Counters.
     pub counters: LoopCounters,
+    /// Fault drill: panic in the loop body once this many cycles ran.
+    panic_after_cycles: Option<u64>,
 }
 
 impl<'q, L: RobotLink> ControlLoop<'q, L> {
@@ -107,7 +109,15 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             wake_latency: LatencyWindow::new(),
             compute: LatencyWindow::new(),
             counters: LoopCounters::default(),
+            panic_after_cycles: None,
         })
+    }
+
+    /// Fault drill: the loop body panics once `cycles` cycles ran (`rt-loop
+    /// --drill-panic-after-cycles`), to show what a bug in the loop does to the arm: the
+    /// unwinding stops the servo program and finishes the recording.
+    pub fn set_panic_after_cycles(&mut self, cycles: Option<u64>) {
+        self.panic_after_cycles = cycles;
     }
 
     /// The core.
@@ -260,6 +270,12 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
                 self.core.request_stop();
             }
             let out = self.cycle(wake);
+            if self.panic_after_cycles == Some(self.counters.cycles) {
+                panic!(
+                    "fault drill: panic in the loop body after {} cycles",
+                    self.counters.cycles
+                );
+            }
             let done = monotonic_now_ns();
             self.wake_latency.push(wake.saturating_sub(deadline));
             self.compute.push(done - wake);

@@ -18,6 +18,7 @@ pub struct RtdeLink {
     sample: RobotStateSample,
     sent_since_poll: bool,
     lost: bool,
+    finished: bool,
     last_error: Option<RtdeError>,
 }
 
@@ -41,6 +42,7 @@ impl RtdeLink {
             sample,
             sent_since_poll: false,
             lost: false,
+            finished: false,
             last_error: None,
         })
     }
@@ -158,11 +160,22 @@ impl RobotLink for RtdeLink {
     }
 
     fn finish(&mut self) {
+        if std::mem::replace(&mut self.finished, true) {
+            return;
+        }
         if !self.lost {
             // Hold first so the arm decelerates even if the stop package is lost.
             let hold = self.hold();
             let _ = self.client.send(&hold);
             let _ = self.client.stop_program();
         }
+    }
+}
+
+impl Drop for RtdeLink {
+    /// However the loop ended (a panic unwinding through it included), the servo program is
+    /// told to hold and stop, once.
+    fn drop(&mut self) {
+        self.finish();
     }
 }

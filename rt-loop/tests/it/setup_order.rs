@@ -4,7 +4,7 @@
 //! once the services and the nudge socket are open. A panic in the loop body ends the run
 //! (the recording finished, not waited on forever).
 
-use rt_loop::app::run_with_link;
+use rt_loop::app::{RunOptions, run_with_link};
 use rt_loop::config::LoopConfig;
 use rt_loop::rtde_link::RtdeLink;
 use std::net::UdpSocket;
@@ -27,7 +27,10 @@ fn the_robot_is_connected_after_the_services_and_the_nudge_socket() {
             seen = Some(UdpSocket::bind(addr).map(|_| ()).map_err(|e| e.kind()));
             anyhow::bail!("no robot in this test")
         },
-        1,
+        RunOptions {
+            episode: 1,
+            ..RunOptions::default()
+        },
         Arc::new(AtomicBool::new(false)),
     )
     .unwrap_err();
@@ -94,7 +97,10 @@ fn a_panic_in_the_loop_ends_rt_loop_and_keeps_its_recording() {
                             cycles: 200,
                         })
                     },
-                    1,
+                    RunOptions {
+                        episode: 1,
+                        ..RunOptions::default()
+                    },
                     Arc::new(AtomicBool::new(false)),
                 )
             }));
