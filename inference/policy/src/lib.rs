@@ -19,6 +19,7 @@ pub mod downsample;
 #[cfg(feature = "testing")]
 pub mod fixture;
 pub mod graphs;
+pub mod kill_point;
 pub mod onnx_graph;
 pub mod package;
 pub mod runner;

@@ -293,6 +293,7 @@ fn write_package(
         signer: signer.as_ref(),
     };
     let sha256 = write_adapter(&cfg.out, &contents)?;
+    policy::kill_point::kill_point("trainer:written");
     let abs = std::fs::canonicalize(&cfg.out).unwrap_or_else(|_| cfg.out.clone());
     if cfg.announce {
         super::announce::announce_adapter(&cfg.service_prefix, &abs, version, &sha256)?;

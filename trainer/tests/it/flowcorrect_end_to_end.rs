@@ -81,7 +81,12 @@ const SCENE_B: [f32; 3] = [-0.6, -0.6, 0.1];
 
 /// An episode of `chunks` chunks of H_EXEC steps; in chunk `c` the scene is A and every
 /// executed row is corrected when `corrected(c)`, otherwise the scene is B and nothing is.
-fn write_episode(path: &Path, kind: EpisodeKind, chunks: u64, is_corrected: impl Fn(u64) -> bool) {
+pub(crate) fn write_episode(
+    path: &Path,
+    kind: EpisodeKind,
+    chunks: u64,
+    is_corrected: impl Fn(u64) -> bool,
+) {
     let meta = EpisodeMeta {
         task: "pick-place".into(),
         seed: 1,
@@ -173,7 +178,7 @@ fn distance(a: &ChunkMatrix, b: &[[f32; 10]]) -> f64 {
 }
 
 /// A tiny base policy package (untrained weights) at `base_dir`.
-fn write_base(base_dir: &Path) {
+pub(crate) fn write_base(base_dir: &Path) {
     let norm = Normalization {
         action: Normalizer::new([-1.5; 10], [1.5; 10]).unwrap(),
         proprio: Normalizer::new([-1.5; 10], [1.5; 10]).unwrap(),

@@ -2,6 +2,7 @@
 //! then swapped into place in one step, so the package's path always holds a whole package.
 
 use super::{FileEntry, PackageError, sha256_hex};
+use crate::kill_point::kill_point;
 use std::path::Path;
 
 /// Writes a package folder atomically: files and manifest go to a temporary sibling folder,
@@ -41,18 +42,20 @@ pub fn write_sealed_package(
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io(parent))?;
-    let tmp = parent.join(format!(
-        ".{}.tmp-{}",
+    let stem = format!(
+        ".{}.tmp-",
         dir.file_name()
             .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "package".into()),
-        std::process::id()
-    ));
+            .unwrap_or_else(|| "package".into())
+    );
+    remove_dead_writers_folders(parent, &stem);
+    let tmp = parent.join(format!("{stem}{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     for (name, bytes) in files {
         write_synced(&tmp.join(name), bytes).map_err(io(&tmp.join(name)))?;
     }
+    kill_point("package:files");
     let entry = |name: &str| FileEntry {
         file: name.to_owned(),
         sha256: files
@@ -64,15 +67,19 @@ pub fn write_sealed_package(
     let text = manifest(&entry);
     write_synced(&tmp.join(manifest_name), text.as_bytes())
         .map_err(io(&tmp.join(manifest_name)))?;
+    kill_point("package:manifest");
     if let Some(seal) = seal {
         let (name, bytes) = seal(text.as_bytes());
         write_synced(&tmp.join(&name), &bytes).map_err(io(&tmp.join(&name)))?;
     }
+    kill_point("package:seal");
     sync_dir(&tmp).map_err(io(&tmp))?;
+    kill_point("package:synced");
     if dir.exists() {
         match exchange(&tmp, dir) {
             // `tmp` now holds the old package.
             Ok(()) => {
+                kill_point("package:swapped");
                 let _ = std::fs::remove_dir_all(&tmp);
             }
             Err(_) => {
@@ -85,9 +92,32 @@ pub fn write_sealed_package(
         }
     } else {
         std::fs::rename(&tmp, dir).map_err(io(dir))?;
+        kill_point("package:swapped");
     }
     sync_dir(parent).map_err(io(parent))?;
+    kill_point("package:done");
     Ok(sha256_hex(text.as_bytes()))
+}
+
+/// Removes the temporary folders `<parent>/<stem><pid>` of writers that are no longer running
+/// (a writer killed midway leaves one behind; a running writer's folder is left alone).
+fn remove_dead_writers_folders(parent: &Path, stem: &str) {
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(pid) = name
+            .to_str()
+            .and_then(|n| n.strip_prefix(stem))
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
 }
 
 /// Writes `bytes` to a new file at `path` and flushes it to disk.
