@@ -3,7 +3,7 @@
 use crate::ipc::Ports;
 use crate::loader::{AdapterTrust, LoadJob, Loader, LoaderConfig, LoaderEvent};
 use crate::recorder::Recorder;
-use crate::server::Server;
+use crate::server::{AdapterGuard, Server};
 use policy::adapter_check::{DEFAULT_MAX_PROBE_VELOCITY, load_adapter};
 use policy::package::PolicyPackage;
 use policy::runner::PolicyRunner;
@@ -63,6 +63,22 @@ pub struct Args {
     /// (64 hexadecimal digits; `trainer correct --signing-key`).
     #[arg(long)]
     pub adapter_public_key: Option<PathBuf>,
+    /// Run-time guard on adapted chunks: an adapter whose chunk puts the row due now further
+    /// than this from the measured TCP position (or two rows 0.1 s apart further than a third
+    /// of it), or whose run fails, is rolled back before the chunk is sent; the request is
+    /// answered by the adapter before it (at last the base policy). Off when not given.
+    #[arg(long, value_name = "METRES", value_parser = guard_distance)]
+    pub guard_distance_m: Option<f32>,
+}
+
+/// `--guard-distance-m`: a finite distance in (0, 2] m.
+fn guard_distance(s: &str) -> Result<f32, String> {
+    let v: f32 = s.parse().map_err(|e| format!("{s:?}: {e}"))?;
+    if v.is_finite() && v > 0.0 && v <= 2.0 {
+        Ok(v)
+    } else {
+        Err(format!("{s}: the guard's distance must be in (0, 2] m"))
+    }
 }
 
 /// `--status-every-s`: a finite number of seconds in [0, 86 400].
@@ -204,6 +220,7 @@ fn start(args: &Args) -> anyhow::Result<Serving> {
     }
     let policy_id = runner.policy_id();
     let mut server = Server::new(runner, args.seed);
+    server.set_guard(args.guard_distance_m.map(AdapterGuard::new));
     if let Some(dir) = &args.record {
         server.set_recorder(Recorder::start(dir)?);
     }
@@ -340,6 +357,15 @@ impl Serving {
                     }
                 }
                 Err(e) => eprintln!("inference: request {} got no chunk: {e}", req.request_seq),
+            }
+            if let Some(r) = self.server.take_refused() {
+                eprintln!(
+                    "inference: adapter {:016x} v{} rolled back at run time: {}; now serving {}",
+                    r.adapter_id,
+                    r.adapter_version,
+                    r.why,
+                    adapter_label(&self.server)
+                );
             }
         }
     }

@@ -34,6 +34,91 @@ pub enum ChunkError {
     Degenerate(usize),
 }
 
+/// The run-time guard on adapted chunks (off unless configured: `inference --guard-distance-m`):
+/// an adapter whose chunk would take the arm too far from where it is, or whose run fails, is
+/// rolled back before that chunk is sent, and the request is answered by what runs then.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdapterGuard {
+    /// Largest distance from the measured TCP position to the chunk's row for the newest
+    /// observation (the row due now), m.
+    pub max_distance_m: f32,
+    /// Largest distance between two consecutive rows (0.1 s apart), m.
+    pub max_row_step_m: f32,
+}
+
+impl AdapterGuard {
+    /// A guard at `max_distance_m`, rows at most a third of it apart.
+    pub fn new(max_distance_m: f32) -> Self {
+        Self {
+            max_distance_m,
+            max_row_step_m: max_distance_m / 3.0,
+        }
+    }
+
+    /// Why the adapted `sample` for observation `obs` must not be sent, if it must not.
+    pub fn check(&self, sample: &Sample, obs: &Observation) -> Option<GuardRefusal> {
+        let dist = |a: &[f32], b: &[f32]| -> f32 {
+            (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f32>().sqrt()
+        };
+        let d = dist(&sample.actions[K_OBS - 1], &obs.proprio[K_OBS - 1]);
+        // A NaN distance is refused too.
+        if d.is_nan() || d > self.max_distance_m {
+            return Some(GuardRefusal::FarFromRobot {
+                distance_m: d,
+                limit_m: self.max_distance_m,
+            });
+        }
+        for (row, w) in sample.actions.windows(2).enumerate() {
+            let step = dist(&w[1], &w[0]);
+            if step.is_nan() || step > self.max_row_step_m {
+                return Some(GuardRefusal::Jump {
+                    row,
+                    distance_m: step,
+                    limit_m: self.max_row_step_m,
+                });
+            }
+        }
+        None
+    }
+}
+
+/// Why an adapter was rolled back at run time.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum GuardRefusal {
+    /// The adapted policy run failed (non-finite output or gate, a degenerate rotation).
+    #[error("its policy run failed (non-finite or degenerate output)")]
+    RunFailed,
+    /// The row due now is too far from the measured TCP position.
+    #[error("its chunk is {distance_m:.3} m from the measured TCP position (limit {limit_m:.3} m)")]
+    FarFromRobot {
+        /// Distance, m.
+        distance_m: f32,
+        /// The configured limit, m.
+        limit_m: f32,
+    },
+    /// Two consecutive rows are too far apart.
+    #[error("rows {row} and {} of its chunk are {distance_m:.3} m apart (limit {limit_m:.3} m)", row + 1)]
+    Jump {
+        /// The first of the two rows.
+        row: usize,
+        /// Distance, m.
+        distance_m: f32,
+        /// The limit, m.
+        limit_m: f32,
+    },
+}
+
+/// An adapter the guard rolled back.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Refused {
+    /// Its id.
+    pub adapter_id: u64,
+    /// Its version.
+    pub adapter_version: u32,
+    /// Why.
+    pub why: GuardRefusal,
+}
+
 /// The serving state.
 pub struct Server {
     runner: PolicyRunner,
@@ -47,6 +132,9 @@ pub struct Server {
     stats: Stats,
     recorder: Option<Recorder>,
     retire: Option<Sender<Adapter>>,
+    guard: Option<AdapterGuard>,
+    refused: Option<Refused>,
+    guard_rollbacks: u64,
 }
 
 /// Draws Gaussian noise into `x0`.
@@ -72,7 +160,25 @@ impl Server {
             stats: Stats::new(),
             recorder: None,
             retire: None,
+            guard: None,
+            refused: None,
+            guard_rollbacks: 0,
         }
+    }
+
+    /// Guards every adapted chunk with `guard` (none: adapted chunks are sent as they come).
+    pub fn set_guard(&mut self, guard: Option<AdapterGuard>) {
+        self.guard = guard;
+    }
+
+    /// The newest adapter the guard rolled back since the last call, if any.
+    pub fn take_refused(&mut self) -> Option<Refused> {
+        self.refused.take()
+    }
+
+    /// Adapters the guard rolled back so far.
+    pub fn guard_rollbacks(&self) -> u64 {
+        self.guard_rollbacks
     }
 
     /// Records every chunk of a running episode through `recorder`.
@@ -197,8 +303,32 @@ impl Server {
         };
         self.history.build(stamp, &mut self.obs)?;
         draw_x0(&mut self.rng, &mut self.x0);
-        self.runner.sample(&self.obs, &self.x0, &mut self.sample)?;
-        fill_chunk(&self.sample, &self.x0, self.runner.policy_id(), out)?;
+        // An adapter the guard refuses is rolled back and the same x0 run again with what runs
+        // then (an older adapter, at last the base policy), so the request is still answered.
+        loop {
+            let run = self
+                .runner
+                .sample(&self.obs, &self.x0, &mut self.sample)
+                .map_err(ChunkError::from)
+                .and_then(|()| fill_chunk(&self.sample, &self.x0, self.runner.policy_id(), out));
+            let adapter = self.runner.adapter().map(|a| (a.id, a.version));
+            let (Some(guard), Some((adapter_id, adapter_version))) = (self.guard, adapter) else {
+                run?;
+                break;
+            };
+            let why = match run {
+                Err(_) => Some(GuardRefusal::RunFailed),
+                Ok(()) => guard.check(&self.sample, &self.obs),
+            };
+            let Some(why) = why else { break };
+            self.refused = Some(Refused {
+                adapter_id,
+                adapter_version,
+                why,
+            });
+            self.guard_rollbacks += 1;
+            self.rollback();
+        }
         out.request_seq = req.request_seq;
         out.start_stamp_ns = req.start_stamp_ns;
         out.first_index = first_executed_row(req.start_stamp_ns, self.obs.stamps_ns[0]);

@@ -1,8 +1,9 @@
-//! The inference process's integration tests, one binary: the allocation-free chunk path and
-//! the serving core's schedule.
+//! The inference process's integration tests, one binary: the allocation-free chunk path, the
+//! serving core's schedule and its run-time guard on adapted chunks.
 
 // Test scenarios read top to bottom: long test functions are allowed.
 #![allow(clippy::too_many_lines)]
 
 mod allocations;
+mod guard;
 mod server;

@@ -1,0 +1,157 @@
+//! The run-time guard on adapted chunks (`inference --guard-distance-m`): an installed adapter
+//! whose chunk would put the arm further from its measured position than configured is rolled
+//! back before that chunk goes out, and the same request is answered by the base policy from
+//! the same x0; within the limit the adapter keeps serving; no guard, no check.
+
+use inference::observation::ObservationHistory;
+use inference::server::{AdapterGuard, GuardRefusal, Server};
+use policy::adapter_check::probe_observation;
+use policy::fixture::{FixtureSize, adapter_parts, write_policy};
+use policy::package::{AdapterPackage, PolicyPackage};
+use policy::{Adapter, Observation, PolicyRunner};
+use shm_types::camera_to_inference::PointCloud;
+use shm_types::clock::SimClock;
+use shm_types::dims::K_OBS;
+use shm_types::header::Header;
+use shm_types::inference_to_rt::ActionChunk;
+use shm_types::rt_to_inference::{ChunkRequest, RobotState};
+use std::path::Path;
+
+const TCP: [f64; 3] = [0.5, 0.0, 0.3];
+
+fn feed(h: &mut ObservationHistory, obs: &Observation, t_ns: u64) {
+    let mut cloud = PointCloud {
+        header: Header::new(1, t_ns),
+        count: 200,
+        ..PointCloud::default()
+    };
+    for (i, p) in cloud.points.iter_mut().take(200).enumerate() {
+        *p = obs.points[i % obs.points.len()];
+        p[2] += (i as f32) * 1e-4;
+    }
+    let state = RobotState {
+        header: Header::new(1, t_ns),
+        tcp_pose: [TCP[0], TCP[1], TCP[2], 3.0, 0.1, 0.0],
+        gripper: 0.5,
+        ..RobotState::default()
+    };
+    h.push_state(&state);
+    h.push_cloud(&cloud);
+}
+
+/// A server over the fixture policy at `root` with its open-gated adapter installed.
+fn server(root: &Path, guard: Option<AdapterGuard>) -> Server {
+    let pkg = PolicyPackage::load(&root.join("policy")).unwrap();
+    let adapter = Adapter::new(
+        &AdapterPackage::load(&root.join("adapter")).unwrap(),
+        &pkg.manifest.dims,
+        1,
+    )
+    .unwrap();
+    let mut runner = PolicyRunner::new(&pkg, 1).unwrap();
+    runner.swap_adapter(Some(adapter));
+    let mut s = Server::new(runner, 3);
+    s.set_guard(guard);
+    s
+}
+
+/// Answers `n` requests 0.1 s apart; the chunks.
+fn serve(server: &mut Server, obs: &Observation, n: u64) -> Vec<ActionChunk> {
+    let clock = SimClock::new(1);
+    let mut t = 1_000_000_000u64;
+    (1..=n)
+        .map(|i| {
+            feed(server.history_mut(), obs, t);
+            let req = ChunkRequest {
+                header: Header::new(i, t),
+                request_seq: i,
+                start_stamp_ns: t + 200_000_000,
+                ..Default::default()
+            };
+            let mut chunk = ActionChunk::default();
+            server.handle_request(&req, &clock, &mut chunk).unwrap();
+            t += 100_000_000;
+            chunk
+        })
+        .collect()
+}
+
+/// Distance of the chunk's row due now (the newest observation's) from the measured TCP.
+fn distance_now(c: &ActionChunk) -> f32 {
+    let p = c.actions[K_OBS - 1].position;
+    (0..3).map(|i| (p[i] - TCP[i]).powi(2)).sum::<f64>().sqrt() as f32
+}
+
+#[test]
+fn an_adapter_leading_the_arm_away_is_rolled_back_and_the_base_answers() {
+    let tmp = tempfile::Builder::new()
+        .prefix("fc-inference-guard-")
+        .tempdir()
+        .unwrap();
+    let root = tmp.path();
+    let size = FixtureSize {
+        points_per_frame: 32,
+        cond_dim: 32,
+        hidden_dim: 48,
+        trunk_blocks: 1,
+    };
+    let fx = write_policy(&root.join("policy"), 1, size).unwrap();
+    adapter_parts(&fx, 2, 1, 40.0)
+        .write(&root.join("adapter"))
+        .unwrap();
+    let pkg = PolicyPackage::load(&root.join("policy")).unwrap();
+    let obs = probe_observation(&pkg);
+
+    // Unguarded: the adapter serves, and its chunks say how far they lead.
+    let mut free = server(root, None);
+    let adapted = serve(&mut free, &obs, 3);
+    assert!(
+        adapted
+            .iter()
+            .all(|c| c.adapter_id != 0 && c.gate_open == 1)
+    );
+    let lead = adapted.iter().map(distance_now).fold(0.0, f32::max);
+    // The base policy on the same x0 draws (a server without the adapter, same seed).
+    let mut base = server(root, None);
+    base.unload();
+    let base_chunks = serve(&mut base, &obs, 3);
+
+    // A limit below the adapter's lead: rolled back before its first chunk goes out, every
+    // request answered, by the base policy, from the same x0.
+    let mut guarded = server(
+        root,
+        Some(AdapterGuard {
+            max_distance_m: lead * 0.5,
+            max_row_step_m: 10.0,
+        }),
+    );
+    let chunks = serve(&mut guarded, &obs, 3);
+    let refused = guarded.take_refused().expect("the adapter was refused");
+    assert!(
+        matches!(refused.why, GuardRefusal::FarFromRobot { .. }),
+        "{refused:?}"
+    );
+    println!("refused: {}", refused.why);
+    assert_eq!(guarded.guard_rollbacks(), 1);
+    assert!(guarded.runner().adapter().is_none());
+    for (c, b) in chunks.iter().zip(&base_chunks) {
+        assert_eq!(c.adapter_id, 0, "an adapted chunk went out");
+        assert_eq!(
+            (c.x0, c.actions),
+            (b.x0, b.actions),
+            "not the base policy's chunk"
+        );
+    }
+
+    // A limit above it: the adapter keeps serving.
+    let mut loose = server(
+        root,
+        Some(AdapterGuard {
+            max_distance_m: lead * 2.0 + 1.0,
+            max_row_step_m: 10.0,
+        }),
+    );
+    let chunks = serve(&mut loose, &obs, 3);
+    assert!(chunks.iter().all(|c| c.adapter_id != 0));
+    assert_eq!(loose.guard_rollbacks(), 0);
+}
