@@ -1,7 +1,7 @@
 //! The live story's mechanism with the real processes: `flowcorrect-demo` runs the simulator,
 //! rt-loop, inference, the trainer and the scripted teacher together on loopback in real
 //! time, shortened to what the mechanism needs (anchors, 2 corrected rollouts, training beside
-//! live rollouts, the swap rollout). The test asserts what the run's records and logs show:
+//! live rollouts with a short stage 1, the swap rollout). The test asserts what the run's records and logs show:
 //!
 //! - corrected steps recorded with non-zero offsets;
 //! - an adapter trained from exactly those recordings (its manifest names the episodes, and its
@@ -69,6 +69,11 @@ fn stem(p: &Path) -> String {
     p.file_stem().unwrap().to_string_lossy().into_owned()
 }
 
+/// The trainer's settings for the story: a short stage 1 (40 epochs instead of 200). The
+/// test checks what was trained on and how it was swapped in, not how good the edit is, so a
+/// shorter training only shortens the rollouts beside it (from about three to one).
+const TRAINER_CONFIG: &str = "[flow_edit]\nepochs = 40\n";
+
 /// The story the test runs: what the mechanism needs and no more.
 const STORY_ARGS: [&str; 11] = [
     "--plain",
@@ -94,10 +99,14 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
         .unwrap();
     run.disable_cleanup(true);
     let out = run.path().to_path_buf();
+    let trainer_config = out.join("trainer.toml");
+    std::fs::write(&trainer_config, TRAINER_CONFIG).unwrap();
     let started = std::time::Instant::now();
     let status = Command::new(bins.join("flowcorrect-demo"))
         .current_dir(workspace_root())
         .args(STORY_ARGS)
+        .arg("--trainer-config")
+        .arg(&trainer_config)
         .arg("--out")
         .arg(&out)
         .status()

@@ -14,6 +14,7 @@ fn layout() -> RunLayout {
         port_offset: 700,
         nudge_port: 30_810,
         task: "pick-place".into(),
+        trainer_config: None,
     }
 }
 
@@ -68,6 +69,26 @@ fn inference_and_the_trainer_take_the_demos_command_lines() {
         .config()
         .expect("the demo's `trainer correct` makes a valid config");
     assert_eq!(config.out, Path::new("a/v1"));
+    // With a configuration file: its keys apply, the demo's paths still win.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("trainer.toml");
+    std::fs::write(&file, "out = \"elsewhere\"\n[flow_edit]\nepochs = 7\n").unwrap();
+    let configured = RunLayout {
+        trainer_config: Some(file),
+        ..l.clone()
+    };
+    let correct: trainer::cli::Cli = parses(
+        &configured.trainer_correct(policy, Path::new("a/v1")),
+        "trainer",
+    );
+    let trainer::cli::Command::Correct(args) = correct.command else {
+        panic!("trainer_correct does not run `trainer correct`");
+    };
+    let config = args.config().expect("a valid config with the file");
+    assert_eq!(
+        (config.out.as_path(), config.flow_edit.epochs),
+        (Path::new("a/v1"), 7)
+    );
     let base: trainer::cli::Cli = parses(
         &l.trainer_base(Path::new("demos/pick-place"), Path::new("spot"), Some(40)),
         "trainer",

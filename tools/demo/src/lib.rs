@@ -46,27 +46,6 @@ fn default_bin_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("target/release"))
 }
 
-fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .map(|a| a.port())
-        .unwrap_or(30110)
-}
-
-/// A port offset whose simulator ports (29999, 30002–30004 + offset) are free now.
-fn free_port_offset() -> u16 {
-    for k in 1..200u16 {
-        let off = k * 10 + (std::process::id() % 10) as u16;
-        let free = [29999u16, 30001, 30002, 30003, 30004]
-            .iter()
-            .all(|p| std::net::TcpListener::bind(("127.0.0.1", p + off)).is_ok());
-        if free {
-            return off;
-        }
-    }
-    0
-}
-
 fn confirm_real_robot(host: &str, config: Option<&Path>) -> bool {
     eprintln!("WARNING: --robot {host}: rt-loop will drive a REAL controller at {host}.");
     eprintln!(
@@ -152,12 +131,12 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
 /// The run's ports, names and folders: free simulator ports and a unique iceoryx2 prefix.
 fn run_layout(opts: &DemoOptions) -> RunLayout {
     RunLayout {
-        bin_dir: opts.bin_dir.clone().unwrap_or_else(default_bin_dir),
-        run_dir: opts.out.clone(),
-        prefix: shm_cleanup::unique_prefix(),
-        port_offset: free_port_offset(),
-        nudge_port: free_udp_port(),
-        task: "pick-place".into(),
+        trainer_config: opts.trainer_config.clone(),
+        ..RunLayout::fresh(
+            opts.bin_dir.clone().unwrap_or_else(default_bin_dir),
+            opts.out.clone(),
+            "pick-place",
+        )
     }
 }
 

@@ -71,6 +71,11 @@ pub struct DemoOptions {
     /// Seed of the scene, the teacher and inference's noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The trainer's configuration file (TOML, the keys `trainer correct --help` lists): its
+    /// settings (epochs, rank, learning rate, …) replace the defaults; the demo still sets the
+    /// data, base policy, output and progress paths.
+    #[arg(long, value_name = "FILE")]
+    pub trainer_config: Option<PathBuf>,
     /// No live status line (one line per second instead; for logs).
     #[arg(long)]
     pub plain: bool,

@@ -19,6 +19,10 @@ pub struct RunLayout {
     pub nudge_port: u16,
     /// Task name.
     pub task: String,
+    /// The trainer's configuration file (`trainer correct --config`), when one is given: its
+    /// keys replace the defaults, the demo's own flags (data, base, out, task, progress) still
+    /// apply.
+    pub trainer_config: Option<PathBuf>,
 }
 
 /// Nice value of the trainer beside the live stack: below inference and the scene, so chunks
@@ -36,6 +40,20 @@ pub const STACK_BINARIES: [&str; 6] = [
 ];
 
 impl RunLayout {
+    /// A layout of a new run: a unique service prefix, simulator ports and a nudge port that
+    /// are free now, no trainer configuration.
+    pub fn fresh(bin_dir: PathBuf, run_dir: PathBuf, task: &str) -> Self {
+        Self {
+            bin_dir,
+            run_dir,
+            prefix: super::shm_cleanup::unique_prefix(),
+            port_offset: free_port_offset(),
+            nudge_port: free_udp_port(),
+            task: task.into(),
+            trainer_config: None,
+        }
+    }
+
     /// The simulator's dashboard address. It binds the dashboard last of its ports, so once a
     /// connection there is accepted the RTDE and script ports are open too.
     pub fn simulator_dashboard(&self) -> std::net::SocketAddr {
@@ -186,6 +204,10 @@ impl RunLayout {
                 &self.trainer_progress().display().to_string(),
             ],
         );
+        if let Some(c) = &self.trainer_config {
+            spec.args
+                .extend(["--config".into(), c.display().to_string()]);
+        }
         spec.nice = Some(TRAINER_NICE);
         spec
     }
@@ -267,4 +289,26 @@ impl RunLayout {
             &["--to", &format!("127.0.0.1:{}", self.nudge_port)],
         )
     }
+}
+
+/// A UDP port free on loopback now (30110 if none could be asked for).
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .unwrap_or(30110)
+}
+
+/// A port offset whose simulator ports (29999, 30002–30004 + offset) are free now.
+pub fn free_port_offset() -> u16 {
+    for k in 1..200u16 {
+        let off = k * 10 + (std::process::id() % 10) as u16;
+        let free = [29999u16, 30001, 30002, 30003, 30004]
+            .iter()
+            .all(|p| std::net::TcpListener::bind(("127.0.0.1", p + off)).is_ok());
+        if free {
+            return off;
+        }
+    }
+    0
 }

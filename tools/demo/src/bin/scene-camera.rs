@@ -24,9 +24,9 @@ struct Args {
     /// Publication rate, Hz (10–30).
     #[arg(long, default_value_t = 15.0)]
     rate: f64,
-    /// Service name prefix.
-    #[arg(long, default_value = "")]
-    prefix: String,
+    /// iceoryx2 service prefix (the one the rest of the stack runs under).
+    #[arg(long, visible_alias = "prefix", default_value = "")]
+    service_prefix: String,
     /// Seed of the camera noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -50,7 +50,7 @@ fn main() -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
-    let n = serve(live, &args.prefix, &stop)?;
+    let n = serve(live, &args.service_prefix, &stop)?;
     println!("published {n} point clouds");
     Ok(())
 }

@@ -313,6 +313,21 @@ impl Supervisor {
         self.exit_of(id).cloned()
     }
 
+    /// Sends `signal` to a running child (its process group): fault drills send SIGKILL,
+    /// SIGSTOP and SIGCONT this way. False when the child has already ended.
+    pub fn signal(&mut self, id: ChildId, signal: i32) -> bool {
+        if !self.alive(id) {
+            return false;
+        }
+        match self.children.get(id.0) {
+            Some(Some(r)) => {
+                r.signal(signal);
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// Stops one child: SIGINT to its group, up to `grace` to exit, then SIGKILL to the group.
     /// Returns how it ended (`None` if it had already been reaped).
     pub fn stop(&mut self, id: ChildId, grace: Duration) -> Option<Exited> {

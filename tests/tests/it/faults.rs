@@ -1,0 +1,447 @@
+//! Faults on the real processes, started as the demo starts them: the simulator (`ur-sim`,
+//! with its per-cycle trace), rt-loop, inference serving the bundled policy, and the live
+//! scene publishing point clouds. Each scenario runs one rt-loop episode at the easy position,
+//! injects one fault 2 s in (while the arm follows the policy's chunks) and measures
+//! what a person beside the arm would see, from the simulator's trace:
+//!
+//! - the largest TCP step in one 8 ms controller cycle, over the whole episode;
+//! - the time from the fault to a safe stop (the servo program stopped and the arm at rest);
+//! - what the episode file holds (read back with the trainer's reader) and rt-loop's exit.
+//!
+//! Every scenario prints one `fault matrix |` row (the table in `docs/reliability.md` is made
+//! of them) and asserts: a safe stop within rt-loop's hold time + 1.5 s, no step faster than
+//! the envelope's speed limit, a readable episode that recorded chunks, the expected exit.
+//! The faults: `kill -9` of inference (then a new inference under the same prefix serves the
+//! next episode), SIGSTOP of inference for 2 s, `kill -9` of rt-loop, the RTDE connection cut,
+//! a protective stop and an emergency stop in the simulator, a panic in the loop body.
+
+use demo::stack::RunLayout;
+use demo::story::EpisodeWorld;
+use demo::supervisor::{ChildId, Exited, ProcessSpec, Supervisor};
+use demo::telemetry_tap::{Readiness, TelemetryTap};
+use demo::world::LiveWorld;
+use integration_tests::{binary, one_at_a_time, workspace_root};
+use rt_loop::chunk_schedule::ScheduleConfig;
+use rt_loop::envelope::EnvelopeConfig;
+use shm_types::clock::monotonic_now_ns;
+use shm_types::episode::{Episode, list_episodes};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{Shutdown, TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tabletop::task::TaskKind;
+use ur_sim::trace::{self, TraceRecord};
+
+/// The object where the bundled policy reaches for it (the demo's easy position).
+const EASY_XY: [f64; 2] = [0.0, -0.76];
+/// Time from rt-loop's readiness to the fault: the arm is following chunks by then.
+const FAULT_AFTER: Duration = Duration::from_millis(2000);
+/// The arm counts as at rest when its TCP moves less than this in a cycle, m.
+const STILL_M: f64 = 1e-5;
+/// Controller cycle, s.
+const CYCLE_S: f64 = 0.008;
+/// How much faster than its command the simulated arm's TCP may move in one cycle: servoj's
+/// tracking catches up on its lag (measured up to 1.05 × the envelope's speed limit).
+const SERVO_OVERSHOOT: f64 = 1.1;
+
+/// One injected fault.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Fault {
+    /// No fault: rt-loop is stopped by SIGINT (as the demo ends a rollout).
+    None,
+    /// `kill -9` of inference.
+    KillInference,
+    /// SIGSTOP of inference for this long, then SIGCONT.
+    FreezeInference(Duration),
+    /// `kill -9` of rt-loop.
+    KillLoop,
+    /// The RTDE connection cut between rt-loop and the controller.
+    CutRtde,
+    /// A protective stop on the controller.
+    ProtectiveStop,
+    /// The emergency-stop button.
+    EmergencyStop,
+    /// A panic inside rt-loop's loop body (`--drill-panic-after-cycles`).
+    LoopPanic,
+}
+
+/// What one scenario showed.
+#[derive(Debug)]
+struct Observed {
+    exit: Exited,
+    /// Seconds from the fault to a safe stop; `None` if the arm had not stopped at the end.
+    safe_stop_s: Option<f64>,
+    largest_step_m: f64,
+    largest_step_after_m: f64,
+    episode: Option<Episode>,
+    stop_line: String,
+}
+
+/// The stack that outlives scenarios: inference and the scene.
+struct Rig {
+    sup: Supervisor,
+    layout: RunLayout,
+    policy: PathBuf,
+    inference: ChildId,
+    tap: TelemetryTap,
+    world: LiveWorld,
+    next_episode: u64,
+    // Last: the folder goes after the processes that write into it.
+    tmp: tempfile::TempDir,
+}
+
+fn bin_dir() -> PathBuf {
+    binary("rt-loop")
+        .parent()
+        .expect("target/<profile>")
+        .to_path_buf()
+}
+
+impl Rig {
+    fn start() -> Self {
+        let tmp = tempfile::Builder::new()
+            .prefix("fc-faults-")
+            .tempdir()
+            .unwrap();
+        let layout = RunLayout::fresh(bin_dir(), tmp.path().to_path_buf(), "pick-place");
+        let mut sup = Supervisor::new(&tmp.path().join("logs")).unwrap();
+        let policy = workspace_root().join("policies/pick-place/base");
+        let nudge_to = ([127, 0, 0, 1], layout.nudge_port).into();
+        let world = LiveWorld::new(TaskKind::PickPlace, &layout.prefix, nudge_to);
+        let mut tap = TelemetryTap::open(&layout.prefix).unwrap();
+        let inference = start_inference(&mut sup, &mut tap, &layout, &policy);
+        Self {
+            sup,
+            layout,
+            policy,
+            inference,
+            tap,
+            world,
+            next_episode: 1,
+            tmp,
+        }
+    }
+
+    /// A new inference process under the same prefix (after the old one was killed); its
+    /// first `Serving` status is its readiness, so what the old one said is dropped first.
+    fn restart_inference(&mut self) {
+        self.tap.drain();
+        self.tap.inference_status = None;
+        self.inference = start_inference(&mut self.sup, &mut self.tap, &self.layout, &self.policy);
+    }
+
+    /// One episode with `fault` injected.
+    fn scenario(&mut self, name: &str, fault: Fault) -> Observed {
+        let n = self.next_episode;
+        self.next_episode += 1;
+        let trace_path = self.tmp.path().join(format!("{name}.trace"));
+        let mut sim_spec = self.layout.ur_sim();
+        sim_spec.name = format!("ur-sim-{name}");
+        sim_spec.args.push("--trace".into());
+        sim_spec.args.push(trace_path.display().to_string());
+        let sim = self.sup.spawn(&sim_spec).unwrap();
+        let mut dashboard = Dashboard::connect(self.layout.simulator_dashboard());
+        self.world.begin(EASY_XY, false, n).unwrap();
+        let proxy = (fault == Fault::CutRtde)
+            .then(|| Proxy::start(([127, 0, 0, 1], 30004 + self.layout.port_offset).into()));
+        let rt = self
+            .sup
+            .spawn(&self.rt_loop_spec(n, fault, proxy.as_ref()))
+            .unwrap();
+        assert!(
+            self.sup.wait_for_log(
+                rt,
+                rt_loop::app::READY_LINE,
+                Duration::from_secs(20),
+                &|| false
+            ),
+            "{name}: rt-loop did not get ready:\n{}",
+            self.sup.log_text(rt)
+        );
+        std::thread::sleep(FAULT_AFTER);
+        let mut fault_ns = monotonic_now_ns();
+        match fault {
+            Fault::None | Fault::LoopPanic => {}
+            Fault::KillInference => assert!(self.sup.signal(self.inference, libc::SIGKILL)),
+            Fault::FreezeInference(d) => {
+                assert!(self.sup.signal(self.inference, libc::SIGSTOP));
+                std::thread::sleep(d);
+                assert!(self.sup.signal(self.inference, libc::SIGCONT));
+            }
+            Fault::KillLoop => assert!(self.sup.signal(rt, libc::SIGKILL)),
+            Fault::CutRtde => proxy.as_ref().expect("proxy").cut(),
+            Fault::ProtectiveStop => dashboard.command("sim protective stop"),
+            Fault::EmergencyStop => dashboard.command("sim emergency stop"),
+        }
+        let exit = if fault == Fault::None {
+            self.sup
+                .stop(rt, Duration::from_secs(5))
+                .expect("rt-loop ran")
+        } else {
+            let e = self.sup.wait(rt, Duration::from_secs(10));
+            e.unwrap_or_else(|| {
+                panic!(
+                    "{name}: rt-loop still runs 10 s after the fault:\n{}",
+                    self.sup.log_text(rt)
+                )
+            })
+        };
+        if fault == Fault::LoopPanic {
+            // The drill's fault time is the panic's, i.e. the process's end (within the 10 ms
+            // that `wait` polls at).
+            fault_ns = monotonic_now_ns();
+        }
+        // Two more seconds of controller cycles: the arm's stop is in the trace, whoever
+        // stopped it (rt-loop, the servo program's watchdog or the controller).
+        std::thread::sleep(Duration::from_secs(2));
+        self.world.end().unwrap();
+        self.sup.stop(sim, Duration::from_secs(5));
+        drop(proxy);
+        let records = trace::read(&trace_path).unwrap();
+        let log = self.sup.log_text(rt);
+        observe(exit, &records, fault_ns, &self.layout.rt_records(n), &log)
+    }
+
+    fn rt_loop_spec(&self, n: u64, fault: Fault, proxy: Option<&Proxy>) -> ProcessSpec {
+        let mut spec = self.layout.rt_loop(n, "127.0.0.1", true, None);
+        if let Some(p) = proxy {
+            let i = spec
+                .args
+                .iter()
+                .position(|a| a == "--rtde-port")
+                .expect("the simulated stack names its RTDE port");
+            spec.args[i + 1] = p.port().to_string();
+        }
+        if fault == Fault::LoopPanic {
+            spec.args
+                .extend(["--drill-panic-after-cycles".into(), "250".into()]);
+        }
+        spec
+    }
+}
+
+fn start_inference(
+    sup: &mut Supervisor,
+    tap: &mut TelemetryTap,
+    layout: &RunLayout,
+    policy: &Path,
+) -> ChildId {
+    let id = sup.spawn(&layout.inference(policy, 1)).unwrap();
+    let ready = tap.wait_ready(Duration::from_secs(60), &mut || sup.alive(id), &|| false);
+    assert_eq!(
+        ready,
+        Readiness::Ready,
+        "inference did not get ready:\n{}",
+        sup.log_text(id)
+    );
+    id
+}
+
+/// What the trace and the episode file show.
+fn observe(
+    exit: Exited,
+    records: &[TraceRecord],
+    fault_ns: u64,
+    episodes: &Path,
+    log: &str,
+) -> Observed {
+    let after: Vec<TraceRecord> = records
+        .iter()
+        .filter(|r| r.wall_ns >= fault_ns)
+        .copied()
+        .collect();
+    let stopped = after.iter().find(|r| !r.program_running).map(|r| r.wall_ns);
+    let rest = trace::at_rest_from(records, fault_ns, STILL_M);
+    let safe = match (stopped, rest) {
+        (Some(s), Some(r)) => Some(s.max(r)),
+        _ => None,
+    };
+    let files = list_episodes(episodes).unwrap_or_default();
+    let episode = files.first().map(|p| {
+        Episode::read(p).unwrap_or_else(|e| panic!("episode {} unreadable: {e}", p.display()))
+    });
+    let stop_line = log
+        .lines()
+        .find(|l| l.starts_with("rt-loop: stopped") || l.contains("panicked"))
+        .unwrap_or("")
+        .to_owned();
+    Observed {
+        exit,
+        safe_stop_s: safe.map(|t| t.saturating_sub(fault_ns) as f64 * 1e-9),
+        largest_step_m: trace::largest_step(records),
+        largest_step_after_m: trace::largest_step(&after),
+        episode,
+        stop_line,
+    }
+}
+
+/// Prints the scenario's row and checks what every fault must show.
+fn check(name: &str, o: &Observed, exit: &dyn Fn(&Exited) -> bool) {
+    let (steps, chunks, truncated) = o.episode.as_ref().map_or((0, 0, false), |e| {
+        (e.steps.len(), e.chunks.len(), e.truncated)
+    });
+    println!(
+        "fault matrix | {name} | {} | safe stop {} | largest TCP step {:.2} mm ({:.2} mm after the fault) | episode {steps} steps, {chunks} chunks{} | {}",
+        o.exit.describe(),
+        o.safe_stop_s
+            .map_or_else(|| "none".to_owned(), |s| format!("{s:.2} s")),
+        o.largest_step_m * 1e3,
+        o.largest_step_after_m * 1e3,
+        if truncated { ", truncated tail" } else { "" },
+        o.stop_line
+    );
+    let hold = ScheduleConfig::default().hold_timeout_s;
+    let limit = hold + 1.5;
+    let stop = o
+        .safe_stop_s
+        .unwrap_or_else(|| panic!("{name}: no safe stop"));
+    assert!(
+        stop <= limit,
+        "{name}: safe stop after {stop:.2} s > {limit} s"
+    );
+    let fastest = EnvelopeConfig::default().max_speed * CYCLE_S;
+    assert!(
+        o.largest_step_m <= fastest * SERVO_OVERSHOOT,
+        "{name}: a TCP step of {:.2} mm in one cycle (the envelope allows {:.2} mm)",
+        o.largest_step_m * 1e3,
+        fastest * 1e3
+    );
+    assert!(
+        o.largest_step_after_m <= fastest * SERVO_OVERSHOOT,
+        "{name}: a TCP step of {:.2} mm after the fault",
+        o.largest_step_after_m * 1e3
+    );
+    assert!(chunks > 0, "{name}: the episode recorded no chunk: {o:?}");
+    assert!(exit(&o.exit), "{name}: rt-loop {}", o.exit.describe());
+}
+
+/// A dashboard connection to the simulator.
+struct Dashboard {
+    reader: BufReader<TcpStream>,
+    writer: TcpStream,
+}
+
+impl Dashboard {
+    /// Connects once the simulator listens (it binds the dashboard last of its ports).
+    fn connect(addr: std::net::SocketAddr) -> Self {
+        let end = Instant::now() + Duration::from_secs(10);
+        let stream = loop {
+            match TcpStream::connect(addr) {
+                Ok(s) => break s,
+                Err(e) if Instant::now() < end => {
+                    let _ = e;
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Err(e) => panic!("simulator dashboard {addr}: {e}"),
+            }
+        };
+        let writer = stream.try_clone().unwrap();
+        let mut reader = BufReader::new(stream);
+        let mut greeting = String::new();
+        reader.read_line(&mut greeting).unwrap();
+        Self { reader, writer }
+    }
+
+    fn command(&mut self, cmd: &str) {
+        writeln!(self.writer, "{cmd}").unwrap();
+        let mut reply = String::new();
+        self.reader.read_line(&mut reply).unwrap();
+        assert!(!reply.starts_with("could not understand"), "{cmd}: {reply}");
+    }
+}
+
+/// A TCP forwarder between rt-loop and the controller's RTDE port that a test can cut, as a
+/// pulled cable or a dead switch would.
+struct Proxy {
+    port: u16,
+    streams: Arc<std::sync::Mutex<Vec<TcpStream>>>,
+}
+
+impl Proxy {
+    /// Listens on a free loopback port; forwards the first connection (rt-loop's) to `to`.
+    fn start(to: std::net::SocketAddr) -> Self {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let streams = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let s = streams.clone();
+        std::thread::Builder::new()
+            .name("rtde-proxy".into())
+            .spawn(move || {
+                let Ok((client, _)) = listener.accept() else {
+                    return;
+                };
+                let Ok(server) = TcpStream::connect(to) else {
+                    return;
+                };
+                s.lock().unwrap().extend(
+                    [client.try_clone(), server.try_clone()]
+                        .into_iter()
+                        .flatten(),
+                );
+                forward(client.try_clone().unwrap(), server.try_clone().unwrap());
+                forward(server, client);
+            })
+            .unwrap();
+        Self { port, streams }
+    }
+
+    fn port(&self) -> u16 {
+        self.port
+    }
+
+    /// Cuts the connection both ways, at once.
+    fn cut(&self) {
+        for s in self.streams.lock().unwrap().iter() {
+            let _ = s.shutdown(Shutdown::Both);
+        }
+    }
+}
+
+/// Copies `from` to `to` on a thread until either side closes.
+fn forward(mut from: TcpStream, mut to: TcpStream) {
+    std::thread::Builder::new()
+        .name("rtde-forward".into())
+        .spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = from.read(&mut buf) {
+                if n == 0 || to.write_all(&buf[..n]).is_err() {
+                    break;
+                }
+            }
+            let _ = to.shutdown(Shutdown::Both);
+        })
+        .unwrap();
+}
+
+#[test]
+fn every_fault_ends_in_a_safe_stop_with_the_episode_kept() {
+    let _one = one_at_a_time();
+    let mut rig = Rig::start();
+    let failed = |e: &Exited| e.code == Some(1);
+
+    let o = rig.scenario("inference-killed", Fault::KillInference);
+    check("kill -9 inference", &o, &failed);
+    rig.restart_inference();
+    let o = rig.scenario("inference-restarted", Fault::None);
+    check("inference restarted, episode stopped by SIGINT", &o, &|e| {
+        e.clean()
+    });
+
+    let o = rig.scenario(
+        "inference-frozen",
+        Fault::FreezeInference(Duration::from_secs(2)),
+    );
+    check("SIGSTOP inference 2 s, SIGCONT", &o, &failed);
+    let o = rig.scenario("rtde-cut", Fault::CutRtde);
+    check("RTDE connection cut", &o, &failed);
+    let o = rig.scenario("protective-stop", Fault::ProtectiveStop);
+    check("protective stop", &o, &failed);
+    let o = rig.scenario("emergency-stop", Fault::EmergencyStop);
+    check("emergency stop", &o, &failed);
+    let o = rig.scenario("loop-panic", Fault::LoopPanic);
+    check("panic in the loop body", &o, &|e| e.code == Some(101));
+    let o = rig.scenario("loop-killed", Fault::KillLoop);
+    check("kill -9 rt-loop", &o, &|e| e.signal == Some(libc::SIGKILL));
+    rig.sup.stop_all(Duration::from_secs(5));
+}
