@@ -13,7 +13,8 @@
 //! the envelope's speed limit, a readable episode that recorded chunks, the expected exit.
 //! The faults: `kill -9` of inference (then a new inference under the same prefix serves the
 //! next episode), SIGSTOP of inference for 2 s, `kill -9` of rt-loop, the RTDE connection cut,
-//! a protective stop and an emergency stop in the simulator, a panic in the loop body.
+//! a protective stop and an emergency stop in the simulator, a panic in the loop body, and
+//! (as root, which CI is) the recorder's disk filling up during the episode.
 
 use demo::stack::RunLayout;
 use demo::story::EpisodeWorld;
@@ -64,6 +65,9 @@ enum Fault {
     EmergencyStop,
     /// A panic inside rt-loop's loop body (`--drill-panic-after-cycles`).
     LoopPanic,
+    /// The recorder's folder on a file system that fills up within the episode (a 16 KiB
+    /// tmpfs); rt-loop is stopped by SIGINT as with [`Fault::None`].
+    FullDisk,
 }
 
 /// What one scenario showed.
@@ -143,6 +147,8 @@ impl Rig {
         let sim = self.sup.spawn(&sim_spec).unwrap();
         let mut dashboard = Dashboard::connect(self.layout.simulator_dashboard());
         self.world.begin(EASY_XY, false, n).unwrap();
+        let records_dir = self.layout.rt_records(n);
+        let _tmpfs = (fault == Fault::FullDisk).then(|| Tmpfs::mount(&records_dir, 16 * 1024));
         let proxy = (fault == Fault::CutRtde)
             .then(|| Proxy::start(([127, 0, 0, 1], 30004 + self.layout.port_offset).into()));
         let rt = self
@@ -162,7 +168,7 @@ impl Rig {
         std::thread::sleep(FAULT_AFTER);
         let mut fault_ns = monotonic_now_ns();
         match fault {
-            Fault::None | Fault::LoopPanic => {}
+            Fault::None | Fault::LoopPanic | Fault::FullDisk => {}
             Fault::KillInference => assert!(self.sup.signal(self.inference, libc::SIGKILL)),
             Fault::FreezeInference(d) => {
                 assert!(self.sup.signal(self.inference, libc::SIGSTOP));
@@ -174,7 +180,7 @@ impl Rig {
             Fault::ProtectiveStop => dashboard.command("sim protective stop"),
             Fault::EmergencyStop => dashboard.command("sim emergency stop"),
         }
-        let exit = if fault == Fault::None {
+        let exit = if matches!(fault, Fault::None | Fault::FullDisk) {
             self.sup
                 .stop(rt, Duration::from_secs(5))
                 .expect("rt-loop ran")
@@ -200,7 +206,7 @@ impl Rig {
         drop(proxy);
         let records = trace::read(&trace_path).unwrap();
         let log = self.sup.log_text(rt);
-        observe(exit, &records, fault_ns, &self.layout.rt_records(n), &log)
+        observe(exit, &records, fault_ns, &records_dir, &log)
     }
 
     fn rt_loop_spec(&self, n: u64, fault: Fault, proxy: Option<&Proxy>) -> ProcessSpec {
@@ -263,9 +269,13 @@ fn observe(
     });
     let stop_line = log
         .lines()
-        .find(|l| l.starts_with("rt-loop: stopped") || l.contains("panicked"))
-        .unwrap_or("")
-        .to_owned();
+        .filter(|l| {
+            l.starts_with("rt-loop: stopped")
+                || l.starts_with("rt-loop: recorder error")
+                || l.contains("panicked")
+        })
+        .collect::<Vec<_>>()
+        .join("; ");
     Observed {
         exit,
         safe_stop_s: safe.map(|t| t.saturating_sub(fault_ns) as f64 * 1e-9),
@@ -314,6 +324,32 @@ fn check(name: &str, o: &Observed, exit: &dyn Fn(&Exited) -> bool) {
     );
     assert!(chunks > 0, "{name}: the episode recorded no chunk: {o:?}");
     assert!(exit(&o.exit), "{name}: rt-loop {}", o.exit.describe());
+}
+
+/// A small tmpfs mounted on a folder for the life of the guard (needs root, as CI has).
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    fn mount(dir: &Path, bytes: usize) -> Self {
+        std::fs::create_dir_all(dir).unwrap();
+        let status = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={bytes}"), "tmpfs"])
+            .arg(dir)
+            .status()
+            .expect("run mount");
+        assert!(
+            status.success(),
+            "mount a tmpfs on {}: {status}",
+            dir.display()
+        );
+        Self(dir.to_path_buf())
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
 }
 
 /// A dashboard connection to the simulator.
@@ -443,5 +479,21 @@ fn every_fault_ends_in_a_safe_stop_with_the_episode_kept() {
     check("panic in the loop body", &o, &|e| e.code == Some(101));
     let o = rig.scenario("loop-killed", Fault::KillLoop);
     check("kill -9 rt-loop", &o, &|e| e.signal == Some(libc::SIGKILL));
+    // SAFETY: geteuid(2) has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        let o = rig.scenario("disk-full", Fault::FullDisk);
+        check(
+            "the recorder's disk full (16 KiB tmpfs), SIGINT",
+            &o,
+            &|e| e.clean(),
+        );
+        assert!(
+            o.stop_line.contains("recorder error"),
+            "the full disk was not reported: {}",
+            o.stop_line
+        );
+    } else {
+        println!("fault matrix | the recorder's disk full | skipped: mounting a tmpfs needs root");
+    }
     rig.sup.stop_all(Duration::from_secs(5));
 }
