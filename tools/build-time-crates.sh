@@ -37,7 +37,7 @@ if [[ "${1:-}" == --check ]]; then
   extra="$(sed -n 's/^\([A-Za-z0-9_-]*\)\.opt-level = 0$/\1/p' Cargo.toml | grep -vxF "$names" || true)"
   if [[ -n "$missing$extra" ]]; then
     [[ -z "$missing" ]] || echo "build-time crates not at opt-level 0 in Cargo.toml:" $missing >&2
-    [[ -z "$extra" ]] || echo "at opt-level 0 in Cargo.toml but linked at run time:" $extra >&2
+    [[ -z "$extra" ]] || echo "at opt-level 0 in Cargo.toml but not (or no longer) a build-time crate of the workspace:" $extra >&2
     exit 1
   fi
   exit 0
