@@ -1,4 +1,4 @@
-//! rt-loop's integration tests, one binary: the core against scripted robots and inference, the nudge codec and filter, the config file, the set-up order and the zero-allocation loop.
+//! rt-loop's integration tests, one binary: the core against scripted robots and inference, the nudge codec and filter (also over the whole f64 range, with the envelope), the config file, the set-up order and the zero-allocation loop.
 
 // Test scenarios read top to bottom: long test functions are allowed.
 #![allow(clippy::too_many_lines)]
@@ -6,6 +6,7 @@
 mod common;
 mod config_file;
 mod control_core;
+mod full_range;
 mod nudge_filter;
 mod nudge_packet;
 mod setup_order;
