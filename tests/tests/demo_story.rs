@@ -69,10 +69,10 @@ fn stem(p: &Path) -> String {
     p.file_stem().unwrap().to_string_lossy().into_owned()
 }
 
-/// The trainer's settings for the story: a short stage 1 (40 epochs instead of 200). The
-/// test checks what was trained on and how it was swapped in, not how good the edit is, so a
-/// shorter training only shortens the rollouts beside it (from about three to one).
-const TRAINER_CONFIG: &str = "[flow_edit]\nepochs = 40\n";
+/// The trainer's settings for the story: short stages (40 and 60 epochs instead of 200 and
+/// 300). The test checks what was trained on and how it was swapped in, not how good the edit
+/// is, so a shorter training only shortens the rollouts beside it (from about three to one).
+const TRAINER_CONFIG: &str = "[flow_edit]\nepochs = 40\n[gate]\nepochs = 60\n";
 
 /// The story the test runs: what the mechanism needs and no more.
 const STORY_ARGS: [&str; 11] = [
@@ -84,9 +84,9 @@ const STORY_ARGS: [&str; 11] = [
     "--after",
     "1",
     "--anchors",
-    "10",
+    "8",
     "--episode-s",
-    "15",
+    "12",
 ];
 
 #[test]

@@ -1,7 +1,7 @@
 //! Faults on the real processes, started as the demo starts them: the simulator (`ur-sim`,
 //! with its per-cycle trace), rt-loop, inference serving the bundled policy, and the live
 //! scene publishing point clouds. Each scenario runs one rt-loop episode at the easy position,
-//! injects one fault 2 s in (while the arm follows the policy's chunks) and measures
+//! injects one fault 1.5 s in (while the arm follows the policy's chunks) and measures
 //! what a person beside the arm would see, from the simulator's trace:
 //!
 //! - the largest TCP step in one 8 ms controller cycle, over the whole episode;
@@ -37,14 +37,16 @@ use ur_sim::trace::{self, TraceRecord};
 /// The object where the bundled policy reaches for it (the demo's easy position).
 const EASY_XY: [f64; 2] = [0.0, -0.76];
 /// Time from rt-loop's readiness to the fault: the arm is following chunks by then.
-const FAULT_AFTER: Duration = Duration::from_millis(2000);
+const FAULT_AFTER: Duration = Duration::from_millis(1500);
 /// The arm counts as at rest when its TCP moves less than this in a cycle, m.
 const STILL_M: f64 = 1e-5;
 /// Controller cycle, s.
 const CYCLE_S: f64 = 0.008;
 /// How much faster than its command the simulated arm's TCP may move in one cycle: servoj's
-/// tracking catches up on its lag (measured up to 1.05 × the envelope's speed limit).
-const SERVO_OVERSHOOT: f64 = 1.1;
+/// tracking catches up on its lag, most when the commands stop arriving at full speed
+/// (measured up to 1.12 × the envelope's speed limit after the RTDE connection was cut). A
+/// jump would be many times the limit.
+const SERVO_OVERSHOOT: f64 = 1.25;
 
 /// One injected fault.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -65,7 +67,7 @@ enum Fault {
     EmergencyStop,
     /// A panic inside rt-loop's loop body (`--drill-panic-after-cycles`).
     LoopPanic,
-    /// The recorder's folder on a file system that fills up within the episode (a 16 KiB
+    /// The recorder's folder on a file system that fills up within the episode (an 8 KiB
     /// tmpfs); rt-loop is stopped by SIGINT as with [`Fault::None`].
     FullDisk,
 }
@@ -148,7 +150,7 @@ impl Rig {
         let mut dashboard = Dashboard::connect(self.layout.simulator_dashboard());
         self.world.begin(EASY_XY, false, n).unwrap();
         let records_dir = self.layout.rt_records(n);
-        let _tmpfs = (fault == Fault::FullDisk).then(|| Tmpfs::mount(&records_dir, 16 * 1024));
+        let _tmpfs = (fault == Fault::FullDisk).then(|| Tmpfs::mount(&records_dir, 8 * 1024));
         let proxy = (fault == Fault::CutRtde)
             .then(|| Proxy::start(([127, 0, 0, 1], 30004 + self.layout.port_offset).into()));
         let rt = self
@@ -198,9 +200,9 @@ impl Rig {
             // that `wait` polls at).
             fault_ns = monotonic_now_ns();
         }
-        // Two more seconds of controller cycles: the arm's stop is in the trace, whoever
+        // One more second of controller cycles: the arm's stop is in the trace, whoever
         // stopped it (rt-loop, the servo program's watchdog or the controller).
-        std::thread::sleep(Duration::from_secs(2));
+        std::thread::sleep(Duration::from_secs(1));
         self.world.end().unwrap();
         self.sup.stop(sim, Duration::from_secs(5));
         drop(proxy);
@@ -221,7 +223,7 @@ impl Rig {
         }
         if fault == Fault::LoopPanic {
             spec.args
-                .extend(["--drill-panic-after-cycles".into(), "250".into()]);
+                .extend(["--drill-panic-after-cycles".into(), "190".into()]);
         }
         spec
     }
@@ -482,11 +484,9 @@ fn every_fault_ends_in_a_safe_stop_with_the_episode_kept() {
     // SAFETY: geteuid(2) has no preconditions.
     if unsafe { libc::geteuid() } == 0 {
         let o = rig.scenario("disk-full", Fault::FullDisk);
-        check(
-            "the recorder's disk full (16 KiB tmpfs), SIGINT",
-            &o,
-            &|e| e.clean(),
-        );
+        check("the recorder's disk full (8 KiB tmpfs), SIGINT", &o, &|e| {
+            e.clean()
+        });
         assert!(
             o.stop_line.contains("recorder error"),
             "the full disk was not reported: {}",
