@@ -1,5 +1,6 @@
 //! Validation of an adapter package before it may serve: manifest and file hashes, the base
-//! policy it was trained for, graph shapes, finite weights, and a probe run whose velocities
+//! policy it was trained for, finite weights, graphs that are exactly the head and gate this
+//! project builds (no other operator, shape or constant), and a probe run whose velocities
 //! must stay within bounds. Runs off the serving thread, on its own copy of the base policy.
 
 use crate::package::{AdapterPackage, PolicyPackage};
@@ -136,6 +137,76 @@ pub fn probe_x0() -> ChunkMatrix {
     x0
 }
 
+/// Checks that the ONNX model in `bytes` is the graph `expected` up to its float weights: the
+/// same nodes (operators, wiring, attributes), inputs, outputs, opsets and metadata, and the
+/// same initializers by name, type and shape, with float data allowed to differ. An adapter's
+/// graphs are this project's head and gate for the weights they carry, so a graph with any
+/// other operator, shape or integer constant — one that could make ONNX Runtime allocate
+/// without bound during the probe — is refused before a session is made from it.
+pub fn check_graph_structure(
+    what: &str,
+    bytes: &[u8],
+    expected: &ModelProto,
+) -> anyhow::Result<()> {
+    let mut got = ModelProto::parse_from_bytes(bytes)
+        .with_context(|| format!("{what}: not an ONNX model"))?;
+    let mut want = expected.clone();
+    strip_float_weights(&mut got);
+    strip_float_weights(&mut want);
+    ensure!(
+        got == want,
+        "{what}: not the graph this project builds for the policy's sizes (an operator, a shape \
+         or a constant differs)"
+    );
+    Ok(())
+}
+
+/// Clears the data of every float initializer (weights), keeping its name, type and shape.
+fn strip_float_weights(m: &mut ModelProto) {
+    use onnx_protobuf::tensor_proto::DataType;
+    if let Some(g) = m.graph.as_mut() {
+        for t in g
+            .initializer
+            .iter_mut()
+            .filter(|t| t.data_type == DataType::FLOAT as i32)
+        {
+            t.raw_data.clear();
+            t.float_data.clear();
+        }
+    }
+}
+
+/// The head and gate graphs an adapter for `policy` must have, with zero weights.
+fn expected_graphs(policy: &PolicyPackage) -> (ModelProto, ModelProto) {
+    use crate::graphs::{
+        GATE_HIDDEN_DIM, GATE_TOKEN_DIM, GateWeights, HeadWeights, gate_graph, head_graph,
+    };
+    let d = &policy.manifest.dims;
+    let (h, a, dc) = (d.hidden_dim, ACTION_DIM, d.cond_dim);
+    let head = HeadWeights {
+        d: h,
+        out: a,
+        rms_weight: vec![0.0; h],
+        w1: vec![0.0; h * h],
+        b1: vec![0.0; h],
+        w2: vec![0.0; a * h],
+        b2: vec![0.0; a],
+    };
+    let gate = GateWeights {
+        d_cond: dc,
+        w1: vec![0.0; GATE_TOKEN_DIM * dc],
+        b1: vec![0.0; GATE_TOKEN_DIM],
+        w2: vec![0.0; GATE_HIDDEN_DIM * GATE_TOKEN_DIM],
+        b2: vec![0.0; GATE_HIDDEN_DIM],
+        w3: vec![0.0; GATE_HIDDEN_DIM],
+        b3: vec![0.0; 1],
+    };
+    (
+        head_graph(&head, d.horizon),
+        gate_graph(&gate, d.cond_tokens),
+    )
+}
+
 /// Loads and validates the adapter package in `dir` for `policy`. `probe` is a runner of the
 /// same policy (its adapter slot is used and left empty). On success the adapter is ready to be
 /// swapped into the serving runner; any failure names the package and the check that failed.
@@ -157,6 +228,11 @@ pub fn load_adapter(
     check_onnx_finite("adapter head.onnx", &pkg.head).with_context(|| dir.display().to_string())?;
     check_onnx_finite("adapter gate.onnx", &pkg.gate).with_context(|| dir.display().to_string())?;
     check_safetensors_finite("lora.safetensors", &pkg.lora)
+        .with_context(|| dir.display().to_string())?;
+    let (head, gate) = expected_graphs(policy);
+    check_graph_structure("adapter head.onnx", &pkg.head, &head)
+        .with_context(|| dir.display().to_string())?;
+    check_graph_structure("adapter gate.onnx", &pkg.gate, &gate)
         .with_context(|| dir.display().to_string())?;
     let adapter = Adapter::new(&pkg, &policy.manifest.dims, threads)
         .with_context(|| dir.display().to_string())?;

@@ -1,6 +1,7 @@
 //! Adapter packages are validated before they may serve: a good one loads, and each kind of
 //! corruption is refused with a message naming what is wrong.
 
+use onnx_protobuf::Message as _;
 use policy::PolicyRunner;
 use policy::adapter_check::{DEFAULT_MAX_PROBE_VELOCITY, load_adapter};
 use policy::fixture::{FixtureSize, adapter_parts, safetensors_bytes, write_policy};
@@ -70,6 +71,37 @@ fn good_adapter_loads_and_every_corruption_is_refused() {
     let d = root.join("wrong-shapes");
     p.write(&d).unwrap();
     cases.push(("gate for another condition size", d, "gate.onnx"));
+
+    // A head with one operator more than the project's (here an Expand of its output to a
+    // shape of 2^40 elements, which would exhaust memory in the probe run).
+    let mut p = good.clone();
+    let mut m = onnx_protobuf::ModelProto::parse_from_bytes(&p.head_onnx).unwrap();
+    let g = m.graph.as_mut().unwrap();
+    let out = g.output[0].name.clone();
+    let mut shape = onnx_protobuf::TensorProto::new();
+    shape.name = "huge_shape".into();
+    shape.data_type = onnx_protobuf::tensor_proto::DataType::INT64 as i32;
+    shape.dims = vec![2];
+    shape.int64_data = vec![1 << 20, 1 << 20];
+    g.initializer.push(shape);
+    for n in g.node.iter_mut() {
+        for o in n.output.iter_mut().filter(|o| **o == out) {
+            *o = "before_expand".into();
+        }
+    }
+    let mut expand = onnx_protobuf::NodeProto::new();
+    expand.op_type = "Expand".into();
+    expand.input = vec!["before_expand".into(), "huge_shape".into()];
+    expand.output = vec![out];
+    g.node.push(expand);
+    p.head_onnx = onnx_protobuf::Message::write_to_bytes(&m).unwrap();
+    let d = root.join("extra-operator");
+    p.write(&d).unwrap();
+    cases.push((
+        "a head with an extra Expand",
+        d,
+        "not the graph this project builds",
+    ));
 
     let mut p = good.clone();
     p.head.w1[17] = f32::NAN;
