@@ -6,6 +6,7 @@
 mod command_lines;
 mod faults;
 mod inference_ipc;
+mod inference_stack;
 mod rt_loop_sim;
 mod rt_loop_try_receive;
 mod ur_rtde_client;
