@@ -4,17 +4,15 @@
 //! chunk fill and the statistics allocate nothing. ONNX Runtime's own C++ allocations (its
 //! arena) do not pass through Rust's allocator and are not counted here.
 
+use crate::common::{adapted_runner, feed, policy_and_open_adapter};
 use inference::observation::ObservationHistory;
 use inference::server::{Server, fill_chunk};
 use policy::adapter_check::probe_observation;
-use policy::fixture::{FixtureSize, adapter_parts, write_policy};
-use policy::package::{AdapterPackage, PolicyPackage};
-use policy::{Adapter, Observation, PolicyRunner, Sample};
-use shm_types::camera_to_inference::PointCloud;
+use policy::{Observation, PolicyRunner, Sample};
 use shm_types::clock::SimClock;
 use shm_types::header::Header;
 use shm_types::inference_to_rt::ActionChunk;
-use shm_types::rt_to_inference::{ChunkRequest, RobotState};
+use shm_types::rt_to_inference::ChunkRequest;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -58,26 +56,6 @@ fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
     (r, COUNT.with(Cell::get))
 }
 
-fn feed(h: &mut ObservationHistory, obs: &Observation, t_ns: u64) {
-    let mut cloud = PointCloud {
-        header: Header::new(1, t_ns),
-        count: 500,
-        ..PointCloud::default()
-    };
-    for (i, p) in cloud.points.iter_mut().take(500).enumerate() {
-        *p = obs.points[i % obs.points.len()];
-        p[2] += (i as f32) * 1e-4;
-    }
-    let state = RobotState {
-        header: Header::new(1, t_ns),
-        tcp_pose: [0.5, 0.0, 0.3, 3.0, 0.1, 0.0],
-        gripper: 0.5,
-        ..RobotState::default()
-    };
-    h.push_state(&state);
-    h.push_cloud(&cloud);
-}
-
 #[test]
 fn chunk_path_allocates_nothing_after_warm_up() {
     let tmp = tempfile::Builder::new()
@@ -85,25 +63,8 @@ fn chunk_path_allocates_nothing_after_warm_up() {
         .tempdir()
         .unwrap();
     let root = tmp.path();
-    let size = FixtureSize {
-        points_per_frame: 32,
-        cond_dim: 32,
-        hidden_dim: 48,
-        trunk_blocks: 1,
-    };
-    let fx = write_policy(&root.join("policy"), 1, size).unwrap();
-    let pkg = PolicyPackage::load(&root.join("policy")).unwrap();
-    adapter_parts(&fx, 2, 1, 40.0)
-        .write(&root.join("adapter"))
-        .unwrap();
-    let adapter = Adapter::new(
-        &AdapterPackage::load(&root.join("adapter")).unwrap(),
-        &pkg.manifest.dims,
-        1,
-    )
-    .unwrap();
-    let mut runner = PolicyRunner::new(&pkg, 1).unwrap();
-    runner.swap_adapter(Some(adapter));
+    policy_and_open_adapter(root);
+    let (pkg, runner) = adapted_runner(root);
     let runs_per_chunk = 2 + 2 * runner.ode_steps() as u64;
     let mut server = Server::new(runner, 3);
     let obs = probe_observation(&pkg);
@@ -112,7 +73,7 @@ fn chunk_path_allocates_nothing_after_warm_up() {
     let mut t = 1_000_000_000u64;
     let mut per_chunk = Vec::new();
     for i in 0..25 {
-        feed(server.history_mut(), &obs, t);
+        feed(server.history_mut(), &obs, 500, t);
         let req = ChunkRequest {
             header: Header::new(i + 1, t),
             request_seq: i + 1,
@@ -142,9 +103,9 @@ fn chunk_path_allocates_nothing_after_warm_up() {
 
     // Our own parts of the chunk path allocate nothing at all.
     let mut hist = ObservationHistory::new();
-    feed(&mut hist, &obs, t);
-    feed(&mut hist, &obs, t + 100_000_000);
-    let mut o = Observation::zeros(size.points_per_frame);
+    feed(&mut hist, &obs, 500, t);
+    feed(&mut hist, &obs, 500, t + 100_000_000);
+    let mut o = Observation::zeros(pkg.manifest.dims.points_per_frame);
     let mut s = Sample::default();
     hist.build(u64::MAX, &mut o).unwrap();
     let (r, n) = counted(|| hist.build(u64::MAX, &mut o));

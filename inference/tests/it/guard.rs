@@ -3,53 +3,21 @@
 //! back before that chunk goes out, and the same request is answered by the base policy from
 //! the same x0; within the limit the adapter keeps serving; no guard, no check.
 
-use inference::observation::ObservationHistory;
+use crate::common::{TCP, adapted_runner, feed, policy_and_open_adapter};
 use inference::server::{AdapterGuard, GuardRefusal, Server};
+use policy::Observation;
 use policy::adapter_check::probe_observation;
-use policy::fixture::{FixtureSize, adapter_parts, write_policy};
-use policy::package::{AdapterPackage, PolicyPackage};
-use policy::{Adapter, Observation, PolicyRunner};
-use shm_types::camera_to_inference::PointCloud;
+use policy::package::PolicyPackage;
 use shm_types::clock::SimClock;
 use shm_types::dims::K_OBS;
 use shm_types::header::Header;
 use shm_types::inference_to_rt::ActionChunk;
-use shm_types::rt_to_inference::{ChunkRequest, RobotState};
+use shm_types::rt_to_inference::ChunkRequest;
 use std::path::Path;
-
-const TCP: [f64; 3] = [0.5, 0.0, 0.3];
-
-fn feed(h: &mut ObservationHistory, obs: &Observation, t_ns: u64) {
-    let mut cloud = PointCloud {
-        header: Header::new(1, t_ns),
-        count: 200,
-        ..PointCloud::default()
-    };
-    for (i, p) in cloud.points.iter_mut().take(200).enumerate() {
-        *p = obs.points[i % obs.points.len()];
-        p[2] += (i as f32) * 1e-4;
-    }
-    let state = RobotState {
-        header: Header::new(1, t_ns),
-        tcp_pose: [TCP[0], TCP[1], TCP[2], 3.0, 0.1, 0.0],
-        gripper: 0.5,
-        ..RobotState::default()
-    };
-    h.push_state(&state);
-    h.push_cloud(&cloud);
-}
 
 /// A server over the fixture policy at `root` with its open-gated adapter installed.
 fn server(root: &Path, guard: Option<AdapterGuard>) -> Server {
-    let pkg = PolicyPackage::load(&root.join("policy")).unwrap();
-    let adapter = Adapter::new(
-        &AdapterPackage::load(&root.join("adapter")).unwrap(),
-        &pkg.manifest.dims,
-        1,
-    )
-    .unwrap();
-    let mut runner = PolicyRunner::new(&pkg, 1).unwrap();
-    runner.swap_adapter(Some(adapter));
+    let (_, runner) = adapted_runner(root);
     let mut s = Server::new(runner, 3);
     s.set_guard(guard);
     s
@@ -61,7 +29,7 @@ fn serve(server: &mut Server, obs: &Observation, n: u64) -> Vec<ActionChunk> {
     let mut t = 1_000_000_000u64;
     (1..=n)
         .map(|i| {
-            feed(server.history_mut(), obs, t);
+            feed(server.history_mut(), obs, 200, t);
             let req = ChunkRequest {
                 header: Header::new(i, t),
                 request_seq: i,
@@ -89,16 +57,7 @@ fn an_adapter_leading_the_arm_away_is_rolled_back_and_the_base_answers() {
         .tempdir()
         .unwrap();
     let root = tmp.path();
-    let size = FixtureSize {
-        points_per_frame: 32,
-        cond_dim: 32,
-        hidden_dim: 48,
-        trunk_blocks: 1,
-    };
-    let fx = write_policy(&root.join("policy"), 1, size).unwrap();
-    adapter_parts(&fx, 2, 1, 40.0)
-        .write(&root.join("adapter"))
-        .unwrap();
+    policy_and_open_adapter(root);
     let pkg = PolicyPackage::load(&root.join("policy")).unwrap();
     let obs = probe_observation(&pkg);
 

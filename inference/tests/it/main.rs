@@ -5,5 +5,6 @@
 #![allow(clippy::too_many_lines)]
 
 mod allocations;
+mod common;
 mod guard;
 mod server;

@@ -3,12 +3,11 @@
 //! kill — the old version before the swap, the new one from the swap on — which loads and
 //! passes inference's adapter check, and the next run cleans up what the killed one left.
 
-use crate::flowcorrect_end_to_end::{write_base, write_episode};
+use crate::flowcorrect_end_to_end::base_and_episodes;
 use policy::adapter_check::{DEFAULT_MAX_PROBE_VELOCITY, load_adapter};
 use policy::kill_point::{KILL_AT_ENV, PACKAGE_POINTS};
 use policy::package::{AdapterPackage, PolicyPackage};
 use policy::runner::PolicyRunner;
-use shm_types::episode::EpisodeKind;
 use std::os::unix::process::ExitStatusExt;
 use std::path::Path;
 use std::process::Command;
@@ -48,19 +47,7 @@ fn a_trainer_killed_at_any_step_of_the_export_leaves_a_whole_package() {
         .tempdir()
         .unwrap();
     let root = tmp.path();
-    let base = root.join("base");
-    write_base(&base);
-    let data = root.join("episodes");
-    std::fs::create_dir_all(&data).unwrap();
-    write_episode(
-        &data.join("a-corrected.mcap"),
-        EpisodeKind::CorrectedRollout,
-        4,
-        |c| c == 1 || c == 2,
-    );
-    write_episode(&data.join("b-anchor.mcap"), EpisodeKind::Rollout, 3, |_| {
-        false
-    });
+    let (base, data) = base_and_episodes(root);
     let out = root.join("adapter");
     assert!(correct(&data, &base, &out, false, None).success());
     let policy = PolicyPackage::load(&base).unwrap();

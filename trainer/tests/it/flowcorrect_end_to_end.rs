@@ -178,7 +178,7 @@ fn distance(a: &ChunkMatrix, b: &[[f32; 10]]) -> f64 {
 }
 
 /// A tiny base policy package (untrained weights) at `base_dir`.
-pub(crate) fn write_base(base_dir: &Path) {
+fn write_base(base_dir: &Path) {
     let norm = Normalization {
         action: Normalizer::new([-1.5; 10], [1.5; 10]).unwrap(),
         proprio: Normalizer::new([-1.5; 10], [1.5; 10]).unwrap(),
@@ -230,14 +230,11 @@ fn check_gated_edit(runner: &mut PolicyRunner, set: &CorrectionSet) {
     }
 }
 
-#[test]
-fn correct_writes_an_adapter_that_acts_only_where_the_gate_opens() {
-    policy::runtime::init().unwrap();
-    let tmp = temp("run");
-    let root = tmp.path();
+/// A tiny base policy in `root/base` and, in `root/episodes`, one corrected rollout (chunks 1
+/// and 2 corrected of 4) and one uncorrected one (3 chunks): the folders.
+pub(crate) fn base_and_episodes(root: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     let base_dir = root.join("base");
     write_base(&base_dir);
-
     let data = root.join("episodes");
     std::fs::create_dir_all(&data).unwrap();
     write_episode(
@@ -249,6 +246,15 @@ fn correct_writes_an_adapter_that_acts_only_where_the_gate_opens() {
     write_episode(&data.join("b-anchor.mcap"), EpisodeKind::Rollout, 3, |_| {
         false
     });
+    (base_dir, data)
+}
+
+#[test]
+fn correct_writes_an_adapter_that_acts_only_where_the_gate_opens() {
+    policy::runtime::init().unwrap();
+    let tmp = temp("run");
+    let root = tmp.path();
+    let (base_dir, data) = base_and_episodes(root);
 
     let out = root.join("adapter");
     let mut cfg = FlowCorrectConfig::new(&data, &base_dir, &out);
