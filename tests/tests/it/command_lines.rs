@@ -60,6 +60,7 @@ fn inference_and_the_trainer_take_the_demos_command_lines() {
         (inf.service_prefix.as_str(), inf.seed, inf.policy.as_path()),
         ("fc-demo-1", 9, policy)
     );
+    assert_eq!(inf.guard_distance_m, Some(demo::stack::GUARD_DISTANCE_M));
     let correct: trainer::cli::Cli =
         parses(&l.trainer_correct(policy, Path::new("a/v1")), "trainer");
     let trainer::cli::Command::Correct(args) = correct.command else {

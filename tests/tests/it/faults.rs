@@ -14,8 +14,10 @@
 //! The faults: `kill -9` of inference (then a new inference under the same prefix serves the
 //! next episode), SIGSTOP of inference for 2 s, `kill -9` of rt-loop, the RTDE connection cut,
 //! a protective stop and an emergency stop in the simulator, a panic in the loop body, and
-//! (as root, which CI is) the recorder's disk filling up during the episode.
+//! (where a tmpfs can be mounted: as root, which CI is) the recorder's disk filling up during
+//! the episode.
 
+use crate::fault_tools::{Dashboard, Proxy, Tmpfs, tmpfs_mountable};
 use demo::stack::RunLayout;
 use demo::story::EpisodeWorld;
 use demo::supervisor::{ChildId, Exited, ProcessSpec, Supervisor};
@@ -26,11 +28,8 @@ use rt_loop::chunk_schedule::ScheduleConfig;
 use rt_loop::envelope::EnvelopeConfig;
 use shm_types::clock::monotonic_now_ns;
 use shm_types::episode::{Episode, list_episodes};
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{Shutdown, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tabletop::task::TaskKind;
 use ur_sim::trace::{self, TraceRecord};
 
@@ -328,130 +327,6 @@ fn check(name: &str, o: &Observed, exit: &dyn Fn(&Exited) -> bool) {
     assert!(exit(&o.exit), "{name}: rt-loop {}", o.exit.describe());
 }
 
-/// A small tmpfs mounted on a folder for the life of the guard (needs root, as CI has).
-struct Tmpfs(PathBuf);
-
-impl Tmpfs {
-    fn mount(dir: &Path, bytes: usize) -> Self {
-        std::fs::create_dir_all(dir).unwrap();
-        let status = std::process::Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={bytes}"), "tmpfs"])
-            .arg(dir)
-            .status()
-            .expect("run mount");
-        assert!(
-            status.success(),
-            "mount a tmpfs on {}: {status}",
-            dir.display()
-        );
-        Self(dir.to_path_buf())
-    }
-}
-
-impl Drop for Tmpfs {
-    fn drop(&mut self) {
-        let _ = std::process::Command::new("umount").arg(&self.0).status();
-    }
-}
-
-/// A dashboard connection to the simulator.
-struct Dashboard {
-    reader: BufReader<TcpStream>,
-    writer: TcpStream,
-}
-
-impl Dashboard {
-    /// Connects once the simulator listens (it binds the dashboard last of its ports).
-    fn connect(addr: std::net::SocketAddr) -> Self {
-        let end = Instant::now() + Duration::from_secs(10);
-        let stream = loop {
-            match TcpStream::connect(addr) {
-                Ok(s) => break s,
-                Err(e) if Instant::now() < end => {
-                    let _ = e;
-                    std::thread::sleep(Duration::from_millis(20));
-                }
-                Err(e) => panic!("simulator dashboard {addr}: {e}"),
-            }
-        };
-        let writer = stream.try_clone().unwrap();
-        let mut reader = BufReader::new(stream);
-        let mut greeting = String::new();
-        reader.read_line(&mut greeting).unwrap();
-        Self { reader, writer }
-    }
-
-    fn command(&mut self, cmd: &str) {
-        writeln!(self.writer, "{cmd}").unwrap();
-        let mut reply = String::new();
-        self.reader.read_line(&mut reply).unwrap();
-        assert!(!reply.starts_with("could not understand"), "{cmd}: {reply}");
-    }
-}
-
-/// A TCP forwarder between rt-loop and the controller's RTDE port that a test can cut, as a
-/// pulled cable or a dead switch would.
-struct Proxy {
-    port: u16,
-    streams: Arc<std::sync::Mutex<Vec<TcpStream>>>,
-}
-
-impl Proxy {
-    /// Listens on a free loopback port; forwards the first connection (rt-loop's) to `to`.
-    fn start(to: std::net::SocketAddr) -> Self {
-        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-        let port = listener.local_addr().unwrap().port();
-        let streams = Arc::new(std::sync::Mutex::new(Vec::new()));
-        let s = streams.clone();
-        std::thread::Builder::new()
-            .name("rtde-proxy".into())
-            .spawn(move || {
-                let Ok((client, _)) = listener.accept() else {
-                    return;
-                };
-                let Ok(server) = TcpStream::connect(to) else {
-                    return;
-                };
-                s.lock().unwrap().extend(
-                    [client.try_clone(), server.try_clone()]
-                        .into_iter()
-                        .flatten(),
-                );
-                forward(client.try_clone().unwrap(), server.try_clone().unwrap());
-                forward(server, client);
-            })
-            .unwrap();
-        Self { port, streams }
-    }
-
-    fn port(&self) -> u16 {
-        self.port
-    }
-
-    /// Cuts the connection both ways, at once.
-    fn cut(&self) {
-        for s in self.streams.lock().unwrap().iter() {
-            let _ = s.shutdown(Shutdown::Both);
-        }
-    }
-}
-
-/// Copies `from` to `to` on a thread until either side closes.
-fn forward(mut from: TcpStream, mut to: TcpStream) {
-    std::thread::Builder::new()
-        .name("rtde-forward".into())
-        .spawn(move || {
-            let mut buf = [0u8; 4096];
-            while let Ok(n) = from.read(&mut buf) {
-                if n == 0 || to.write_all(&buf[..n]).is_err() {
-                    break;
-                }
-            }
-            let _ = to.shutdown(Shutdown::Both);
-        })
-        .unwrap();
-}
-
 #[test]
 fn every_fault_ends_in_a_safe_stop_with_the_episode_kept() {
     let _one = one_at_a_time();
@@ -481,19 +356,19 @@ fn every_fault_ends_in_a_safe_stop_with_the_episode_kept() {
     check("panic in the loop body", &o, &|e| e.code == Some(101));
     let o = rig.scenario("loop-killed", Fault::KillLoop);
     check("kill -9 rt-loop", &o, &|e| e.signal == Some(libc::SIGKILL));
-    // SAFETY: geteuid(2) has no preconditions.
-    if unsafe { libc::geteuid() } == 0 {
-        let o = rig.scenario("disk-full", Fault::FullDisk);
-        check("the recorder's disk full (8 KiB tmpfs), SIGINT", &o, &|e| {
-            e.clean()
-        });
-        assert!(
-            o.stop_line.contains("recorder error"),
-            "the full disk was not reported: {}",
-            o.stop_line
-        );
-    } else {
-        println!("fault matrix | the recorder's disk full | skipped: mounting a tmpfs needs root");
+    match tmpfs_mountable() {
+        Ok(()) => {
+            let o = rig.scenario("disk-full", Fault::FullDisk);
+            check("the recorder's disk full (8 KiB tmpfs), SIGINT", &o, &|e| {
+                e.clean()
+            });
+            assert!(
+                o.stop_line.contains("recorder error"),
+                "the full disk was not reported: {}",
+                o.stop_line
+            );
+        }
+        Err(why) => println!("fault matrix | the recorder's disk full | skipped: {why}"),
     }
     rig.sup.stop_all(Duration::from_secs(5));
 }

@@ -4,6 +4,7 @@
 #![allow(clippy::too_many_lines)]
 
 mod command_lines;
+mod fault_tools;
 mod faults;
 mod inference_ipc;
 mod inference_stack;

@@ -29,6 +29,12 @@ pub struct RunLayout {
 /// stay on time, yet a share it finishes on (SCHED_IDLE starved it on 2 cores).
 pub const TRAINER_NICE: i32 = 5;
 
+/// The demo's run-time guard on adapted chunks (`inference --guard-distance-m`): an adapter
+/// whose chunk would take the arm more than 25 cm from where it is (or rows 0.1 s apart more
+/// than 8 cm apart, over 3 times the envelope's speed limit) is rolled back: far beyond what a
+/// working adapter asks for (every adapted chunk of the live story test passes it).
+pub const GUARD_DISTANCE_M: f32 = 0.25;
+
 /// Binaries the whole story needs.
 pub const STACK_BINARIES: [&str; 6] = [
     "ur-sim",
@@ -159,7 +165,8 @@ impl RunLayout {
         spec
     }
 
-    /// Inference serving `policy`.
+    /// Inference serving `policy`, with the run-time guard on adapted chunks at
+    /// [`GUARD_DISTANCE_M`].
     pub fn inference(&self, policy: &Path, seed: u64) -> ProcessSpec {
         ProcessSpec::new(
             "inference",
@@ -175,6 +182,8 @@ impl RunLayout {
                 &seed.to_string(),
                 "--status-every-s",
                 "1",
+                "--guard-distance-m",
+                &GUARD_DISTANCE_M.to_string(),
             ],
         )
     }
