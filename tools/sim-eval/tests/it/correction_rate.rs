@@ -1,5 +1,6 @@
 //! Whether FlowCorrect improves success, measured where it is deterministic: on the simulated
-//! clock with fixed seeds, the bundled base policy, ONNX Runtime on one thread. At the hard
+//! clock with fixed seeds, the bundled base policy, ONNX Runtime on one thread per policy source
+//! (the trainer's trunk on two: 38 s of training instead of 47 s, the same counts). At the hard
 //! cell (3, the workspace's far edge, where the base policy misses the grasp) the scripted
 //! teacher corrects 8 rollouts through the nudge path, 15 anchors are recorded elsewhere, the
 //! trainer's library trains the adapter, and the cell is evaluated again on the same 10
@@ -79,7 +80,9 @@ fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
     );
     let rescued = got.corrected.iter().filter(|(r, _)| r.success()).count();
     let adapter_dir = out.join("adapter");
-    let args = correct_args(&episodes, &policy, &adapter_dir).unwrap();
+    let mut args = correct_args(&episodes, &policy, &adapter_dir).unwrap();
+    // The machine's two cores for the trainer's trunk (the longest part of the test).
+    args.threads = 2;
     let summary = train(&args, src.runner_mut()).unwrap();
     let pkg = AdapterPackage::load(&adapter_dir).unwrap();
     for s in [&mut src, &mut other] {
