@@ -71,10 +71,7 @@ impl Dashboard {
         let stream = loop {
             match TcpStream::connect(addr) {
                 Ok(s) => break s,
-                Err(e) if Instant::now() < end => {
-                    let _ = e;
-                    std::thread::sleep(Duration::from_millis(20));
-                }
+                Err(_) if Instant::now() < end => std::thread::sleep(Duration::from_millis(20)),
                 Err(e) => panic!("simulator dashboard {addr}: {e}"),
             }
         };

@@ -71,6 +71,13 @@ impl NudgeSender {
         })
     }
 
+    /// A sender to `to` that signs with the key in `key_file` when one is given (the same file
+    /// as rt-loop's `[nudge_input] key_file`); a missing or unreadable key is an error.
+    pub fn open(to: SocketAddr, key_file: Option<&std::path::Path>) -> anyhow::Result<Self> {
+        let key = key_file.map(NudgeKey::from_file).transpose()?;
+        Ok(Self::new(to)?.with_key(key))
+    }
+
     /// Signs every packet with `key` (rt-loop's `[nudge_input] key_file`).
     pub fn with_key(mut self, key: Option<NudgeKey>) -> Self {
         self.key = key;

@@ -17,12 +17,7 @@ fn main() -> anyhow::Result<()> {
         translation: cli.step_mm * 1e-3,
         rotation: cli.step_deg.to_radians(),
     };
-    let key = cli
-        .key_file
-        .as_deref()
-        .map(rt_loop::nudge_auth::NudgeKey::from_file)
-        .transpose()?;
-    let mut sender = NudgeSender::new(cli.to)?.with_key(key);
+    let mut sender = NudgeSender::open(cli.to, cli.key_file.as_deref())?;
     let mut state = DeviceState::default();
     eprintln!(
         "nudge-keyboard → {}\r\n  w/s a/d r/f: ±x ±y ±z   i/k j/l u/o: turn about x y z\r\n  space: hold/release correction   g: gripper close/open   c: clear gripper   0: origin   q: quit\r",

@@ -31,12 +31,7 @@ fn main() -> anyhow::Result<()> {
     if !(cli.rate_hz.is_finite() && cli.rate_hz >= 1.0) {
         anyhow::bail!("--rate-hz must be at least 1");
     }
-    let key = cli
-        .key_file
-        .as_deref()
-        .map(rt_loop::nudge_auth::NudgeKey::from_file)
-        .transpose()?;
-    let mut sender = NudgeSender::new(cli.to)?.with_key(key);
+    let mut sender = NudgeSender::open(cli.to, cli.key_file.as_deref())?;
     eprintln!(
         "nudge-send: {:.2} s script to {} at {} Hz",
         duration_s(&cli.steps),
