@@ -130,6 +130,12 @@ pub struct RunSummary {
     pub deadline_misses: u64,
     /// Envelope clamps.
     pub envelope_clamps: u64,
+    /// Cycles that commanded the robot.
+    pub servo_cycles: u64,
+    /// Of those, cycles in which the envelope clamped.
+    pub clamped_cycles: u64,
+    /// Largest distance between the commanded position and the corrected target, m.
+    pub max_deviation_m: f64,
     /// Record items dropped.
     pub recorder_drops: u64,
     /// Nudge packets dropped.
@@ -328,6 +334,9 @@ fn run_loop<L: RobotLink>(
         cycles: lp.counters.cycles,
         deadline_misses: lp.counters.deadline_misses,
         envelope_clamps: lp.core().envelope().clamps,
+        servo_cycles: lp.core().servo_cycles,
+        clamped_cycles: lp.core().clamped_cycles,
+        max_deviation_m: lp.core().max_deviation_m,
         recorder_drops: lp.recorder_drops(),
         nudge_drops: lp.intake().dropped() + lp.nudge_foreign(),
         episode: None,
@@ -425,6 +434,17 @@ pub fn print_summary(s: &RunSummary) {
     eprintln!(
         "rt-loop: stopped ({:?}) after {} cycles: {} deadline misses, {} envelope clamps, {} record drops, {} nudge drops",
         s.reason, s.cycles, s.deadline_misses, s.envelope_clamps, s.recorder_drops, s.nudge_drops
+    );
+    let share = if s.servo_cycles == 0 {
+        0.0
+    } else {
+        100.0 * s.clamped_cycles as f64 / s.servo_cycles as f64
+    };
+    eprintln!(
+        "rt-loop: envelope clamped {} of {} commanded cycles ({share:.2} %); largest distance from the corrected target {:.2} mm",
+        s.clamped_cycles,
+        s.servo_cycles,
+        s.max_deviation_m * 1e3
     );
     if let Some(p) = &s.episode {
         eprintln!("rt-loop: episode {}", p.display());

@@ -8,6 +8,7 @@ use crate::control_core::{CoreConfig, WatchdogConfig};
 use crate::envelope::EnvelopeConfig;
 use crate::nudge_filter::NudgeFilterConfig;
 use crate::rt_setup::RtConfig;
+use crate::trajectory::TrajectoryConfig;
 
 /// The robot connection.
 #[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -116,6 +117,9 @@ pub struct LoopConfig {
     /// Nudge filter.
     #[serde(default)]
     pub nudge: NudgeFilterConfig,
+    /// Trajectory generator.
+    #[serde(default)]
+    pub trajectory: TrajectoryConfig,
     /// Safety envelope.
     #[serde(default)]
     pub envelope: EnvelopeConfig,
@@ -185,6 +189,7 @@ impl LoopConfig {
         CoreConfig {
             schedule: self.schedule,
             nudge: self.nudge,
+            trajectory: self.trajectory,
             envelope: self.envelope,
             watchdog: self.watchdog,
         }

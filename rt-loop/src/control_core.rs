@@ -3,7 +3,8 @@
 //!
 //! Order within a cycle: watchdogs (robot mode, state freshness) → chunk intake → target from
 //! the schedule → nudge filter tick → `a_corr = a_base ⊕ b` (offset bounded by the envelope)
-//! → envelope (box, speed, acceleration) → command. Nothing here allocates.
+//! → trajectory generator (a command within the envelope's limits that follows `a_corr`) →
+//! envelope (box, speed, acceleration: the safety net) → command. Nothing here allocates.
 
 use shm_types::dims::CONTROL_PERIOD_NS;
 use shm_types::inference_to_rt::ActionChunk;
@@ -14,6 +15,8 @@ use crate::chunk_schedule::{ChunkSchedule, Drive, ScheduleConfig, Target};
 use crate::envelope::{Envelope, EnvelopeConfig};
 use crate::nudge_filter::{NudgeFilter, NudgeFilterConfig};
 use crate::nudge_packet::NudgeSample;
+use crate::trajectory::{Trajectory, TrajectoryConfig};
+use shm_types::episode::StepControl;
 
 /// RTDE `robot_mode` of a robot that runs programs.
 pub const ROBOT_MODE_RUNNING: i32 = 7;
@@ -60,6 +63,9 @@ pub struct CoreConfig {
     /// Nudge filter.
     #[serde(default)]
     pub nudge: NudgeFilterConfig,
+    /// Trajectory generator.
+    #[serde(default)]
+    pub trajectory: TrajectoryConfig,
     /// Safety envelope.
     #[serde(default)]
     pub envelope: EnvelopeConfig,
@@ -89,6 +95,7 @@ impl CoreConfig {
     pub fn validate(&self) -> Result<(), String> {
         self.schedule.validate()?;
         self.nudge.validate()?;
+        self.trajectory.validate()?;
         self.envelope.validate()?;
         let t = self.watchdog.state_timeout_s;
         if !(t.is_finite() && t > 0.0) {
@@ -171,6 +178,8 @@ pub struct StepSample {
     pub mask: bool,
     /// The measured robot pose and gripper.
     pub measured: Action,
+    /// The cycles since the previous step: count, envelope clamps, largest deviation.
+    pub control: StepControl,
 }
 
 /// Everything one cycle produces.
@@ -213,7 +222,9 @@ pub struct ControlCore {
     config: CoreConfig,
     schedule: ChunkSchedule,
     filter: NudgeFilter,
+    trajectory: Trajectory,
     envelope: Envelope,
+    interval: StepControl,
     state: LoopState,
     stop_reason: Option<StopReason>,
     stop_requested: bool,
@@ -221,6 +232,13 @@ pub struct ControlCore {
     episode: u64,
     /// Cycles run.
     pub cycles: u64,
+    /// Cycles that commanded the robot (servo).
+    pub servo_cycles: u64,
+    /// Cycles in which the envelope clamped the command or the offset, or the corrected
+    /// target lay outside the workspace box (the generator stopped the command at its wall).
+    pub clamped_cycles: u64,
+    /// Largest distance between the commanded position and the corrected target, m.
+    pub max_deviation_m: f64,
 }
 
 impl ControlCore {
@@ -231,13 +249,18 @@ impl ControlCore {
             config,
             schedule: ChunkSchedule::new(config.schedule, start, now_ns),
             filter: NudgeFilter::new(config.nudge),
+            trajectory: Trajectory::new(config.trajectory, &config.envelope, robot.tcp_pose),
             envelope: Envelope::new(config.envelope, robot.tcp_pose),
+            interval: StepControl::default(),
             state: LoopState::WaitingForChunk,
             stop_reason: None,
             stop_requested: false,
             commanding: false,
             episode,
             cycles: 0,
+            servo_cycles: 0,
+            clamped_cycles: 0,
+            max_deviation_m: 0.0,
         };
         if !config.envelope.contains(&robot.tcp_pose.position) {
             core.stop(StopReason::OutsideWorkspace);
@@ -263,6 +286,21 @@ impl ControlCore {
     /// The envelope (clamp counter, last command).
     pub fn envelope(&self) -> &Envelope {
         &self.envelope
+    }
+
+    /// The trajectory generator (its state and how often the reference asked for more than
+    /// the limits).
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// Share of commanding cycles in which the envelope clamped, 0 … 1 (0 before any).
+    pub fn clamped_share(&self) -> f64 {
+        if self.servo_cycles == 0 {
+            0.0
+        } else {
+            self.clamped_cycles as f64 / self.servo_cycles as f64
+        }
     }
 
     /// Loop state.
@@ -393,11 +431,15 @@ impl ControlCore {
     fn servo(&mut self, input: &CycleInput<'_>, target: &Target, out: &mut CycleOutput) {
         let now = input.now_ns;
         let robot = input.robot;
+        let clamps_before = self.envelope.clamps + self.trajectory.outside_box;
         let mut offset = *self.filter.update(now, input.nudge);
         self.envelope.clamp_offset(&mut offset);
         let a_corr = offset.apply(&target.action);
         let dt_s = CONTROL_PERIOD_NS as f64 * 1e-9;
-        let pose = self.envelope.limit(&a_corr.pose, dt_s);
+        let shaped = self.trajectory.next(&a_corr.pose, dt_s);
+        let pose = self.envelope.limit(&shaped, dt_s);
+        let clamped = self.envelope.clamps + self.trajectory.outside_box > clamps_before;
+        self.count_cycle(&pose, &a_corr.pose, clamped);
         let gripper = if a_corr.gripper.is_finite() {
             a_corr.gripper.clamp(0.0, 1.0)
         } else {
@@ -411,12 +453,31 @@ impl ControlCore {
         out.step = self.step_sample(now, robot, target, &offset, Action::new(pose, gripper));
     }
 
+    /// Counts a commanding cycle: whether the envelope clamped, how far the command is from
+    /// the corrected target.
+    #[inline]
+    fn count_cycle(&mut self, command: &Pose, reference: &Pose, clamped: bool) {
+        let deviation = (command.position - reference.position).norm();
+        let deviation = if deviation.is_finite() {
+            deviation
+        } else {
+            f64::MAX
+        };
+        self.servo_cycles += 1;
+        self.clamped_cycles += u64::from(clamped);
+        self.max_deviation_m = self.max_deviation_m.max(deviation);
+        let i = &mut self.interval;
+        i.cycles = i.cycles.saturating_add(1);
+        i.clamped_cycles = i.clamped_cycles.saturating_add(u32::from(clamped));
+        i.max_deviation_m = i.max_deviation_m.max(deviation);
+    }
+
     /// The record of the step `target` entered this cycle (none when it entered none or no
     /// chunk is current): the chunk's own action for the step (not the interpolated target of
     /// this cycle), corrected by the offset in effect, and what was commanded.
     #[inline]
     fn step_sample(
-        &self,
+        &mut self,
         now: u64,
         robot: &RobotFeedback,
         target: &Target,
@@ -428,6 +489,7 @@ impl ControlCore {
             .current()
             .map(|c| c.actions[target.index_in_chunk as usize]);
         let step_base = chunk_action.filter(|_| target.new_step)?;
+        let control = std::mem::take(&mut self.interval);
         Some(StepSample {
             stamp_ns: now,
             chunk_seq: target.chunk_seq,
@@ -438,6 +500,7 @@ impl ControlCore {
             executed,
             mask: self.filter.mask(),
             measured: robot.measured(),
+            control,
         })
     }
 }

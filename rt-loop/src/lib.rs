@@ -1,7 +1,7 @@
 //! The 125 Hz control loop: sans-IO core (chunk scheduling and interpolation, nudge filter, safety envelope, watchdogs) and its edges (RTDE client, UDP nudge input, iceoryx2 ports, recorder, real-time set-up).
 //!
 //! - Core (no IO, clock passed in): [`control_core`] over [`chunk_schedule`], [`nudge_filter`],
-//!   [`envelope`]; the nudge packet codec [`nudge_packet`] and its optional shared-key
+//!   [`trajectory`] (the smooth command), [`envelope`]; the nudge packet codec [`nudge_packet`] and its optional shared-key
 //!   authentication [`nudge_auth`].
 //! - Edges: [`robot_link`] (the robot as the loop sees it), [`rtde_link`] (the loop's robot over RTDE), [`nudge_input`] (UDP), [`ports`]
 //!   (iceoryx2), [`recorder`] (SPSC queue and episode writer thread), [`rt_setup`]
@@ -24,3 +24,4 @@ pub mod recorder;
 pub mod robot_link;
 pub mod rt_setup;
 pub mod rtde_link;
+pub mod trajectory;

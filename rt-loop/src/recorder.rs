@@ -83,6 +83,7 @@ pub fn step_record(s: &StepSample) -> StepRecord {
         chunk_seq: s.chunk_seq,
         index_in_chunk: s.index_in_chunk,
         measured: Some(policy(&s.measured)),
+        control: Some(s.control),
     }
 }
 

@@ -10,4 +10,5 @@ mod full_range;
 mod nudge_filter;
 mod nudge_packet;
 mod setup_order;
+mod trajectory;
 mod zero_alloc;

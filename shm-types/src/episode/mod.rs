@@ -17,7 +17,8 @@ mod writer;
 
 pub use reader::{Episode, list_episodes};
 pub use records::{
-    ChunkRecord, EpisodeKind, EpisodeMeta, ObservationRecord, Outcome, StepRecord, Vec10,
+    ChunkRecord, EpisodeKind, EpisodeMeta, ObservationRecord, Outcome, StepControl, StepRecord,
+    Vec10,
 };
 pub use writer::EpisodeWriter;
 

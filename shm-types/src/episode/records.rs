@@ -153,6 +153,23 @@ pub struct StepRecord {
     /// Measured TCP pose and gripper at the step, as a policy-space vector.
     #[serde(default)]
     pub measured: Option<Vec10>,
+    /// How the 125 Hz command followed the corrected target since the previous step (rt-loop
+    /// and the simulated-clock runner write it; absent in demonstrations and older files).
+    #[serde(default)]
+    pub control: Option<StepControl>,
+}
+
+/// The 125 Hz cycles behind one recorded step: how many there were, in how many the safety
+/// envelope cut the command, and how far the command strayed from the corrected target.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepControl {
+    /// Control cycles since the previous recorded step, this step's first cycle included.
+    pub cycles: u32,
+    /// Of those, cycles in which the envelope clamped the command or the offset.
+    pub clamped_cycles: u32,
+    /// Largest distance between the commanded position and the corrected target (`a_corr`
+    /// interpolated at 125 Hz) over those cycles, m.
+    pub max_deviation_m: f64,
 }
 
 /// One action chunk as inference produced it.
@@ -192,7 +209,7 @@ pub(crate) fn schema(topic: &str) -> &'static str {
             r#"{"type":"object","title":"flowcorrect.Observation","properties":{"stamp_ns":{"type":"integer"},"point_count":{"type":"integer"},"points":{"type":"string","contentEncoding":"base64","description":"little-endian f32 x,y,z per point, m, base frame"},"proprio":{"type":"array","items":{"type":"number"},"minItems":10,"maxItems":10}}}"#
         }
         super::TOPIC_STEP => {
-            r#"{"type":"object","title":"flowcorrect.Step","properties":{"stamp_ns":{"type":"integer"},"executed":{"type":"array","items":{"type":"number"}},"a_base":{"type":["array","null"]},"offset":{"type":["array","null"]},"offset_gripper":{"type":["number","null"]},"a_corr":{"type":["array","null"]},"mask":{"type":"boolean"},"chunk_seq":{"type":"integer"},"index_in_chunk":{"type":"integer"},"measured":{"type":["array","null"]}}}"#
+            r#"{"type":"object","title":"flowcorrect.Step","properties":{"stamp_ns":{"type":"integer"},"executed":{"type":"array","items":{"type":"number"}},"a_base":{"type":["array","null"]},"offset":{"type":["array","null"]},"offset_gripper":{"type":["number","null"]},"a_corr":{"type":["array","null"]},"mask":{"type":"boolean"},"chunk_seq":{"type":"integer"},"index_in_chunk":{"type":"integer"},"measured":{"type":["array","null"]},"control":{"type":["object","null"],"properties":{"cycles":{"type":"integer"},"clamped_cycles":{"type":"integer"},"max_deviation_m":{"type":"number"}}}}}"#
         }
         _ => {
             r#"{"type":"object","title":"flowcorrect.Chunk","properties":{"seq":{"type":"integer"},"start_stamp_ns":{"type":"integer"},"first_index":{"type":"integer"},"observation_stamp_ns":{"type":"integer"},"x0":{"type":"array"},"a_base":{"type":"array"},"gate_alpha":{"type":"number"},"gate_open":{"type":"boolean"},"policy_id":{"type":"integer"},"adapter_id":{"type":"integer"}}}"#

@@ -41,6 +41,7 @@ fn step(i: u64) -> StepRecord {
         chunk_seq: i / 10,
         index_in_chunk: (i % 10) as u32,
         measured: None,
+        control: None,
     }
 }
 

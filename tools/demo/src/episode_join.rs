@@ -112,6 +112,7 @@ mod tests {
             chunk_seq: 1,
             index_in_chunk: (t / 100) as u32,
             measured: None,
+            control: None,
         }
     }
 

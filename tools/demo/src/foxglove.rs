@@ -289,6 +289,7 @@ mod tests {
             chunk_seq: 0,
             index_in_chunk: 0,
             measured: None,
+            control: None,
         })
         .unwrap();
         w.finish(Outcome::Success).unwrap();

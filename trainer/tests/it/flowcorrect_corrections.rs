@@ -104,6 +104,7 @@ fn write_episode_from(
                 chunk_seq: c,
                 index_in_chunk: i as u32,
                 measured: None,
+                control: None,
             })
             .unwrap();
         }

@@ -145,6 +145,7 @@ pub(crate) fn write_episode(
                 chunk_seq: c,
                 index_in_chunk: i as u32,
                 measured: None,
+                control: None,
             })
             .unwrap();
         }

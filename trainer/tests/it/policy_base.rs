@@ -76,6 +76,7 @@ fn write_demo(path: &Path, seed: u64, task: &str) {
             chunk_seq: 0,
             index_in_chunk: 0,
             measured: None,
+            control: None,
         })
         .unwrap();
     }

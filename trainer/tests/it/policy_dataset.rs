@@ -23,6 +23,7 @@ fn step(i: usize) -> StepRecord {
         chunk_seq: 0,
         index_in_chunk: 0,
         measured: None,
+        control: None,
     }
 }
 

@@ -213,6 +213,7 @@ fn write_episode(path: &Path, case: u64, chunks: u64, corrected: bool) -> anyhow
                 chunk_seq: c,
                 index_in_chunk: i as u32,
                 measured: None,
+                control: None,
             })?;
         }
     }

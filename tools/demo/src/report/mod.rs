@@ -59,6 +59,21 @@ impl StoryEpisode {
     pub fn corrected_steps(&self) -> usize {
         self.episode.steps.iter().filter(|s| s.mask).count()
     }
+
+    /// The 125 Hz cycles behind the recorded steps: (cycles, cycles the envelope clamped,
+    /// largest distance of the command from the corrected target in m). `None` when the
+    /// recording carries no per-step control figures.
+    pub fn control(&self) -> Option<(u64, u64, f64)> {
+        let mut any = false;
+        let (mut cycles, mut clamped, mut dev) = (0u64, 0u64, 0.0f64);
+        for c in self.episode.steps.iter().filter_map(|s| s.control) {
+            any = true;
+            cycles += u64::from(c.cycles);
+            clamped += u64::from(c.clamped_cycles);
+            dev = dev.max(c.max_deviation_m);
+        }
+        any.then_some((cycles, clamped, dev))
+    }
 }
 
 /// One telemetry sample from rt-loop, as the demo saw it.

@@ -97,15 +97,25 @@ fn episodes_section(m: &mut String, input: &ReportInput) {
     let _ = writeln!(m, "\n## Episodes\n");
     let _ = writeln!(
         m,
-        "| # | episode | phase | position | kind | outcome | steps | corrected steps | chunks | gate open | adapter |"
+        "| # | episode | phase | position | kind | outcome | steps | corrected steps | chunks | gate open | adapter | envelope clamps | largest distance from target |"
     );
-    let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for (i, e) in input.episodes.iter().enumerate() {
         let ep = &e.episode;
         let open = ep.chunks.iter().filter(|c| c.gate_open).count();
+        let (clamps, distance) = match e.control() {
+            Some((cycles, clamped, dev)) => (
+                format!(
+                    "{clamped} of {cycles} cycles ({:.1} %)",
+                    100.0 * clamped as f64 / cycles.max(1) as f64
+                ),
+                format!("{:.1} mm", dev * 1e3),
+            ),
+            None => ("–".to_owned(), "–".to_owned()),
+        };
         let _ = writeln!(
             m,
-            "| {} | {} | {} | {} | {:?} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {:?} | {} | {} | {} | {} | {} | {} | {clamps} | {distance} |",
             i + 1,
             e.name,
             e.phase.name(),
@@ -152,6 +162,31 @@ fn control_loop_section(m: &mut String, input: &ReportInput) {
         shm_types::stats::nearest_rank(&p99, 0.5).unwrap_or(f64::NAN),
         max.last().copied().unwrap_or(f64::NAN)
     );
+    envelope_line(m, input);
+}
+
+/// The envelope's clamps over the rollouts without and with a correction: the share of
+/// cycles in which the safety net had to cut the command.
+fn envelope_line(m: &mut String, input: &ReportInput) {
+    let mut sums = [(0u64, 0u64, 0.0f64); 2];
+    for e in &input.episodes {
+        if let Some((cycles, clamped, dev)) = e.control() {
+            let s = &mut sums[usize::from(e.corrected_steps() > 0)];
+            s.0 += cycles;
+            s.1 += clamped;
+            s.2 = s.2.max(dev);
+        }
+    }
+    for (name, (cycles, clamped, dev)) in ["without", "with"].iter().zip(sums) {
+        if cycles > 0 {
+            let _ = writeln!(
+                m,
+                "\nRollouts {name} a correction: the envelope clamped {clamped} of {cycles} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm.",
+                100.0 * clamped as f64 / cycles as f64,
+                dev * 1e3
+            );
+        }
+    }
 }
 
 /// "Figures": each picture drawn, then those that could not be drawn and why.

@@ -1,7 +1,7 @@
 //! The report from synthetic episodes: every picture is drawn, the summary counts right.
 
 use super::*;
-use shm_types::episode::{ChunkRecord, EpisodeKind, EpisodeMeta, StepRecord};
+use shm_types::episode::{ChunkRecord, EpisodeKind, EpisodeMeta, StepControl, StepRecord};
 
 fn episode(kind: EpisodeKind, outcome: Outcome, t0: u64, corrected: bool, adapter: u64) -> Episode {
     let steps = (0..60u64)
@@ -34,6 +34,12 @@ fn episode(kind: EpisodeKind, outcome: Outcome, t0: u64, corrected: bool, adapte
                 chunk_seq: i / 10,
                 index_in_chunk: (i % 10) as u32,
                 measured: None,
+                // 125 Hz against 10 Hz; the first step carries the wait for the first chunk.
+                control: Some(StepControl {
+                    cycles: if i == 0 { 40 } else { 12 },
+                    clamped_cycles: u32::from(mask),
+                    max_deviation_m: if mask { 0.002 } else { 0.001 },
+                }),
             }
         })
         .collect();
@@ -187,6 +193,29 @@ fn writes_every_picture_and_the_summary() {
     );
     assert!(md.contains("![gate.png](gate.png)"));
     assert!(md.contains("50 telemetry windows"));
+    // Each corrected episode's 20 corrected steps had one clamped cycle each.
+    let input = story();
+    let n = |c: bool| {
+        input
+            .episodes
+            .iter()
+            .filter(|e| (e.corrected_steps() > 0) == c)
+            .count()
+    };
+    let cycles = |k: usize| k * (40 + 59 * 12);
+    assert!(md.contains(&format!(
+        "Rollouts without a correction: the envelope clamped 0 of {} cycles (0.00 %); the command's largest distance from the corrected target 1.0 mm.",
+        cycles(n(false))
+    )), "{md}");
+    assert!(
+        md.contains(&format!(
+            "Rollouts with a correction: the envelope clamped {} of {} cycles",
+            20 * n(true),
+            cycles(n(true))
+        )),
+        "{md}"
+    );
+    assert!(md.contains("| 20 of 748 cycles (2.7 %) | 2.0 mm |"), "{md}");
     if std::env::var_os("KEEPREPORT").is_some() {
         eprintln!("report kept in {}", tmp.keep().join("report").display());
     }

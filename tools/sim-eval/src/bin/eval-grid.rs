@@ -40,6 +40,21 @@ struct Args {
     threads: usize,
 }
 
+/// One cell's line: successes, the envelope's clamps and the command's largest distance from
+/// the corrected target over its trials.
+fn print_cell(i: usize, c: &CellResult) {
+    eprintln!(
+        "cell {:2} ({:+.3}, {:+.3}): {}/{}  (envelope clamped {:.2} % of cycles, largest distance from the target {:.2} mm)",
+        i,
+        c.placement.xy.x,
+        c.placement.xy.y,
+        c.successes,
+        c.trials,
+        100.0 * c.clamped_share(),
+        1e3 * c.max_deviation_m()
+    );
+}
+
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let kind =
@@ -49,12 +64,7 @@ fn main() -> anyhow::Result<()> {
         cells: a.cells.clone(),
         record: a.record.clone(),
     };
-    let mut progress = |i: usize, c: &CellResult| {
-        eprintln!(
-            "cell {:2} ({:+.3}, {:+.3}): {}/{}",
-            i, c.placement.xy.x, c.placement.xy.y, c.successes, c.trials
-        );
-    };
+    let mut progress = print_cell;
     let result = match &a.policy {
         Some(p) => {
             let mut src = PolicyChunkSource::load(p, a.adapter.as_deref(), a.threads)?;

@@ -38,6 +38,27 @@ pub struct CellResult {
     pub runs: Vec<RolloutResult>,
 }
 
+impl CellResult {
+    /// Share of the commanding cycles of all trials in which the envelope clamped, 0 … 1.
+    pub fn clamped_share(&self) -> f64 {
+        let servo: u64 = self.runs.iter().map(|r| r.servo_cycles).sum();
+        let clamped: u64 = self.runs.iter().map(|r| r.clamped_cycles).sum();
+        if servo == 0 {
+            0.0
+        } else {
+            clamped as f64 / servo as f64
+        }
+    }
+
+    /// Largest distance between the command and the corrected target in any trial, m.
+    pub fn max_deviation_m(&self) -> f64 {
+        self.runs
+            .iter()
+            .map(|r| r.max_deviation_m)
+            .fold(0.0, f64::max)
+    }
+}
+
 /// The whole grid.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridResult {

@@ -77,6 +77,7 @@ pub fn run_expert(
                     chunk_seq: 0,
                     index_in_chunk: 0,
                     measured: Some(measured),
+                    control: None,
                 })?;
             }
             observations += 1;

@@ -120,4 +120,24 @@ fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
         fixed_easy.successes + 1 >= base_easy.successes,
         "the adapter keeps the easy cell"
     );
+    // Smooth commands: rt-loop's envelope (a safety net behind the trajectory generator)
+    // cut under 1 % of the cycles, base and adapted, and in the corrected rollouts.
+    for (name, c) in [
+        ("base hard", &base_hard),
+        ("base easy", &base_easy),
+        ("adapted hard", &fixed_hard),
+        ("adapted easy", &fixed_easy),
+    ] {
+        println!(
+            "{name}: envelope clamped {:.2} % of cycles",
+            100.0 * c.clamped_share()
+        );
+        assert!(c.clamped_share() < 0.01, "{name}: {}", c.clamped_share());
+    }
+    let servo: u64 = got.corrected.iter().map(|(r, _)| r.servo_cycles).sum();
+    let clamped: u64 = got.corrected.iter().map(|(r, _)| r.clamped_cycles).sum();
+    assert!(
+        clamped * 100 < servo,
+        "corrected: {clamped} of {servo} cycles"
+    );
 }
