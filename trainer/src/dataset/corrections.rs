@@ -4,12 +4,13 @@
 //!
 //! Join: a step belongs to the chunk whose `seq` equals its `chunk_seq`, at row
 //! `index_in_chunk`; its stamp must lie where that row was due (`start + (index − first) ·
-//! 0.1 s`, within half a period). Rows past the last executed one were never run: their a_corr
-//! is a_base with the last executed step's offset b applied (the correction in force when the
-//! chunk was cut off), and their mask repeats that step's mask. Rows before the first executed
-//! one (the past when the chunk arrived) likewise take the first executed step's offset. The
-//! observation history is the K newest observations at or before the chunk's observation
-//! stamp.
+//! 0.1 s`, within half a period). A corrected row's target is the chunk's row moved by the
+//! correction's edit alone (`a_base + (a_base ⊕ b − decoded a_base)`, see [`moved`]). Rows past
+//! the last executed one were never run: their a_corr is a_base moved by the last executed
+//! step's offset b (the correction in force when the chunk was cut off), and their mask
+//! repeats that step's mask. Rows before the first executed one (the past when the chunk
+//! arrived) likewise take the first executed step's offset. The observation history is the K
+//! newest observations at or before the chunk's observation stamp.
 
 use shm_types::action::Action;
 use shm_types::dims::{ACTION_PERIOD_NS, H_PRED, K_OBS};
@@ -258,9 +259,26 @@ fn executed_rows<'a>(
     Ok(rows)
 }
 
-/// a_corr and the mask of a corrected rollout's chunk from the steps that executed its `rows`
-/// (at least one is some): executed rows take their step's a_corr where masked; rows before
-/// the first and after the last executed one take that step's offset when it was masked.
+/// A corrected row's target: the chunk's own row (the ODE's end point, as the policy wrote it)
+/// moved by exactly the correction's edit, `a_base + (a_base ⊕ b − from_policy(a_base))` in
+/// policy space. rt-loop applies `b` to the action it decoded, whose 6D rotation it
+/// re-orthonormalised; subtracting the decoded action removes that residual, so the edit the
+/// adapter learns is the nudge alone. Normalisation is affine per dimension, so the target
+/// differs from the base end point by the nudge's offset in normalised space as well.
+fn moved(base: &Vec10, corrected: &Vec10, decoded: &Vec10) -> Vec10 {
+    std::array::from_fn(|i| base[i] + (corrected[i] - decoded[i]))
+}
+
+/// a_corr and the mask of a corrected rollout's chunk. A row this chunk executed takes its
+/// step's edit where that step was corrected; rows before the first and after the last
+/// executed one take that step's offset when it was corrected (the correction in force when
+/// the chunk began or was cut off).
+///
+/// Taking instead the mask and offset of whatever step of the episode was due at an
+/// unexecuted row's time was measured and refused: on the simulated-clock correction-rate
+/// test's fixed seeds the adapter fixed 3/10 (4/10 when only a release ended the carry-over)
+/// instead of 7/10 of the hard cell. A correction carried over the whole horizon is what the
+/// person meant for that chunk.
 fn corrected_rows(
     chunk: &ChunkRecord,
     rows: &[Option<&StepRecord>],
@@ -271,24 +289,33 @@ fn corrected_rows(
     };
     let first = rows.iter().position(Option::is_some).unwrap_or(0);
     let last = rows.iter().rposition(Option::is_some).unwrap_or(0);
+    let decode = |row: usize| {
+        Action::from_policy(&chunk.a_base[row]).ok_or(JoinFailure::InvalidAction { row })
+    };
     let mut a_corr = chunk.a_base.clone();
     let mut mask = vec![false; H_PRED];
-    for ((row, m), a) in rows.iter().zip(mask.iter_mut()).zip(a_corr.iter_mut()) {
-        if let Some(s) = row {
-            *m = s.mask;
-            if s.mask {
-                *a = s.a_corr.unwrap_or(s.executed);
+    for (row, executed) in rows.iter().enumerate() {
+        let base = &chunk.a_base[row];
+        let step = match executed {
+            Some(s) => {
+                mask[row] = s.mask;
+                if s.mask {
+                    let decoded = match s.a_base {
+                        Some(d) => d,
+                        None => decode(row)?.to_policy(),
+                    };
+                    a_corr[row] = moved(base, &s.a_corr.unwrap_or(s.executed), &decoded);
+                }
+                continue;
             }
-        }
-    }
-    for (step, range) in [(head, 0..first), (tail, last + 1..H_PRED)] {
+            None if row < first => head,
+            None if row > last => tail,
+            None => continue,
+        };
         if let (true, Some(b)) = (step.mask, offset_of(step)) {
-            for row in range {
-                let a = Action::from_policy(&chunk.a_base[row])
-                    .ok_or(JoinFailure::InvalidAction { row })?;
-                a_corr[row] = b.apply(&a).to_policy();
-                mask[row] = true;
-            }
+            let a = decode(row)?;
+            a_corr[row] = moved(base, &b.apply(&a).to_policy(), &a.to_policy());
+            mask[row] = true;
         }
     }
     Ok((a_corr, mask))

@@ -48,6 +48,30 @@ fn write_episode_from(
     first: usize,
     corrected_at: impl Fn(u64, usize) -> bool,
 ) {
+    write_episode_with(
+        path,
+        kind,
+        outcome,
+        labels,
+        chunks,
+        first,
+        |a| a,
+        corrected_at,
+    )
+}
+
+/// As [`write_episode_from`], the chunk records' rows as `raw` makes them.
+#[allow(clippy::too_many_arguments)]
+fn write_episode_with(
+    path: &std::path::Path,
+    kind: EpisodeKind,
+    outcome: Outcome,
+    labels: &[&str],
+    chunks: u64,
+    first: usize,
+    raw: impl Fn([f32; 10]) -> [f32; 10],
+    corrected_at: impl Fn(u64, usize) -> bool,
+) {
     let meta = EpisodeMeta {
         task: "pick-place".into(),
         seed: 1,
@@ -83,7 +107,7 @@ fn write_episode_from(
             first_index: first as u32,
             observation_stamp_ns: start - ACTION_PERIOD_NS,
             x0: vec![[0.1 * c as f32; 10]; H_PRED],
-            a_base: a_base.clone(),
+            a_base: a_base.iter().map(|a| raw(*a)).collect(),
             gate_alpha: 0.0,
             gate_open: false,
             policy_id: 9,
@@ -246,12 +270,85 @@ fn rows_before_the_first_executed_one_take_its_correction() {
     let all = &set.corrections[0];
     assert_eq!(all.mask, vec![true; H_PRED]);
     for (base, corr) in all.a_base.iter().zip(&all.a_corr) {
-        assert_eq!(*corr, corrected(base));
+        for (c, w) in corr.iter().zip(corrected(base)) {
+            assert!((c - w).abs() < 1e-6);
+        }
     }
     let late = &set.corrections[1];
     let expect: Vec<bool> = (0..H_PRED).map(|i| i >= 8).collect();
     assert_eq!(late.mask, expect);
     assert_eq!(late.a_corr[..8], late.a_base[..8]);
+}
+
+#[test]
+fn a_corrected_rows_target_is_the_base_end_point_moved_by_the_nudge_alone() {
+    // The policy's rows as it wrote them: the 6D rotation's first column 2 % long, as an
+    // un-normalised network output is. rt-loop decodes (re-orthonormalises) before applying
+    // b, and records the decoded row as the step's a_base.
+    let raw = |a: [f32; 10]| {
+        let mut r = a;
+        for v in &mut r[3..6] {
+            *v *= 1.02;
+        }
+        r
+    };
+    let tmp = temp("exact");
+    let d = tmp.path();
+    // Three chunks: chunk 2 corrected from row 4 to the episode's end.
+    write_episode_raw(&d.join("a.mcap"), 3, raw, |c, i| c == 2 && i >= 4);
+    let set = load_corrections(d, &Selection::default()).unwrap();
+    assert!(set.skipped.is_empty(), "{:?}", set.skipped);
+    let s = set.corrections.iter().find(|s| s.chunk_seq == 2).unwrap();
+    for i in 0..H_PRED {
+        let decoded = Action::from_policy(&s.a_base[i]).unwrap().to_policy();
+        assert!(
+            (decoded[3] - s.a_base[i][3] / 1.02).abs() < 1e-6,
+            "the fixture's residual"
+        );
+        let nudge: Vec<f32> = corrected(&decoded)
+            .iter()
+            .zip(&decoded)
+            .map(|(c, d)| c - d)
+            .collect();
+        let edit: Vec<f32> = s.a_corr[i]
+            .iter()
+            .zip(&s.a_base[i])
+            .map(|(c, b)| c - b)
+            .collect();
+        // Executed rows 4..10, and rows 10.. past them with the last step's offset.
+        let masked = i >= 4;
+        assert_eq!(s.mask[i], masked, "row {i}");
+        for k in 0..10 {
+            let want = if masked { nudge[k] } else { 0.0 };
+            assert!(
+                (edit[k] - want).abs() < 1e-6,
+                "row {i} dim {k}: edit {} vs nudge {want}",
+                edit[k]
+            );
+        }
+    }
+    // The rotation's residual (2 % of the first column) is not part of any edit.
+    assert!(s.a_corr[5][3] > 1.01);
+}
+
+/// [`write_episode_from`] from row 0, each chunk's rows recorded as `raw` makes them (the
+/// steps record the decoded rows, as rt-loop does).
+fn write_episode_raw(
+    path: &std::path::Path,
+    chunks: u64,
+    raw: impl Fn([f32; 10]) -> [f32; 10],
+    corrected_at: impl Fn(u64, usize) -> bool,
+) {
+    write_episode_with(
+        path,
+        EpisodeKind::CorrectedRollout,
+        Outcome::Success,
+        &[],
+        chunks,
+        0,
+        raw,
+        corrected_at,
+    )
 }
 
 #[test]
