@@ -136,6 +136,8 @@ pub struct RunSummary {
     pub clamped_cycles: u64,
     /// Largest distance between the commanded position and the corrected target, m.
     pub max_deviation_m: f64,
+    /// Wake-up latency p99 over the run (5 µs resolution), ns.
+    pub wake_p99_ns: u64,
     /// Record items dropped.
     pub recorder_drops: u64,
     /// Nudge packets dropped.
@@ -337,6 +339,7 @@ fn run_loop<L: RobotLink>(
         servo_cycles: lp.core().servo_cycles,
         clamped_cycles: lp.core().clamped_cycles,
         max_deviation_m: lp.core().max_deviation_m,
+        wake_p99_ns: lp.wake_histogram.quantile_ns(0.99),
         recorder_drops: lp.recorder_drops(),
         nudge_drops: lp.intake().dropped() + lp.nudge_foreign(),
         episode: None,
@@ -445,6 +448,10 @@ pub fn print_summary(s: &RunSummary) {
         s.clamped_cycles,
         s.servo_cycles,
         s.max_deviation_m * 1e3
+    );
+    eprintln!(
+        "rt-loop: wake-up latency p99 over the run {:.0} µs",
+        s.wake_p99_ns as f64 / 1e3
     );
     if let Some(p) = &s.episode {
         eprintln!("rt-loop: episode {}", p.display());

@@ -17,7 +17,7 @@ use shm_types::rt_to_tools::Telemetry;
 use crate::control_core::{
     Command, ControlCore, CoreConfig, CycleInput, CycleOutput, LoopState, StopReason,
 };
-use crate::latency_stats::LatencyWindow;
+use crate::latency_stats::{LatencyWindow, RunHistogram};
 use crate::nudge_input::NudgeInput;
 use crate::nudge_packet::NudgeIntake;
 use crate::ports::LoopPorts;
@@ -61,6 +61,8 @@ pub struct ControlLoop<'q, L: RobotLink> {
     pub wake_latency: LatencyWindow<STATS_WINDOW>,
     /// Compute time of the last cycles, ns.
     pub compute: LatencyWindow<STATS_WINDOW>,
+    /// Wake-up latency of every cycle since start (whole-run percentiles, as cyclictest's).
+    pub wake_histogram: RunHistogram,
     /// Counters.
     pub counters: LoopCounters,
     /// Fault drill: panic in the loop body once this many cycles ran.
@@ -108,6 +110,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             last_gate_open: 0,
             wake_latency: LatencyWindow::new(),
             compute: LatencyWindow::new(),
+            wake_histogram: RunHistogram::new(),
             counters: LoopCounters::default(),
             panic_after_cycles: None,
         })
@@ -245,7 +248,8 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             nudge_active: out.nudge_active as u32,
             gate_open: self.last_gate_open,
             state: out.state as u32,
-            reserved: 0,
+            wake_latency_run_p99_ns: self.wake_histogram.quantile_ns(0.99).min(u32::MAX as u64)
+                as u32,
         }
     }
 
@@ -278,6 +282,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             }
             let done = monotonic_now_ns();
             self.wake_latency.push(wake.saturating_sub(deadline));
+            self.wake_histogram.push(wake.saturating_sub(deadline));
             self.compute.push(done - wake);
             observe(wake.saturating_sub(deadline), done - wake);
             if done > deadline + CONTROL_PERIOD_NS {

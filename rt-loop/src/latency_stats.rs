@@ -77,3 +77,61 @@ impl<const N: usize> LatencyWindow<N> {
         percentiles_of_sorted(held)
     }
 }
+
+/// Width of a [`RunHistogram`] bucket, ns.
+pub const HISTOGRAM_BUCKET_NS: u64 = 5_000;
+/// Buckets of a [`RunHistogram`]: 5 µs wide up to 20 ms; later samples go to the last one.
+pub const HISTOGRAM_BUCKETS: usize = 4_000;
+
+/// A histogram of every sample since start (5 µs buckets to 20 ms, the rest in the last
+/// bucket): whole-run percentiles as `cyclictest -h` reports them, in fixed memory, one
+/// increment a sample.
+#[derive(Clone, Debug)]
+pub struct RunHistogram {
+    counts: Box<[u32; HISTOGRAM_BUCKETS]>,
+    total: u64,
+}
+
+impl Default for RunHistogram {
+    fn default() -> Self {
+        Self {
+            counts: Box::new([0; HISTOGRAM_BUCKETS]),
+            total: 0,
+        }
+    }
+}
+
+impl RunHistogram {
+    /// An empty histogram (allocated here, before any loop runs).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a sample, ns.
+    pub fn push(&mut self, ns: u64) {
+        let i = ((ns / HISTOGRAM_BUCKET_NS) as usize).min(HISTOGRAM_BUCKETS - 1);
+        self.counts[i] = self.counts[i].saturating_add(1);
+        self.total += 1;
+    }
+
+    /// Samples added.
+    pub fn total(&self) -> u64 {
+        self.total
+    }
+
+    /// Nearest-rank quantile `q` (0 … 1) as the upper edge of its bucket, ns; 0 when empty.
+    pub fn quantile_ns(&self, q: f64) -> u64 {
+        if self.total == 0 {
+            return 0;
+        }
+        let rank = ((q.clamp(0.0, 1.0) * self.total as f64).ceil() as u64).max(1);
+        let mut seen = 0u64;
+        for (i, &n) in self.counts.iter().enumerate() {
+            seen += u64::from(n);
+            if seen >= rank {
+                return (i as u64 + 1) * HISTOGRAM_BUCKET_NS;
+            }
+        }
+        HISTOGRAM_BUCKETS as u64 * HISTOGRAM_BUCKET_NS
+    }
+}

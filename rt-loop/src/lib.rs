@@ -5,7 +5,8 @@
 //!   authentication [`nudge_auth`].
 //! - Edges: [`robot_link`] (the robot as the loop sees it), [`rtde_link`] (the loop's robot over RTDE), [`nudge_input`] (UDP), [`ports`]
 //!   (iceoryx2), [`recorder`] (SPSC queue and episode writer thread), [`rt_setup`]
-//!   (SCHED_FIFO, mlockall, affinity, stack), [`control_loop`] (one cycle and the 125 Hz pacing),
+//!   (SCHED_FIFO, mlockall, affinity, stack), [`cyclictest`] (the reference latency beside
+//!   it), [`control_loop`] (one cycle and the 125 Hz pacing),
 //!   [`config`] (TOML file).
 
 pub mod app;
@@ -13,6 +14,7 @@ pub mod chunk_schedule;
 pub mod config;
 pub mod control_core;
 pub mod control_loop;
+pub mod cyclictest;
 pub mod envelope;
 pub mod latency_stats;
 pub mod nudge_auth;

@@ -42,8 +42,9 @@ pub struct Telemetry {
     pub gate_open: u32,
     /// Loop state (see rt-loop's `LoopState`).
     pub state: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Wake-up latency p99 over every cycle since rt-loop started (5 µs resolution), ns: the
+    /// figure to hold against `cyclictest` run beside it.
+    pub wake_latency_run_p99_ns: u32,
 }
 zero_copy_payload!(Telemetry, "flowcorrect::Telemetry::v2");
 

@@ -19,6 +19,7 @@ pub mod episode_join;
 pub mod foxglove;
 pub mod options;
 pub mod policy_setup;
+pub mod reference_latency;
 pub mod report;
 pub mod scene_service;
 pub mod shm_cleanup;

@@ -89,6 +89,10 @@ pub struct TelemetrySample {
     pub compute_p99_us: f64,
     /// Deadline misses since rt-loop started.
     pub deadline_misses: u64,
+    /// Cycles since rt-loop started (a new rt-loop run starts again from 0).
+    pub cycles: u64,
+    /// Wake-up latency p99 over every cycle since rt-loop started, µs.
+    pub wake_run_p99_us: f64,
     /// Chunks received since rt-loop started.
     pub chunks_received: u64,
     /// Whether the gate chose the adapted head.
@@ -110,6 +114,8 @@ impl TelemetrySample {
             wake_max_us: t.wake_latency_max_ns as f64 / 1e3,
             compute_p99_us: t.compute_p99_ns as f64 / 1e3,
             deadline_misses: t.deadline_misses,
+            cycles: t.cycles,
+            wake_run_p99_us: t.wake_latency_run_p99_ns as f64 / 1e3,
             chunks_received: t.chunks_received,
             gate_open: t.gate_open != 0,
             adapter_id: t.adapter_id,
@@ -136,6 +142,23 @@ pub struct ReportInput {
     pub exits: Vec<String>,
     /// Folder holding the recordings (relative to the report folder when inside it).
     pub recordings: Option<PathBuf>,
+    /// `cyclictest` run beside the story (or why it did not run); `None` when not tried.
+    pub cyclictest: Option<Result<rt_loop::cyclictest::LatencySummary, String>>,
+}
+
+impl ReportInput {
+    /// rt-loop's whole-run wake-up p99 of each of its runs (one a rollout), µs: the last
+    /// telemetry sample before the cycle counter starts again.
+    pub fn run_wake_p99s(&self) -> Vec<f64> {
+        let mut out = Vec::new();
+        for (i, t) in self.telemetry.iter().enumerate() {
+            let next = self.telemetry.get(i + 1);
+            if next.is_none_or(|n| n.cycles < t.cycles) {
+                out.push(t.wake_run_p99_us);
+            }
+        }
+        out
+    }
 }
 
 /// Success counts of a phase at a position: (successes, episodes).

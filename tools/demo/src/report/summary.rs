@@ -162,12 +162,50 @@ fn control_loop_section(m: &mut String, input: &ReportInput) {
         shm_types::stats::nearest_rank(&p99, 0.5).unwrap_or(f64::NAN),
         max.last().copied().unwrap_or(f64::NAN)
     );
-    envelope_line(m, input);
+    for line in control_lines(input) {
+        let _ = writeln!(m, "\n{line}");
+    }
+}
+
+/// The control figures a user should see: rt-loop's whole-run wake-up p99 against
+/// `cyclictest` beside it, and the envelope's clamps without and with a correction (also
+/// printed at the end of the demo).
+pub fn control_lines(input: &ReportInput) -> Vec<String> {
+    reference_line(input)
+        .into_iter()
+        .chain(envelope_lines(input))
+        .collect()
+}
+
+/// rt-loop's whole-run wake-up p99 against `cyclictest` run beside the story, at the same
+/// priority and period under the same load.
+fn reference_line(input: &ReportInput) -> Option<String> {
+    let mut runs = input.run_wake_p99s();
+    runs.sort_by(f64::total_cmp);
+    let median = shm_types::stats::nearest_rank(&runs, 0.5)?;
+    let worst = *runs.last()?;
+    let mine = format!(
+        "Wake-up latency p99 over each rt-loop run ({} runs, 5 µs resolution): median {median:.0} µs, worst {worst:.0} µs.",
+        runs.len()
+    );
+    let reference = match &input.cyclictest {
+        Some(Ok(c)) => format!(
+            " cyclictest beside the story (SCHED_FIFO 80, 8 ms period, {} wake-ups): p99 {:.0} µs, max {:.0} µs; rt-loop's median run is {:.2}× and its worst {:.2}× cyclictest's p99.",
+            c.samples,
+            c.p99_us,
+            c.max_us,
+            median / c.p99_us.max(1.0),
+            worst / c.p99_us.max(1.0)
+        ),
+        Some(Err(why)) => format!(" cyclictest did not run beside the story: {why}."),
+        None => String::new(),
+    };
+    Some(mine + &reference)
 }
 
 /// The envelope's clamps over the rollouts without and with a correction: the share of
 /// cycles in which the safety net had to cut the command.
-fn envelope_line(m: &mut String, input: &ReportInput) {
+fn envelope_lines(input: &ReportInput) -> Vec<String> {
     let mut sums = [(0u64, 0u64, 0.0f64); 2];
     for e in &input.episodes {
         if let Some((cycles, clamped, dev)) = e.control() {
@@ -177,16 +215,18 @@ fn envelope_line(m: &mut String, input: &ReportInput) {
             s.2 = s.2.max(dev);
         }
     }
-    for (name, (cycles, clamped, dev)) in ["without", "with"].iter().zip(sums) {
-        if cycles > 0 {
-            let _ = writeln!(
-                m,
-                "\nRollouts {name} a correction: the envelope clamped {clamped} of {cycles} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm.",
+    ["without", "with"]
+        .iter()
+        .zip(sums)
+        .filter(|(_, (cycles, _, _))| *cycles > 0)
+        .map(|(name, (cycles, clamped, dev))| {
+            format!(
+                "Rollouts {name} a correction: the envelope clamped {clamped} of {cycles} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm.",
                 100.0 * clamped as f64 / cycles as f64,
                 dev * 1e3
-            );
-        }
-    }
+            )
+        })
+        .collect()
 }
 
 /// "Figures": each picture drawn, then those that could not be drawn and why.

@@ -135,6 +135,9 @@ fn story() -> ReportInput {
                 stamp_ns: i * 200_000_000,
                 wake_p99_us: 20.0 + i as f64,
                 wake_max_us: 60.0 + 2.0 * i as f64,
+                // Two rt-loop runs of 25 samples each; the whole-run p99 grows along each.
+                cycles: (i % 25 + 1) * 25,
+                wake_run_p99_us: if i < 25 { 100.0 + i as f64 } else { 300.0 },
                 ..Default::default()
             })
             .collect(),
@@ -142,6 +145,14 @@ fn story() -> ReportInput {
         timings: vec![("whole demo".into(), 12.0)],
         exits: vec!["inference: exit code 0".into()],
         recordings: Some("../recordings/episodes".into()),
+        cyclictest: Some(Ok(rt_loop::cyclictest::LatencySummary {
+            samples: 5000,
+            p50_us: 50.0,
+            p99_us: 200.0,
+            p999_us: 400.0,
+            max_us: 900.0,
+            misses: 0,
+        })),
     }
 }
 
@@ -193,6 +204,12 @@ fn writes_every_picture_and_the_summary() {
     );
     assert!(md.contains("![gate.png](gate.png)"));
     assert!(md.contains("50 telemetry windows"));
+    // The last sample of each run: 124 µs and 300 µs, against cyclictest's 200 µs.
+    assert_eq!(story().run_wake_p99s(), vec![124.0, 300.0]);
+    assert!(
+        md.contains("(2 runs, 5 µs resolution): median 124 µs, worst 300 µs. cyclictest beside the story (SCHED_FIFO 80, 8 ms period, 5000 wake-ups): p99 200 µs, max 900 µs; rt-loop's median run is 0.62× and its worst 1.50× cyclictest's p99."),
+        "{md}"
+    );
     // Each corrected episode's 20 corrected steps had one clamped cycle each.
     let input = story();
     let n = |c: bool| {

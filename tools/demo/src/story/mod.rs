@@ -17,6 +17,7 @@ mod live;
 mod rollout;
 pub mod training;
 
+use super::reference_latency::ReferenceLatency;
 use super::stack::RunLayout;
 use super::status::StatusLine;
 use super::story_file::StoryFacts;
@@ -148,8 +149,13 @@ pub fn run_story(
         last_draw: Instant::now(),
         live_line: s.live_line,
     };
+    // The reference beside the whole story (an hour at most; stopped when the story ends).
+    let reference = ReferenceLatency::start(3600);
     let result = story_body(s, sup, world, stop, &mut live, &mut out);
+    out.report.cyclictest = Some(reference.finish());
     out.report.telemetry = std::mem::take(&mut live.telemetry);
+    let lines = crate::report::summary::control_lines(&out.report);
+    out.report.log.extend(lines);
     result.map(|()| out)
 }
 
