@@ -41,8 +41,8 @@ pub struct DemoOptions {
     /// Folder holding the built binaries (default: the folder of this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
-    /// A shorter story: one rollout per position before the adapter instead of two (and a
-    /// shorter base-policy training when one is trained).
+    /// A shorter story: one rollout per position before the adapter instead of five, two
+    /// after it instead of five (and a shorter base-policy training when one is trained).
     #[arg(long)]
     pub short: bool,
     /// Longest rollout, s.
@@ -51,10 +51,10 @@ pub struct DemoOptions {
     /// Corrected rollouts at the hard position.
     #[arg(long)]
     pub corrected: Option<usize>,
-    /// Rollouts per position before the adapter.
+    /// Rollouts per position before the adapter (default: 5; 1 with `--short`).
     #[arg(long)]
     pub rollouts: Option<usize>,
-    /// Rollouts per position with the adapter (default: 2).
+    /// Rollouts per position with the adapter (default: 5; 2 with `--short`).
     #[arg(long)]
     pub after: Option<usize>,
     /// Anchor rollouts (successful, uncorrected) of the base policy to record across the grid
@@ -95,12 +95,12 @@ impl DemoOptions {
 
     /// Rollouts per position before the adapter.
     pub fn rollouts_per_position(&self) -> usize {
-        self.rollouts.unwrap_or(if self.short { 1 } else { 2 })
+        self.rollouts.unwrap_or(if self.short { 1 } else { 5 })
     }
 
     /// Rollouts per position with the adapter.
     pub fn after_rollouts(&self) -> usize {
-        self.after.unwrap_or(2)
+        self.after.unwrap_or(if self.short { 2 } else { 5 })
     }
 
     /// The hard position.
