@@ -47,6 +47,18 @@ fn bad_values_are_refused() {
         let name = bad.split(' ').next().unwrap();
         assert!(err.to_string().contains(name), "{bad}: {err}");
     }
+    // A generator past the envelope's limits, or a velocity loop that overshoots at 125 Hz.
+    for bad in [
+        "limit_fraction = 1.5",
+        "limit_fraction = 0.0",
+        "velocity_gain = 200.0",
+        "position_gain = nan",
+    ] {
+        let err = LoopConfig::from_toml(&format!("[trajectory]\n{bad}\n"), Path::new("x.toml"))
+            .unwrap_err();
+        let name = bad.split(' ').next().unwrap();
+        assert!(err.to_string().contains(name), "{bad}: {err}");
+    }
     let err = LoopConfig::from_toml("[rt]\npriority = 120\n", Path::new("x.toml")).unwrap_err();
     assert!(err.to_string().contains("priority"), "{err}");
     let err = LoopConfig::load(Path::new("/nonexistent/rt-loop.toml")).unwrap_err();
