@@ -291,6 +291,39 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
         );
     }
 
+    // The replay invariant on every chunk of the live rollouts, base and adapted: re-run from
+    // its logged x0 on its recorded observations, each chunk reproduces what rt-loop received,
+    // and each adapted chunk its gate α and decision.
+    let policy = workspace_root().join("policies/pick-place/base");
+    let mut replayer =
+        trainer::replay::Replayer::new(&policy, std::slice::from_ref(&written.path), 1).unwrap();
+    let mut replay = trainer::replay::ReplayReport::default();
+    for (p, e) in episodes
+        .iter()
+        .filter(|(_, e)| label(e, "phase:").is_some())
+    {
+        replayer.check_episode(&stem(p), e, 1e-5, &mut replay);
+    }
+    println!(
+        "replay: {} chunks ({} adapted), worst action deviation {:.2e} ({}), worst α {:.2e}",
+        replay.checked, replay.adapted, replay.worst_action, replay.worst_at, replay.worst_alpha
+    );
+    assert!(replay.unchecked.is_empty(), "{:?} {kept}", replay.unchecked);
+    assert!(
+        replay.violations.is_empty(),
+        "{:?} {kept}",
+        replay.violations
+    );
+    assert!(
+        replay.gate_mismatches.is_empty(),
+        "{:?} {kept}",
+        replay.gate_mismatches
+    );
+    assert!(
+        replay.adapted > 0 && replay.worst_alpha <= 1e-5,
+        "{replay:?} {kept}"
+    );
+
     let report = out.join("report");
     assert!(report.join("summary.md").is_file(), "summary.md {kept}");
     for png in ["success.png", "trajectories.png", "gate.png", "jitter.png"] {

@@ -34,6 +34,29 @@ pub enum Command {
     /// Make an ed25519 key pair for signing adapters (`correct --signing-key`) and checking
     /// them (inference's `--adapter-public-key`).
     Keygen(KeygenArgs),
+    /// Check the replay invariant of a folder of recordings: every chunk re-run from its
+    /// logged x0 on its observations reproduces the logged actions (and gate).
+    ReplayCheck(ReplayCheckArgs),
+}
+
+/// Arguments of `trainer replay-check`.
+#[derive(Debug, Args)]
+pub struct ReplayCheckArgs {
+    /// Folder of episode files (searched recursively).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The policy package the recordings were made with.
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// Adapter packages the recordings' adapted chunks name (repeatable).
+    #[arg(long)]
+    pub adapter: Vec<PathBuf>,
+    /// Largest deviation of an action entry or gate α that still passes.
+    #[arg(long, default_value_t = 1e-5)]
+    pub tolerance: f32,
+    /// ONNX Runtime intra-op threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
 }
 
 /// Arguments of `trainer keygen`.
@@ -241,7 +264,46 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Retrain(a) => run_retrain_command(&a),
         Command::Announce(a) => announce(a),
         Command::Keygen(a) => keygen(&a),
+        Command::ReplayCheck(a) => replay_check(&a),
     }
+}
+
+/// `trainer replay-check`: the report printed; an error when the invariant does not hold.
+fn replay_check(a: &ReplayCheckArgs) -> anyhow::Result<()> {
+    let mut r = crate::replay::Replayer::new(&a.policy, &a.adapter, a.threads)?;
+    let report = crate::replay::replay_folder(&mut r, &a.data, a.tolerance)?;
+    println!(
+        "replay-check: {} chunks re-run ({} adapted); worst action deviation {:.3e} ({}); worst gate α deviation {:.3e}; {} gate decisions differ; {} chunks not checked",
+        report.checked,
+        report.adapted,
+        report.worst_action,
+        report.worst_at,
+        report.worst_alpha,
+        report.gate_mismatches.len(),
+        report.unchecked.len()
+    );
+    for u in &report.unchecked {
+        println!("  not checked: {u}");
+    }
+    for (at, d) in &report.violations {
+        println!("  off by {d:.3e}: {at}");
+    }
+    for g in &report.gate_mismatches {
+        println!("  gate differs: {g}");
+    }
+    anyhow::ensure!(report.checked > 0, "no chunk could be re-run");
+    anyhow::ensure!(
+        report.worst_action <= a.tolerance && report.worst_alpha <= a.tolerance,
+        "the replay invariant does not hold: worst deviation {:.3e} > {:.1e}",
+        report.worst_action.max(report.worst_alpha),
+        a.tolerance
+    );
+    anyhow::ensure!(
+        report.gate_mismatches.is_empty(),
+        "{} gate decisions differ",
+        report.gate_mismatches.len()
+    );
+    Ok(())
 }
 
 /// `trainer correct`: the configuration with the flags applied, trained and written.

@@ -5,4 +5,5 @@ pub mod dataset;
 pub mod export;
 pub mod flowcorrect;
 pub mod policy;
+pub mod replay;
 pub mod retrain;

@@ -83,7 +83,11 @@ pub struct CorrectionSet {
     pub skipped: Vec<String>,
 }
 
-fn history(ep: &Episode, chunk: &ChunkRecord) -> Option<Vec<ObservationRecord>> {
+/// The observation history the chunk was conditioned on, oldest first, by inference's frame
+/// rule: frame K−1 is the newest observation at or before the chunk's observation stamp (its
+/// start when the stamp is missing), frame k the one nearest `stamp(K−1) − (K−1−k) · 0.1 s`
+/// among those, so at the start of an episode the first frame repeats.
+pub fn history(ep: &Episode, chunk: &ChunkRecord) -> Option<Vec<ObservationRecord>> {
     let stamp = if chunk.observation_stamp_ns > 0 {
         chunk.observation_stamp_ns
     } else {
@@ -94,12 +98,15 @@ fn history(ep: &Episode, chunk: &ChunkRecord) -> Option<Vec<ObservationRecord>> 
         .iter()
         .filter(|o| o.stamp_ns <= stamp)
         .collect();
-    (upto.len() >= K_OBS).then(|| {
-        upto[upto.len() - K_OBS..]
-            .iter()
-            .map(|o| (*o).clone())
-            .collect()
-    })
+    let newest = i128::from(upto.last()?.stamp_ns);
+    (0..K_OBS)
+        .map(|k| {
+            let want = newest - (K_OBS - 1 - k) as i128 * i128::from(ACTION_PERIOD_NS);
+            upto.iter()
+                .min_by_key(|o| (i128::from(o.stamp_ns) - want).abs())
+                .map(|o| (*o).clone())
+        })
+        .collect()
 }
 
 fn offset_of(step: &StepRecord) -> Option<Offset> {
@@ -264,7 +271,9 @@ fn executed_rows<'a>(
 /// policy space. rt-loop applies `b` to the action it decoded, whose 6D rotation it
 /// re-orthonormalised; subtracting the decoded action removes that residual, so the edit the
 /// adapter learns is the nudge alone. Normalisation is affine per dimension, so the target
-/// differs from the base end point by the nudge's offset in normalised space as well.
+/// differs from the base end point by the nudge's offset in normalised space as well. (The
+/// demo's joined episodes carry rt-loop's chunk records, already decoded: there the residual
+/// is zero and this is the recorded a_corr; with inference's raw rows it is not.)
 fn moved(base: &Vec10, corrected: &Vec10, decoded: &Vec10) -> Vec10 {
     std::array::from_fn(|i| base[i] + (corrected[i] - decoded[i]))
 }
