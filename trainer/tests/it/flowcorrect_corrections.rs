@@ -35,32 +35,11 @@ fn write_episode(
     chunks: u64,
     corrected_at: impl Fn(u64, usize) -> bool,
 ) {
-    write_episode_from(path, kind, outcome, labels, chunks, 0, corrected_at)
+    write_episode_with(path, kind, outcome, labels, chunks, 0, |a| a, corrected_at)
 }
 
-/// As [`write_episode`], each chunk executed from row `first` (rows `first..first + H_EXEC`).
-fn write_episode_from(
-    path: &std::path::Path,
-    kind: EpisodeKind,
-    outcome: Outcome,
-    labels: &[&str],
-    chunks: u64,
-    first: usize,
-    corrected_at: impl Fn(u64, usize) -> bool,
-) {
-    write_episode_with(
-        path,
-        kind,
-        outcome,
-        labels,
-        chunks,
-        first,
-        |a| a,
-        corrected_at,
-    )
-}
-
-/// As [`write_episode_from`], the chunk records' rows as `raw` makes them.
+/// As [`write_episode`], each chunk executed from row `first` (rows `first..first + H_EXEC`),
+/// the chunk records' rows as `raw` makes them.
 #[allow(clippy::too_many_arguments)]
 fn write_episode_with(
     path: &std::path::Path,
@@ -255,13 +234,14 @@ fn rows_before_the_first_executed_one_take_its_correction() {
     let tmp = temp("first");
     let d = tmp.path();
     // Executed rows 2..12; chunk 0 corrected throughout, chunk 1 only from row 8.
-    write_episode_from(
+    write_episode_with(
         &d.join("a.mcap"),
         EpisodeKind::CorrectedRollout,
         Outcome::Success,
         &[],
         2,
         2,
+        |a| a,
         |c, i| c == 0 || i >= 8,
     );
     let set = load_corrections(d, &Selection::default()).unwrap();
@@ -331,7 +311,7 @@ fn a_corrected_rows_target_is_the_base_end_point_moved_by_the_nudge_alone() {
     assert!(s.a_corr[5][3] > 1.01);
 }
 
-/// [`write_episode_from`] from row 0, each chunk's rows recorded as `raw` makes them (the
+/// [`write_episode_with`] from row 0, each chunk's rows recorded as `raw` makes them (the
 /// steps record the decoded rows, as rt-loop does).
 fn write_episode_raw(
     path: &std::path::Path,
