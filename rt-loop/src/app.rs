@@ -13,6 +13,7 @@ use heapless::spsc::Consumer;
 use shm_types::clock::monotonic_now_ns;
 use shm_types::episode::{EpisodeKind, EpisodeMeta, Outcome};
 
+use crate::command_stats::CommandStats;
 use crate::config::{LoopConfig, NudgeInputConfig, RecorderConfig, ServicesConfig};
 use crate::control_core::StopReason;
 use crate::control_loop::ControlLoop;
@@ -130,12 +131,8 @@ pub struct RunSummary {
     pub deadline_misses: u64,
     /// Envelope clamps.
     pub envelope_clamps: u64,
-    /// Cycles that commanded the robot.
-    pub servo_cycles: u64,
-    /// Of those, cycles in which the envelope clamped.
-    pub clamped_cycles: u64,
-    /// Largest distance between the commanded position and the corrected target, m.
-    pub max_deviation_m: f64,
+    /// How the commands followed the corrected target (cycles, clamps, largest distance).
+    pub command: CommandStats,
     /// Wake-up latency p99 over the run (5 µs resolution), ns.
     pub wake_p99_ns: u64,
     /// Record items dropped.
@@ -336,9 +333,7 @@ fn run_loop<L: RobotLink>(
         cycles: lp.counters.cycles,
         deadline_misses: lp.counters.deadline_misses,
         envelope_clamps: lp.core().envelope().clamps,
-        servo_cycles: lp.core().servo_cycles,
-        clamped_cycles: lp.core().clamped_cycles,
-        max_deviation_m: lp.core().max_deviation_m,
+        command: *lp.core().stats(),
         wake_p99_ns: lp.wake_histogram.quantile_ns(0.99),
         recorder_drops: lp.recorder_drops(),
         nudge_drops: lp.intake().dropped() + lp.nudge_foreign(),
@@ -438,16 +433,13 @@ pub fn print_summary(s: &RunSummary) {
         "rt-loop: stopped ({:?}) after {} cycles: {} deadline misses, {} envelope clamps, {} record drops, {} nudge drops",
         s.reason, s.cycles, s.deadline_misses, s.envelope_clamps, s.recorder_drops, s.nudge_drops
     );
-    let share = if s.servo_cycles == 0 {
-        0.0
-    } else {
-        100.0 * s.clamped_cycles as f64 / s.servo_cycles as f64
-    };
+    let c = &s.command;
     eprintln!(
-        "rt-loop: envelope clamped {} of {} commanded cycles ({share:.2} %); largest distance from the corrected target {:.2} mm",
-        s.clamped_cycles,
-        s.servo_cycles,
-        s.max_deviation_m * 1e3
+        "rt-loop: envelope clamped {} of {} commanded cycles ({:.2} %); largest distance from the corrected target {:.2} mm",
+        c.clamped_cycles,
+        c.servo_cycles,
+        100.0 * c.clamped_share(),
+        c.max_deviation_m * 1e3
     );
     eprintln!(
         "rt-loop: wake-up latency p99 over the run {:.0} µs",

@@ -12,6 +12,7 @@ use shm_types::rt_to_inference::ChunkRequest;
 use shm_types::{Action, Offset, Pose};
 
 use crate::chunk_schedule::{ChunkSchedule, Drive, ScheduleConfig, Target};
+use crate::command_stats::CommandStats;
 use crate::envelope::{Envelope, EnvelopeConfig};
 use crate::nudge_filter::{NudgeFilter, NudgeFilterConfig};
 use crate::nudge_packet::NudgeSample;
@@ -224,7 +225,7 @@ pub struct ControlCore {
     filter: NudgeFilter,
     trajectory: Trajectory,
     envelope: Envelope,
-    interval: StepControl,
+    stats: CommandStats,
     state: LoopState,
     stop_reason: Option<StopReason>,
     stop_requested: bool,
@@ -232,13 +233,6 @@ pub struct ControlCore {
     episode: u64,
     /// Cycles run.
     pub cycles: u64,
-    /// Cycles that commanded the robot (servo).
-    pub servo_cycles: u64,
-    /// Cycles in which the envelope clamped the command or the offset, or the corrected
-    /// target lay outside the workspace box (the generator stopped the command at its wall).
-    pub clamped_cycles: u64,
-    /// Largest distance between the commanded position and the corrected target, m.
-    pub max_deviation_m: f64,
 }
 
 impl ControlCore {
@@ -251,16 +245,13 @@ impl ControlCore {
             filter: NudgeFilter::new(config.nudge),
             trajectory: Trajectory::new(config.trajectory, &config.envelope, robot.tcp_pose),
             envelope: Envelope::new(config.envelope, robot.tcp_pose),
-            interval: StepControl::default(),
+            stats: CommandStats::default(),
             state: LoopState::WaitingForChunk,
             stop_reason: None,
             stop_requested: false,
             commanding: false,
             episode,
             cycles: 0,
-            servo_cycles: 0,
-            clamped_cycles: 0,
-            max_deviation_m: 0.0,
         };
         if !config.envelope.contains(&robot.tcp_pose.position) {
             core.stop(StopReason::OutsideWorkspace);
@@ -294,13 +285,9 @@ impl ControlCore {
         &self.trajectory
     }
 
-    /// Share of commanding cycles in which the envelope clamped, 0 … 1 (0 before any).
-    pub fn clamped_share(&self) -> f64 {
-        if self.servo_cycles == 0 {
-            0.0
-        } else {
-            self.clamped_cycles as f64 / self.servo_cycles as f64
-        }
+    /// How the commands followed the corrected target: cycles, clamps, largest distance.
+    pub fn stats(&self) -> &CommandStats {
+        &self.stats
     }
 
     /// Loop state.
@@ -439,7 +426,7 @@ impl ControlCore {
         let shaped = self.trajectory.next(&a_corr.pose, dt_s);
         let pose = self.envelope.limit(&shaped, dt_s);
         let clamped = self.envelope.clamps + self.trajectory.outside_box > clamps_before;
-        self.count_cycle(&pose, &a_corr.pose, clamped);
+        self.stats.count(&pose, &a_corr.pose, clamped);
         let gripper = if a_corr.gripper.is_finite() {
             a_corr.gripper.clamp(0.0, 1.0)
         } else {
@@ -451,25 +438,6 @@ impl ControlCore {
         out.nudge_active = self.filter.is_active();
         out.state = self.state;
         out.step = self.step_sample(now, robot, target, &offset, Action::new(pose, gripper));
-    }
-
-    /// Counts a commanding cycle: whether the envelope clamped, how far the command is from
-    /// the corrected target.
-    #[inline]
-    fn count_cycle(&mut self, command: &Pose, reference: &Pose, clamped: bool) {
-        let deviation = (command.position - reference.position).norm();
-        let deviation = if deviation.is_finite() {
-            deviation
-        } else {
-            f64::MAX
-        };
-        self.servo_cycles += 1;
-        self.clamped_cycles += u64::from(clamped);
-        self.max_deviation_m = self.max_deviation_m.max(deviation);
-        let i = &mut self.interval;
-        i.cycles = i.cycles.saturating_add(1);
-        i.clamped_cycles = i.clamped_cycles.saturating_add(u32::from(clamped));
-        i.max_deviation_m = i.max_deviation_m.max(deviation);
     }
 
     /// The record of the step `target` entered this cycle (none when it entered none or no
@@ -489,7 +457,7 @@ impl ControlCore {
             .current()
             .map(|c| c.actions[target.index_in_chunk as usize]);
         let step_base = chunk_action.filter(|_| target.new_step)?;
-        let control = std::mem::take(&mut self.interval);
+        let control = self.stats.take_interval();
         Some(StepSample {
             stamp_ns: now,
             chunk_seq: target.chunk_seq,

@@ -114,7 +114,8 @@ fn limit_velocity(
     (v, cut)
 }
 
-fn cap_norm(v: Vector3<f64>, limit: f64) -> Vector3<f64> {
+/// `v` scaled down to norm `limit` when longer.
+pub(crate) fn cap_norm(v: Vector3<f64>, limit: f64) -> Vector3<f64> {
     let n = v.norm();
     if n > limit { v * (limit / n) } else { v }
 }

@@ -114,11 +114,6 @@ impl RunHistogram {
         self.total += 1;
     }
 
-    /// Samples added.
-    pub fn total(&self) -> u64 {
-        self.total
-    }
-
     /// Nearest-rank quantile `q` (0 … 1) as the upper edge of its bucket, ns; 0 when empty.
     pub fn quantile_ns(&self, q: f64) -> u64 {
         if self.total == 0 {

@@ -1,7 +1,7 @@
 //! The 125 Hz control loop: sans-IO core (chunk scheduling and interpolation, nudge filter, safety envelope, watchdogs) and its edges (RTDE client, UDP nudge input, iceoryx2 ports, recorder, real-time set-up).
 //!
 //! - Core (no IO, clock passed in): [`control_core`] over [`chunk_schedule`], [`nudge_filter`],
-//!   [`trajectory`] (the smooth command), [`envelope`]; the nudge packet codec [`nudge_packet`] and its optional shared-key
+//!   [`trajectory`] (the smooth command), [`envelope`], [`command_stats`]; the nudge packet codec [`nudge_packet`] and its optional shared-key
 //!   authentication [`nudge_auth`].
 //! - Edges: [`robot_link`] (the robot as the loop sees it), [`rtde_link`] (the loop's robot over RTDE), [`nudge_input`] (UDP), [`ports`]
 //!   (iceoryx2), [`recorder`] (SPSC queue and episode writer thread), [`rt_setup`]
@@ -11,6 +11,7 @@
 
 pub mod app;
 pub mod chunk_schedule;
+pub mod command_stats;
 pub mod config;
 pub mod control_core;
 pub mod control_loop;

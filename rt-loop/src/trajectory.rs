@@ -31,7 +31,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use shm_types::Pose;
 use shm_types::pose::{rotation_from_vector, rotation_to_vector};
 
-use crate::envelope::EnvelopeConfig;
+use crate::envelope::{EnvelopeConfig, cap_norm};
 
 /// Generator parameters.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -88,12 +88,6 @@ impl TrajectoryConfig {
 struct Limits {
     speed: f64,
     acceleration: f64,
-}
-
-/// `v` scaled down to norm `limit` when longer.
-fn cap_norm(v: Vector3<f64>, limit: f64) -> Vector3<f64> {
-    let n = v.norm();
-    if n > limit { v * (limit / n) } else { v }
 }
 
 /// One cycle of the two loops for one quantity: the new velocity, and whether the
@@ -173,16 +167,6 @@ impl Trajectory {
             refused: 0,
             outside_box: 0,
         }
-    }
-
-    /// The last command.
-    pub fn pose(&self) -> &Pose {
-        &self.pose
-    }
-
-    /// Linear velocity of the last command, m/s.
-    pub fn velocity(&self) -> &Vector3<f64> {
-        &self.velocity
     }
 
     /// The command for a cycle of `dt_s` following `reference`. A reference that is not

@@ -126,8 +126,8 @@ fn scripted_chunks_track_the_path_seamlessly() {
     // Smooth commands: the envelope never cut one; every recorded step carries its cycles
     // (12 or 13 at 125 Hz against 10 Hz, the first one the cycles before it), and together
     // they are every commanding cycle up to the last step.
-    assert_eq!(run.core.clamped_cycles, 0);
-    assert!(run.core.max_deviation_m < 1e-3);
+    assert_eq!(run.core.stats().clamped_cycles, 0);
+    assert!(run.core.stats().max_deviation_m < 1e-3);
     for s in &run.steps[1..] {
         assert!(
             (12..=13).contains(&s.control.cycles),
@@ -137,7 +137,9 @@ fn scripted_chunks_track_the_path_seamlessly() {
         assert_eq!(s.control.clamped_cycles, 0);
     }
     let recorded: u64 = run.steps.iter().map(|s| u64::from(s.control.cycles)).sum();
-    assert!(recorded <= run.core.servo_cycles && recorded + 13 >= run.core.servo_cycles);
+    assert!(
+        recorded <= run.core.stats().servo_cycles && recorded + 13 >= run.core.stats().servo_cycles
+    );
 }
 
 #[test]
@@ -313,12 +315,12 @@ fn a_held_nudge_shifts_the_path_by_the_filtered_offset() {
     assert!(max_accel(&ps) <= cfg.envelope.max_acceleration * 1.0001);
     // The trajectory generator shaped the onset and the release: the envelope never cut, and
     // the command never strayed more than 5 mm from the corrected target.
-    assert_eq!(run.core.clamped_cycles, 0);
+    assert_eq!(run.core.stats().clamped_cycles, 0);
     assert_eq!(run.core.envelope().clamps, 0);
     assert!(
-        run.core.max_deviation_m < 5e-3,
+        run.core.stats().max_deviation_m < 5e-3,
         "deviation {} m",
-        run.core.max_deviation_m
+        run.core.stats().max_deviation_m
     );
 }
 
@@ -387,7 +389,7 @@ fn commands_never_leave_the_workspace_box() {
     }
     // The generator stops the command at the wall; the cycles whose target lay beyond it
     // count as clamped.
-    assert!(run.core.clamped_cycles > 0);
+    assert!(run.core.stats().clamped_cycles > 0);
     assert!(run.core.trajectory().outside_box > 0);
 }
 

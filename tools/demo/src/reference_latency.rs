@@ -7,10 +7,13 @@
 use rt_loop::cyclictest::{LatencySummary, parse_cyclictest, spawn_cyclictest};
 use std::process::Child;
 
-/// rt-loop's default SCHED_FIFO priority (its `rt.priority`).
-pub const PRIORITY: i32 = 80;
 /// rt-loop's period, µs.
-pub const PERIOD_US: u64 = 8_000;
+pub const PERIOD_US: u64 = shm_types::dims::CONTROL_PERIOD_NS / 1_000;
+
+/// The SCHED_FIFO priority the demo's rt-loop runs at (its default `rt.priority`).
+pub fn priority() -> i32 {
+    rt_loop::rt_setup::RtConfig::default().priority
+}
 
 /// A cyclictest running beside the story, or why none runs.
 pub enum ReferenceLatency {
@@ -27,7 +30,7 @@ impl ReferenceLatency {
         if unsafe { libc::geteuid() } != 0 {
             return Self::NotStarted("not root: SCHED_FIFO needs root".into());
         }
-        match spawn_cyclictest(PRIORITY, None, PERIOD_US, max_s, 20_000) {
+        match spawn_cyclictest(priority(), None, PERIOD_US, max_s, 20_000) {
             Ok(c) => Self::Running(c),
             Err(e) => Self::NotStarted(format!(
                 "cyclictest could not start ({e}); it comes with rt-tests"

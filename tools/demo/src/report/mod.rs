@@ -5,6 +5,7 @@
 pub mod figures;
 pub mod summary;
 
+use rt_loop::command_stats::CommandStats;
 use shm_types::episode::{Episode, Outcome};
 use std::path::{Path, PathBuf};
 
@@ -60,19 +61,17 @@ impl StoryEpisode {
         self.episode.steps.iter().filter(|s| s.mask).count()
     }
 
-    /// The 125 Hz cycles behind the recorded steps: (cycles, cycles the envelope clamped,
-    /// largest distance of the command from the corrected target in m). `None` when the
-    /// recording carries no per-step control figures.
-    pub fn control(&self) -> Option<(u64, u64, f64)> {
+    /// The 125 Hz cycles behind the recorded steps: cycles, cycles the envelope clamped,
+    /// the command's largest distance from the corrected target. `None` when the recording
+    /// carries no per-step control figures.
+    pub fn control(&self) -> Option<CommandStats> {
+        let mut all = CommandStats::default();
         let mut any = false;
-        let (mut cycles, mut clamped, mut dev) = (0u64, 0u64, 0.0f64);
-        for c in self.episode.steps.iter().filter_map(|s| s.control) {
+        for c in self.episode.steps.iter().filter_map(|s| s.control.as_ref()) {
             any = true;
-            cycles += u64::from(c.cycles);
-            clamped += u64::from(c.clamped_cycles);
-            dev = dev.max(c.max_deviation_m);
+            all.absorb_step(c);
         }
-        any.then_some((cycles, clamped, dev))
+        any.then_some(all)
     }
 }
 

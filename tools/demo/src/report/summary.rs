@@ -1,6 +1,7 @@
 //! The report's Markdown summary.
 
 use super::{Phase, ReportFiles, ReportInput, positions, success_of};
+use rt_loop::command_stats::CommandStats;
 use std::fmt::Write;
 
 fn rate(s: usize, n: usize) -> String {
@@ -104,12 +105,14 @@ fn episodes_section(m: &mut String, input: &ReportInput) {
         let ep = &e.episode;
         let open = ep.chunks.iter().filter(|c| c.gate_open).count();
         let (clamps, distance) = match e.control() {
-            Some((cycles, clamped, dev)) => (
+            Some(c) => (
                 format!(
-                    "{clamped} of {cycles} cycles ({:.1} %)",
-                    100.0 * clamped as f64 / cycles.max(1) as f64
+                    "{} of {} cycles ({:.1} %)",
+                    c.clamped_cycles,
+                    c.servo_cycles,
+                    100.0 * c.clamped_share()
                 ),
-                format!("{:.1} mm", dev * 1e3),
+                format!("{:.1} mm", c.max_deviation_m * 1e3),
             ),
             None => ("–".to_owned(), "–".to_owned()),
         };
@@ -190,7 +193,9 @@ fn reference_line(input: &ReportInput) -> Option<String> {
     );
     let reference = match &input.cyclictest {
         Some(Ok(c)) => format!(
-            " cyclictest beside the story (SCHED_FIFO 80, 8 ms period, {} wake-ups): p99 {:.0} µs, max {:.0} µs; rt-loop's median run is {:.2}× and its worst {:.2}× cyclictest's p99.",
+            " cyclictest beside the story (SCHED_FIFO {}, {} ms period, {} wake-ups): p99 {:.0} µs, max {:.0} µs; rt-loop's median run is {:.2}× and its worst {:.2}× cyclictest's p99.",
+            crate::reference_latency::priority(),
+            crate::reference_latency::PERIOD_US / 1_000,
             c.samples,
             c.p99_us,
             c.max_us,
@@ -206,24 +211,23 @@ fn reference_line(input: &ReportInput) -> Option<String> {
 /// The envelope's clamps over the rollouts without and with a correction: the share of
 /// cycles in which the safety net had to cut the command.
 fn envelope_lines(input: &ReportInput) -> Vec<String> {
-    let mut sums = [(0u64, 0u64, 0.0f64); 2];
+    let mut sums = [CommandStats::default(); 2];
     for e in &input.episodes {
-        if let Some((cycles, clamped, dev)) = e.control() {
-            let s = &mut sums[usize::from(e.corrected_steps() > 0)];
-            s.0 += cycles;
-            s.1 += clamped;
-            s.2 = s.2.max(dev);
+        if let Some(c) = e.control() {
+            sums[usize::from(e.corrected_steps() > 0)].absorb(&c);
         }
     }
     ["without", "with"]
         .iter()
         .zip(sums)
-        .filter(|(_, (cycles, _, _))| *cycles > 0)
-        .map(|(name, (cycles, clamped, dev))| {
+        .filter(|(_, c)| c.servo_cycles > 0)
+        .map(|(name, c)| {
             format!(
-                "Rollouts {name} a correction: the envelope clamped {clamped} of {cycles} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm.",
-                100.0 * clamped as f64 / cycles as f64,
-                dev * 1e3
+                "Rollouts {name} a correction: the envelope clamped {} of {} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm.",
+                c.clamped_cycles,
+                c.servo_cycles,
+                100.0 * c.clamped_share(),
+                c.max_deviation_m * 1e3
             )
         })
         .collect()

@@ -50,8 +50,8 @@ fn print_cell(i: usize, c: &CellResult) {
         c.placement.xy.y,
         c.successes,
         c.trials,
-        100.0 * c.clamped_share(),
-        1e3 * c.max_deviation_m()
+        100.0 * c.command().clamped_share(),
+        1e3 * c.command().max_deviation_m
     );
 }
 

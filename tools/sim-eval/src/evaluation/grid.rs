@@ -5,6 +5,7 @@ use super::chunk_source::ChunkSource;
 use super::recording::record_rollout;
 use super::rollout::{RolloutConfig, RolloutResult, run_rollout};
 use crate::sim_world::{WorldConfig, sub_seed};
+use rt_loop::command_stats::CommandStats;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -39,23 +40,14 @@ pub struct CellResult {
 }
 
 impl CellResult {
-    /// Share of the commanding cycles of all trials in which the envelope clamped, 0 … 1.
-    pub fn clamped_share(&self) -> f64 {
-        let servo: u64 = self.runs.iter().map(|r| r.servo_cycles).sum();
-        let clamped: u64 = self.runs.iter().map(|r| r.clamped_cycles).sum();
-        if servo == 0 {
-            0.0
-        } else {
-            clamped as f64 / servo as f64
+    /// How rt-loop's commands followed the corrected target over all trials (cycles and
+    /// clamps summed, the largest distance of any).
+    pub fn command(&self) -> CommandStats {
+        let mut all = CommandStats::default();
+        for r in &self.runs {
+            all.absorb(&r.command);
         }
-    }
-
-    /// Largest distance between the command and the corrected target in any trial, m.
-    pub fn max_deviation_m(&self) -> f64 {
-        self.runs
-            .iter()
-            .map(|r| r.max_deviation_m)
-            .fold(0.0, f64::max)
+        all
     }
 }
 

@@ -13,6 +13,7 @@
 
 use super::chunk_source::{ChunkSource, empty_chunk};
 use crate::sim_world::{SimWorld, WorldConfig};
+use rt_loop::command_stats::CommandStats;
 use rt_loop::control_core::{
     Command, ControlCore, CoreConfig, CycleInput, CycleOutput, LoopState, StopReason,
 };
@@ -75,12 +76,9 @@ pub struct RolloutResult {
     pub stop_reason: Option<StopReason>,
     /// Whether the arm went into a protective stop.
     pub protective_stop: bool,
-    /// Cycles that commanded the arm.
-    pub servo_cycles: u64,
-    /// Of those, cycles in which rt-loop's envelope clamped the command.
-    pub clamped_cycles: u64,
-    /// Largest distance between the commanded position and the corrected target, m.
-    pub max_deviation_m: f64,
+    /// How rt-loop's commands followed the corrected target (cycles, envelope clamps,
+    /// largest distance).
+    pub command: CommandStats,
 }
 
 impl RolloutResult {
@@ -149,9 +147,7 @@ pub fn run_rollout(
     result.judgement = ep.world.scene().judge();
     result.duration_ns = ep.world.now_ns();
     result.stop_reason = ep.core.stop_reason();
-    result.servo_cycles = ep.core.servo_cycles;
-    result.clamped_cycles = ep.core.clamped_cycles;
-    result.max_deviation_m = ep.core.max_deviation_m;
+    result.command = *ep.core.stats();
     result.presses = teacher.map_or(0, |t| t.presses());
     Ok(result)
 }
@@ -191,9 +187,7 @@ impl Episode {
             presses: 0,
             stop_reason: None,
             protective_stop: false,
-            servo_cycles: 0,
-            clamped_cycles: 0,
-            max_deviation_m: 0.0,
+            command: CommandStats::default(),
         };
         Self {
             world,

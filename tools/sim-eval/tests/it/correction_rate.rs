@@ -128,16 +128,18 @@ fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
         ("adapted hard", &fixed_hard),
         ("adapted easy", &fixed_easy),
     ] {
-        println!(
-            "{name}: envelope clamped {:.2} % of cycles",
-            100.0 * c.clamped_share()
-        );
-        assert!(c.clamped_share() < 0.01, "{name}: {}", c.clamped_share());
+        let share = c.command().clamped_share();
+        println!("{name}: envelope clamped {:.2} % of cycles", 100.0 * share);
+        assert!(share < 0.01, "{name}: {share}");
     }
-    let servo: u64 = got.corrected.iter().map(|(r, _)| r.servo_cycles).sum();
-    let clamped: u64 = got.corrected.iter().map(|(r, _)| r.clamped_cycles).sum();
+    let mut corrected = rt_loop::command_stats::CommandStats::default();
+    for (r, _) in &got.corrected {
+        corrected.absorb(&r.command);
+    }
     assert!(
-        clamped * 100 < servo,
-        "corrected: {clamped} of {servo} cycles"
+        corrected.clamped_cycles * 100 < corrected.servo_cycles,
+        "corrected: {} of {} cycles",
+        corrected.clamped_cycles,
+        corrected.servo_cycles
     );
 }

@@ -34,7 +34,7 @@ fn expert_chunks_through_the_core_succeed() {
     assert!(r.stop_reason.is_none(), "{r:?}");
     // The expert's chunks are within the envelope's limits: the generator follows them
     // and the envelope never cuts.
-    assert_eq!(r.clamped_cycles, 0, "{r:?}");
+    assert_eq!(r.command.clamped_cycles, 0, "{r:?}");
 }
 
 #[test]
@@ -50,7 +50,10 @@ fn the_teacher_rescues_an_off_aim_grasp_through_the_nudge_path() {
     assert!(fixed.corrected_steps > 0, "{fixed:?}");
     assert!(fixed.success(), "corrected should succeed: {fixed:?}");
     // The nudges move the target smoothly enough that the envelope (almost) never cuts.
-    assert!(fixed.clamped_cycles * 100 < fixed.servo_cycles, "{fixed:?}");
+    assert!(
+        fixed.command.clamped_cycles * 100 < fixed.command.servo_cycles,
+        "{fixed:?}"
+    );
 }
 
 #[test]
