@@ -233,11 +233,8 @@ fn run_live_story(
     );
     let report = std::mem::take(&mut outcome.report);
     *outcome = story::run_story(settings, sup, &mut world, stop)?;
-    let mut r = std::mem::replace(&mut outcome.report, report);
-    outcome.report.episodes.append(&mut r.episodes);
-    outcome.report.telemetry.append(&mut r.telemetry);
-    outcome.report.log.append(&mut r.log);
-    outcome.report.timings.append(&mut r.timings);
+    let story = std::mem::replace(&mut outcome.report, report);
+    outcome.report.absorb(story);
     Ok(())
 }
 

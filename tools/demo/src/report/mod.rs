@@ -146,6 +146,32 @@ pub struct ReportInput {
 }
 
 impl ReportInput {
+    /// Appends what a later stage produced (the story's episodes, telemetry, log, timings,
+    /// exits, reference latency) to this input, keeping this one's title and recordings
+    /// folder unless it has none. Every field is named, so a new one cannot be dropped here.
+    pub fn absorb(&mut self, later: ReportInput) {
+        let ReportInput {
+            title,
+            mut episodes,
+            mut telemetry,
+            mut log,
+            mut timings,
+            mut exits,
+            recordings,
+            cyclictest,
+        } = later;
+        if self.title.is_empty() {
+            self.title = title;
+        }
+        self.episodes.append(&mut episodes);
+        self.telemetry.append(&mut telemetry);
+        self.log.append(&mut log);
+        self.timings.append(&mut timings);
+        self.exits.append(&mut exits);
+        self.recordings = self.recordings.take().or(recordings);
+        self.cyclictest = cyclictest.or(self.cyclictest.take());
+    }
+
     /// rt-loop's whole-run wake-up p99 of each of its runs (one a rollout), µs: the last
     /// telemetry sample before the cycle counter starts again.
     pub fn run_wake_p99s(&self) -> Vec<f64> {

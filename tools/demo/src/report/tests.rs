@@ -268,3 +268,24 @@ fn wilson_intervals_match_known_values() {
     assert!(close(wilson_interval(5, 5).unwrap(), (0.5655, 1.0)));
     assert!(close(wilson_interval(9, 10).unwrap(), (0.5958, 0.9821)));
 }
+
+#[test]
+fn a_later_stage_is_absorbed_whole() {
+    let mut first = ReportInput {
+        title: "demo".into(),
+        log: vec!["set-up".into()],
+        ..ReportInput::default()
+    };
+    let later = story();
+    let (episodes, telemetry, log) = (later.episodes.len(), later.telemetry.len(), later.log.len());
+    first.absorb(later);
+    assert_eq!(first.title, "demo");
+    assert_eq!(first.episodes.len(), episodes);
+    assert_eq!(first.telemetry.len(), telemetry);
+    assert_eq!(first.log.len(), 1 + log);
+    assert_eq!(first.log[0], "set-up");
+    assert_eq!(first.exits, vec!["inference: exit code 0".to_owned()]);
+    assert_eq!(first.recordings, Some("../recordings/episodes".into()));
+    // The reference latency of the story reaches the report.
+    assert!(matches!(first.cyclictest, Some(Ok(c)) if c.p99_us == 200.0));
+}
