@@ -5,12 +5,16 @@
 //! what a person beside the arm would see, from the simulator's trace:
 //!
 //! - the largest TCP step in one 8 ms controller cycle, over the whole episode;
+//! - the largest change of that step from one cycle to the next at or after the fault (a
+//!   jump changes it by a whole step; braking by the controller's deceleration);
 //! - the time from the fault to a safe stop (the servo program stopped and the arm at rest);
 //! - what the episode file holds (read back with the trainer's reader) and rt-loop's exit.
 //!
 //! Every scenario prints one `fault matrix |` row (the table in `docs/reliability.md` is made
 //! of them) and asserts: a safe stop within rt-loop's hold time + 1.5 s, no step faster than
-//! the envelope's speed limit, a readable episode that recorded chunks, the expected exit.
+//! the envelope's speed limit, no step change above 1 mm (no jump), a readable episode that
+//! recorded chunks, the expected exit. A last row repeats the inference kill with the
+//! envelope at 0.12 m/s: the step then stays under 1 mm per cycle.
 //! The faults: `kill -9` of inference (then a new inference under the same prefix serves the
 //! next episode), SIGSTOP of inference for 2 s, `kill -9` of rt-loop, the RTDE connection cut,
 //! a protective stop and an emergency stop in the simulator, a panic in the loop body, and
@@ -41,11 +45,18 @@ const FAULT_AFTER: Duration = Duration::from_millis(1500);
 const STILL_M: f64 = 1e-5;
 /// Controller cycle, s.
 const CYCLE_S: f64 = 0.008;
-/// How much faster than its command the simulated arm's TCP may move in one cycle: servoj's
-/// tracking catches up on its lag, most when the commands stop arriving at full speed
-/// (measured up to 1.12 × the envelope's speed limit after the RTDE connection was cut). A
-/// jump would be many times the limit.
+/// How much faster than the envelope's speed limit the simulated arm's TCP may move in one
+/// cycle: servoj's tracking catches up on its lag when the commands stop arriving at full speed
+/// (2.01 mm against the 2.00 mm limit after the RTDE connection was cut; 2.23 mm before the
+/// trajectory generator kept commands within 0.9 × the limit). A jump would be many times the
+/// limit, and shows in the step change as well.
 const SERVO_OVERSHOOT: f64 = 1.25;
+/// The largest change of the TCP's per-cycle step allowed after a fault, m: the arm may brake
+/// (the controller's stop deceleration changes the step by up to 0.72 mm per cycle at full
+/// speed) but never jump — a jump changes the step by the whole step or more.
+const MAX_STEP_CHANGE_M: f64 = 1e-3;
+/// The slower speed limit of the last scenario, m/s: 1 mm per 8 ms cycle is 0.125 m/s.
+const SLOW_SPEED: f64 = 0.12;
 
 /// One injected fault.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -79,6 +90,11 @@ struct Observed {
     safe_stop_s: Option<f64>,
     largest_step_m: f64,
     largest_step_after_m: f64,
+    /// The largest change of the per-cycle step (velocity change × cycle) over the episode.
+    largest_change_m: f64,
+    /// The largest change of the per-cycle step (velocity change × cycle), from the two
+    /// cycles before the fault on: a jump at the fault would show here.
+    largest_change_after_m: f64,
     episode: Option<Episode>,
     stop_line: String,
 }
@@ -138,6 +154,11 @@ impl Rig {
 
     /// One episode with `fault` injected.
     fn scenario(&mut self, name: &str, fault: Fault) -> Observed {
+        self.scenario_with(name, fault, None)
+    }
+
+    /// One episode with `fault` injected, rt-loop configured by the file `config` if given.
+    fn scenario_with(&mut self, name: &str, fault: Fault, config: Option<&Path>) -> Observed {
         let n = self.next_episode;
         self.next_episode += 1;
         let trace_path = self.tmp.path().join(format!("{name}.trace"));
@@ -154,7 +175,7 @@ impl Rig {
             .then(|| Proxy::start(([127, 0, 0, 1], 30004 + self.layout.port_offset).into()));
         let rt = self
             .sup
-            .spawn(&self.rt_loop_spec(n, fault, proxy.as_ref()))
+            .spawn(&self.rt_loop_spec(n, fault, proxy.as_ref(), config))
             .unwrap();
         assert!(
             self.sup.wait_for_log(
@@ -210,8 +231,14 @@ impl Rig {
         observe(exit, &records, fault_ns, &records_dir, &log)
     }
 
-    fn rt_loop_spec(&self, n: u64, fault: Fault, proxy: Option<&Proxy>) -> ProcessSpec {
-        let mut spec = self.layout.rt_loop(n, "127.0.0.1", true, None);
+    fn rt_loop_spec(
+        &self,
+        n: u64,
+        fault: Fault,
+        proxy: Option<&Proxy>,
+        config: Option<&Path>,
+    ) -> ProcessSpec {
+        let mut spec = self.layout.rt_loop(n, "127.0.0.1", true, config);
         if let Some(p) = proxy {
             let i = spec
                 .args
@@ -253,11 +280,12 @@ fn observe(
     episodes: &Path,
     log: &str,
 ) -> Observed {
-    let after: Vec<TraceRecord> = records
+    let first_after = records
         .iter()
-        .filter(|r| r.wall_ns >= fault_ns)
-        .copied()
-        .collect();
+        .position(|r| r.wall_ns >= fault_ns)
+        .unwrap_or(records.len());
+    let after = &records[first_after..];
+    let around = &records[first_after.saturating_sub(2)..];
     let stopped = after.iter().find(|r| !r.program_running).map(|r| r.wall_ns);
     let rest = trace::at_rest_from(records, fault_ns, STILL_M);
     let safe = match (stopped, rest) {
@@ -281,7 +309,9 @@ fn observe(
         exit,
         safe_stop_s: safe.map(|t| t.saturating_sub(fault_ns) as f64 * 1e-9),
         largest_step_m: trace::largest_step(records),
-        largest_step_after_m: trace::largest_step(&after),
+        largest_step_after_m: trace::largest_step(after),
+        largest_change_m: trace::largest_step_change(records),
+        largest_change_after_m: trace::largest_step_change(around),
         episode,
         stop_line,
     }
@@ -289,16 +319,23 @@ fn observe(
 
 /// Prints the scenario's row and checks what every fault must show.
 fn check(name: &str, o: &Observed, exit: &dyn Fn(&Exited) -> bool) {
+    check_at(name, o, exit, EnvelopeConfig::default().max_speed);
+}
+
+/// [`check`] for a run whose envelope allows `max_speed`, m/s.
+fn check_at(name: &str, o: &Observed, exit: &dyn Fn(&Exited) -> bool, max_speed: f64) {
     let (steps, chunks, truncated) = o.episode.as_ref().map_or((0, 0, false), |e| {
         (e.steps.len(), e.chunks.len(), e.truncated)
     });
     println!(
-        "fault matrix | {name} | {} | safe stop {} | largest TCP step {:.2} mm ({:.2} mm after the fault) | episode {steps} steps, {chunks} chunks{} | {}",
+        "fault matrix | {name} | {} | safe stop {} | largest TCP step {:.2} mm ({:.2} mm after the fault) | largest step change {:.2} mm ({:.2} mm after the fault) | episode {steps} steps, {chunks} chunks{} | {}",
         o.exit.describe(),
         o.safe_stop_s
             .map_or_else(|| "none".to_owned(), |s| format!("{s:.2} s")),
         o.largest_step_m * 1e3,
         o.largest_step_after_m * 1e3,
+        o.largest_change_m * 1e3,
+        o.largest_change_after_m * 1e3,
         if truncated { ", truncated tail" } else { "" },
         o.stop_line
     );
@@ -311,7 +348,7 @@ fn check(name: &str, o: &Observed, exit: &dyn Fn(&Exited) -> bool) {
         stop <= limit,
         "{name}: safe stop after {stop:.2} s > {limit} s"
     );
-    let fastest = EnvelopeConfig::default().max_speed * CYCLE_S;
+    let fastest = max_speed * CYCLE_S;
     assert!(
         o.largest_step_m <= fastest * SERVO_OVERSHOOT,
         "{name}: a TCP step of {:.2} mm in one cycle (the envelope allows {:.2} mm)",
@@ -319,9 +356,9 @@ fn check(name: &str, o: &Observed, exit: &dyn Fn(&Exited) -> bool) {
         fastest * 1e3
     );
     assert!(
-        o.largest_step_after_m <= fastest * SERVO_OVERSHOOT,
-        "{name}: a TCP step of {:.2} mm after the fault",
-        o.largest_step_after_m * 1e3
+        o.largest_change_m <= MAX_STEP_CHANGE_M,
+        "{name}: the TCP's step changed by {:.2} mm in one cycle (a jump)",
+        o.largest_change_m * 1e3
     );
     assert!(chunks > 0, "{name}: the episode recorded no chunk: {o:?}");
     assert!(exit(&o.exit), "{name}: rt-loop {}", o.exit.describe());
@@ -370,5 +407,21 @@ fn every_fault_ends_in_a_safe_stop_with_the_episode_kept() {
         }
         Err(why) => println!("fault matrix | the recorder's disk full | skipped: {why}"),
     }
+    // The per-cycle step follows the configured speed limit, fault or not: at 0.12 m/s no
+    // step reaches 1 mm. (The inference killed here is the one started after the first row.)
+    let slow = rig.tmp.path().join("slow.toml");
+    std::fs::write(&slow, format!("[envelope]\nmax_speed = {SLOW_SPEED}\n")).unwrap();
+    let o = rig.scenario_with("slow-inference-killed", Fault::KillInference, Some(&slow));
+    check_at(
+        "kill -9 inference, envelope at 0.12 m/s",
+        &o,
+        &failed,
+        SLOW_SPEED,
+    );
+    assert!(
+        o.largest_step_m < 1e-3,
+        "a step of {:.2} mm at 0.12 m/s",
+        o.largest_step_m * 1e3
+    );
     rig.sup.stop_all(Duration::from_secs(5));
 }

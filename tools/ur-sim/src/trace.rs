@@ -163,6 +163,22 @@ pub fn largest_step(records: &[TraceRecord]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// The largest change of the TCP's per-cycle step from one cycle to the next, m: the
+/// velocity change in one cycle times the cycle (acceleration × dt²). Motion at any speed
+/// within limits changes its step by little; a jump — the arm teleported, or stopped or
+/// started in one cycle — changes it by the whole step.
+pub fn largest_step_change(records: &[TraceRecord]) -> f64 {
+    records
+        .windows(3)
+        .map(|w| {
+            let d: f64 = (0..3)
+                .map(|i| ((w[2].tcp[i] - w[1].tcp[i]) - (w[1].tcp[i] - w[0].tcp[i])).powi(2))
+                .sum();
+            d.sqrt()
+        })
+        .fold(0.0, f64::max)
+}
+
 /// The first cycle at or after `from_ns` from which the arm stays at rest to the end of
 /// `records` (the TCP moves less than `still_m` per cycle): its `wall_ns`, or `None` when the
 /// arm still moves at the end.
@@ -221,6 +237,20 @@ mod tests {
             .map(|(i, x)| rec(i as u64 * 8, *x))
             .collect();
         assert!((largest_step(&rs) - 0.002).abs() < 1e-12);
+        // Steps of 2, 1, 0 and 0 mm: changes of 1, 1 and 0 mm.
+        assert!((largest_step_change(&rs) - 0.001).abs() < 1e-12);
+        // At rest, then 2 mm in one cycle: a jump changes the step by the whole step.
+        let jump: Vec<_> = [0.0, 0.0, 0.002]
+            .iter()
+            .enumerate()
+            .map(|(i, x)| rec(i as u64 * 8, *x))
+            .collect();
+        assert!((largest_step_change(&jump) - 0.002).abs() < 1e-12);
+        let steady: Vec<_> = (0..5).map(|i| rec(i * 8, 0.0018 * i as f64)).collect();
+        assert!(
+            largest_step_change(&steady) < 1e-12,
+            "constant speed is no jump"
+        );
         assert_eq!(at_rest_from(&rs, 0, 1e-5), Some(16));
         assert_eq!(at_rest_from(&rs, 30, 1e-5), Some(32));
         assert_eq!(at_rest_from(&rs[..3], 0, 1e-5), None);
