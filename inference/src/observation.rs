@@ -5,7 +5,9 @@
 //! Frame rule (the trainer builds its windows the same way from episode observations): frame
 //! K−1 is the newest cloud at or before the requested observation stamp; frame k is the stored
 //! cloud nearest `stamp(K−1) − (K−1−k)·0.1 s`, so at the start of an episode the first cloud
-//! repeats.
+//! repeats. An episode's observations are its own: [`ObservationHistory::begin_episode`]
+//! forgets what came before it (the scene of the previous episode, the arm where that one left
+//! it), as the simulated clock starts each rollout with an empty history.
 
 use policy::downsample::farthest_point_sample;
 use policy::runner::Observation;
@@ -28,6 +30,10 @@ pub enum ObservationError {
     /// No point cloud at or before the requested stamp.
     #[error("no point cloud received at or before the requested observation stamp")]
     NoCloud,
+    /// A new episode began and no point cloud of it has arrived yet (the request is answered
+    /// once the camera's next frame is in: rt-loop asks again).
+    #[error("no point cloud of this episode yet (waiting for the camera's next frame)")]
+    NoCloudThisEpisode,
     /// A cloud has no points.
     #[error("point cloud has no points")]
     EmptyCloud,
@@ -52,6 +58,8 @@ pub struct ObservationHistory {
     picked: [usize; K_OBS],
     rejected_states: u64,
     rejected_points: u64,
+    /// Observations stamped before this belong to an earlier episode, ns.
+    episode_start_ns: u64,
 }
 
 impl Default for ObservationHistory {
@@ -75,6 +83,26 @@ impl ObservationHistory {
             picked: [0; K_OBS],
             rejected_states: 0,
             rejected_points: 0,
+            episode_start_ns: 0,
+        }
+    }
+
+    /// A new episode begins at `start_ns`: the clouds and robot states stamped before it are
+    /// forgotten, so no frame of the new episode's observations shows the one before (until
+    /// its first cloud arrives, [`Self::build`] answers [`ObservationError::NoCloudThisEpisode`]).
+    /// Allocates nothing.
+    pub fn begin_episode(&mut self, start_ns: u64) {
+        self.episode_start_ns = start_ns;
+        let keep = self
+            .stored_clouds()
+            .take_while(|(_, c)| c.header.stamp_ns >= start_ns)
+            .count();
+        self.cloud_count = keep;
+        for s in &mut self.states {
+            if s.0 < start_ns {
+                // Stamp 0 is never within MAX_STATE_SKEW_NS of a cloud of the new episode.
+                s.0 = 0;
+            }
         }
     }
 
@@ -82,6 +110,9 @@ impl ObservationHistory {
     /// finite is not stored (the previous ones serve) and is counted in
     /// [`Self::rejected_states`].
     pub fn push_state(&mut self, s: &RobotState) {
+        if s.header.stamp_ns < self.episode_start_ns {
+            return;
+        }
         let p = proprio_of(s);
         if !p.iter().all(|v| v.is_finite()) {
             self.rejected_states += 1;
@@ -107,6 +138,10 @@ impl ObservationHistory {
     /// sender) are dropped here, counted in [`Self::rejected_points`]: one of them would make
     /// every distance in the downsampling NaN, and the chunk with it.
     pub fn push_cloud(&mut self, c: &PointCloud) {
+        if c.header.stamp_ns < self.episode_start_ns {
+            // Rendered before the episode began (it was in flight): not this episode's.
+            return;
+        }
         let stored = &mut *self.clouds[self.cloud_next];
         *stored = *c;
         let n = (stored.count as usize).min(POINT_CAPACITY);
@@ -149,7 +184,11 @@ impl ObservationHistory {
             .filter(|(_, c)| c.header.stamp_ns <= stamp_ns)
             .max_by_key(|(_, c)| c.header.stamp_ns)
             .map(|(i, c)| (i, c.header.stamp_ns))
-            .ok_or(ObservationError::NoCloud)?;
+            .ok_or(if self.episode_start_ns > 0 && self.cloud_count == 0 {
+                ObservationError::NoCloudThisEpisode
+            } else {
+                ObservationError::NoCloud
+            })?;
         let m = out.points.len() / K_OBS;
         for k in 0..K_OBS {
             let back = (K_OBS - 1 - k) as u64 * ACTION_PERIOD_NS;
@@ -235,5 +274,57 @@ mod tests {
         let mut out = Observation::zeros(4);
         h.build(u64::MAX, &mut out).unwrap();
         assert!(out.proprio.iter().flatten().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn a_new_episode_sees_none_of_the_one_before() {
+        let mut h = ObservationHistory::new();
+        // The previous episode: the arm at x = 0.3, clouds every 66 ms up to 2.0 s.
+        for k in 0..30u64 {
+            let t = k * 66_000_000;
+            h.push_state(&state(t, 0.3));
+            h.push_cloud(&cloud(t, 10));
+        }
+        let start = 2_250_000_000;
+        h.begin_episode(start);
+        let mut out = Observation::zeros(4);
+        // Before the episode's first cloud: no observation, with the reason.
+        assert_eq!(
+            h.build(u64::MAX, &mut out),
+            Err(ObservationError::NoCloudThisEpisode)
+        );
+        // A state and a cloud still in flight from before the start are not taken.
+        h.push_state(&state(start - 1, 0.3));
+        h.push_cloud(&cloud(start - 1, 10));
+        assert_eq!(
+            h.build(u64::MAX, &mut out),
+            Err(ObservationError::NoCloudThisEpisode)
+        );
+        // The new episode's first frame: the arm at x = 0.0; it repeats as the older frame.
+        h.push_state(&state(start + 10_000_000, 0.0));
+        h.push_cloud(&cloud(start + 20_000_000, 10));
+        h.build(u64::MAX, &mut out).unwrap();
+        assert_eq!(out.stamps_ns, [start + 20_000_000; K_OBS]);
+        for p in &out.proprio {
+            assert!(
+                p[0].abs() < 1e-6,
+                "proprio from the previous episode: {p:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn clouds_stamped_after_the_start_are_kept() {
+        let mut h = ObservationHistory::new();
+        for k in 0..4u64 {
+            let t = 1_000_000_000 + k * 50_000_000;
+            h.push_state(&state(t, 0.1));
+            h.push_cloud(&cloud(t, 10));
+        }
+        // The start falls between the second and third cloud: those two stay.
+        h.begin_episode(1_060_000_000);
+        let mut out = Observation::zeros(4);
+        h.build(u64::MAX, &mut out).unwrap();
+        assert_eq!(out.stamps_ns, [1_100_000_000, 1_150_000_000]);
     }
 }

@@ -135,7 +135,13 @@ pub struct Server {
     guard: Option<AdapterGuard>,
     refused: Option<Refused>,
     guard_rollbacks: u64,
+    /// The episode of the last request (0: none yet).
+    episode: u64,
 }
+
+/// How long before an episode's first request its observations may be stamped, ns: the robot
+/// state rt-loop read in the same cycle, a little before it sent the request.
+pub const EPISODE_START_SLACK_NS: u64 = 2 * shm_types::dims::CONTROL_PERIOD_NS;
 
 /// Draws Gaussian noise into `x0`.
 pub fn draw_x0(rng: &mut StdRng, x0: &mut ChunkMatrix) {
@@ -163,6 +169,7 @@ impl Server {
             guard: None,
             refused: None,
             guard_rollbacks: 0,
+            episode: 0,
         }
     }
 
@@ -211,6 +218,7 @@ impl Server {
     pub fn reset(&mut self, seed: u64) {
         self.history = ObservationHistory::new();
         self.rng = StdRng::seed_from_u64(seed);
+        self.episode = 0;
     }
 
     /// Statistics so far.
@@ -296,6 +304,14 @@ impl Server {
     }
 
     fn compute(&mut self, req: &ChunkRequest, out: &mut ActionChunk) -> Result<(), ChunkError> {
+        // The first request of a new episode starts its observations: what the camera and
+        // the robot showed before belongs to the previous episode (on the simulator the
+        // scene was reset between the two; on a robot the arm was brought home).
+        if req.episode != 0 && req.episode != self.episode {
+            self.history
+                .begin_episode(req.header.stamp_ns.saturating_sub(EPISODE_START_SLACK_NS));
+            self.episode = req.episode;
+        }
         let stamp = if req.observation_stamp_ns == 0 {
             u64::MAX
         } else {
