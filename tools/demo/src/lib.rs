@@ -202,6 +202,7 @@ fn story_settings(
     Ok(story::StorySettings {
         layout: layout.clone(),
         policy,
+        adapter: None,
         robot_host: opts.robot.clone().unwrap_or_else(|| "127.0.0.1".into()),
         simulated: opts.robot.is_none(),
         rt_config,

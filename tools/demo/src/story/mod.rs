@@ -61,6 +61,9 @@ pub struct RolloutPlan {
     pub xy: [f64; 2],
     /// Whether the scripted teacher nudges.
     pub teacher: bool,
+    /// The scene's seed (camera noise, the teacher); `None`: the story's seed + the episode
+    /// number.
+    pub seed: Option<u64>,
 }
 
 /// Settings of the story.
@@ -70,6 +73,9 @@ pub struct StorySettings {
     pub layout: RunLayout,
     /// Policy package.
     pub policy: PathBuf,
+    /// An adapter package inference serves from its start (`None`: the base policy until
+    /// the story's own adapter is swapped in).
+    pub adapter: Option<PathBuf>,
     /// Robot host (the simulator's loopback address when simulated).
     pub robot_host: String,
     /// Whether the robot is the simulator (started per rollout).
@@ -116,6 +122,7 @@ pub fn plan(s: &StorySettings) -> (Vec<RolloutPlan>, Vec<RolloutPlan>) {
         position: position.into(),
         xy,
         teacher,
+        seed: None,
     };
     let mut before = Vec::new();
     for _ in 0..s.rollouts {
@@ -214,6 +221,7 @@ impl Story<'_> {
             position: "hard".into(),
             xy: self.s.hard,
             teacher: true,
+            seed: None,
         };
         let want = self.s.corrected;
         let (mut with, mut tries) = (0, 0);
@@ -279,6 +287,7 @@ impl Story<'_> {
                 position: "easy".into(),
                 xy: self.s.easy,
                 teacher: false,
+                seed: None,
             };
             let mut during = During::beside(&mut training);
             let Some(e) = self.rollout(&p, &mut during)? else {
@@ -312,6 +321,7 @@ impl Story<'_> {
             position: "easy".into(),
             xy: self.s.easy,
             teacher: false,
+            seed: None,
         };
         let mut during = During::announcing(adapter.clone());
         let Some(e) = self.rollout(&p, &mut during)? else {
@@ -386,46 +396,8 @@ fn story_body(
     if s.anchors > 0 && !record_anchors(s, sup, live, out, &stopped)? {
         return Ok(());
     }
-    // Subscribed before inference starts: its first status sample is its readiness.
-    let mut tap = TelemetryTap::open(&s.layout.prefix)?;
-    let t = Instant::now();
-    let inference = sup.spawn(&s.layout.inference(&s.policy, s.seed))?;
-    let readiness = tap.wait_ready(
-        Duration::from_secs(60),
-        &mut || sup.alive(inference),
-        &stopped,
-    );
-    if readiness != Readiness::Ready {
-        if readiness == Readiness::Stopped {
-            return Ok(());
-        }
-        let why = format!(
-            "inference did not get ready ({readiness:?}); its log:\n{}",
-            sup.log_text(inference)
-        );
-        live.say(&mut out.report, why.clone());
-        out.facts.failure = Some(why);
+    let Some(mut story) = begin(s, sup, world, stop, live, out)? else {
         return Ok(());
-    }
-    out.report
-        .timings
-        .push(("inference start".into(), t.elapsed().as_secs_f64()));
-    live.say(
-        &mut out.report,
-        format!("inference ready with {}", s.policy.display()),
-    );
-    let announcer = AdapterAnnouncer::open(&s.layout.prefix)?;
-    let mut story = Story {
-        s,
-        sup,
-        world,
-        live,
-        tap,
-        inference,
-        announcer,
-        out,
-        stop,
-        next: 1,
     };
     let (before, after) = plan(s);
     let t = Instant::now();
@@ -458,6 +430,106 @@ fn story_body(
     ));
     story.out.facts.complete = true;
     Ok(())
+}
+
+/// Starts inference (with the settings' adapter, if any) and waits for its readiness; the
+/// story ready to run rollouts, `None` when it cannot begin (the reason said and kept).
+fn begin<'a>(
+    s: &'a StorySettings,
+    sup: &'a mut Supervisor,
+    world: &'a mut dyn EpisodeWorld,
+    stop: &'a Arc<AtomicBool>,
+    live: &'a mut Live,
+    out: &'a mut StoryOutcome,
+) -> anyhow::Result<Option<Story<'a>>> {
+    let stopped = || stop.load(Ordering::Relaxed);
+    // Subscribed before inference starts: its first status sample is its readiness.
+    let mut tap = TelemetryTap::open(&s.layout.prefix)?;
+    let t = Instant::now();
+    let mut spec = s.layout.inference(&s.policy, s.seed);
+    if let Some(a) = &s.adapter {
+        spec.args
+            .extend(["--adapter".into(), a.display().to_string()]);
+    }
+    let inference = sup.spawn(&spec)?;
+    let readiness = tap.wait_ready(
+        Duration::from_secs(60),
+        &mut || sup.alive(inference),
+        &stopped,
+    );
+    if readiness != Readiness::Ready {
+        if readiness == Readiness::Stopped {
+            return Ok(None);
+        }
+        let why = format!(
+            "inference did not get ready ({readiness:?}); its log:\n{}",
+            sup.log_text(inference)
+        );
+        live.say(&mut out.report, why.clone());
+        out.facts.failure = Some(why);
+        return Ok(None);
+    }
+    out.report
+        .timings
+        .push(("inference start".into(), t.elapsed().as_secs_f64()));
+    live.say(
+        &mut out.report,
+        match &s.adapter {
+            Some(a) => format!(
+                "inference ready with {} and the adapter {}",
+                s.policy.display(),
+                a.display()
+            ),
+            None => format!("inference ready with {}", s.policy.display()),
+        },
+    );
+    let announcer = AdapterAnnouncer::open(&s.layout.prefix)?;
+    Ok(Some(Story {
+        s,
+        sup,
+        world,
+        live,
+        tap,
+        inference,
+        announcer,
+        out,
+        stop,
+        next: 1,
+    }))
+}
+
+/// Runs just `plans`, in order, on the live stack (inference serving the settings' policy and
+/// adapter; no correction, no training): what [`run_story`] does before and after the swap,
+/// for any positions and seeds. The outcome's `facts.complete` says whether every plan ran.
+pub fn run_rollouts(
+    s: &StorySettings,
+    sup: &mut Supervisor,
+    world: &mut dyn EpisodeWorld,
+    stop: &Arc<AtomicBool>,
+    plans: &[RolloutPlan],
+) -> anyhow::Result<StoryOutcome> {
+    let mut out = StoryOutcome::default();
+    let mut live = Live {
+        started: Instant::now(),
+        status: StatusLine::default(),
+        telemetry: Vec::new(),
+        latest: None,
+        last_draw: Instant::now(),
+        live_line: s.live_line,
+    };
+    let result = (|| {
+        std::fs::create_dir_all(s.layout.episodes())?;
+        std::fs::create_dir_all(s.layout.inference_records())?;
+        let Some(mut story) = begin(s, sup, world, stop, &mut live, &mut out)? else {
+            return Ok(());
+        };
+        if story.rollouts(plans)? {
+            story.out.facts.complete = true;
+        }
+        Ok(())
+    })();
+    out.report.telemetry = std::mem::take(&mut live.telemetry);
+    result.map(|()| out)
 }
 
 /// Half-width of the window around the swap in which deadline misses are counted, ns.

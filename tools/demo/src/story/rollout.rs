@@ -226,8 +226,11 @@ impl Story<'_> {
         } else {
             None
         };
-        self.world
-            .begin(p.xy, p.teacher && s.scripted_teacher, s.seed + n)?;
+        self.world.begin(
+            p.xy,
+            p.teacher && s.scripted_teacher,
+            p.seed.unwrap_or(s.seed + n),
+        )?;
         let rt = self.sup.spawn(&s.layout.rt_loop(
             n,
             &s.robot_host,
@@ -402,7 +405,7 @@ impl Story<'_> {
         let inf_file = find_inference_record(&s.layout.inference_records(), n);
         let facts = EpisodeFacts {
             task: s.layout.task.clone(),
-            seed: s.seed + n,
+            seed: p.seed.unwrap_or(s.seed + n),
             outcome,
             labels: vec![
                 format!("phase:{}", p.phase.name()),
