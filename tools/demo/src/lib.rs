@@ -40,7 +40,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-fn default_bin_dir() -> PathBuf {
+/// The folder of the stack's binaries when none is named: this executable's own (where cargo
+/// puts every binary of the workspace), else `target/release`.
+pub fn default_bin_dir() -> PathBuf {
     std::env::current_exe()
         .ok()
         .and_then(|p| p.parent().map(Path::to_path_buf))
@@ -98,6 +100,13 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
     {
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
+    }
+    if let Some(to) = stack::set_aside_previous_run(&layout.run_dir)? {
+        println!(
+            "flowcorrect-demo: the previous run's output in {} moved to {}",
+            layout.run_dir.display(),
+            to.display()
+        );
     }
     std::fs::create_dir_all(&layout.run_dir)?;
     let report_dir = layout.run_dir.join("report");

@@ -25,6 +25,44 @@ pub struct RunLayout {
     pub trainer_config: Option<PathBuf>,
 }
 
+/// Moves the output of an earlier run at `run_dir` aside to `<run_dir>.<unix seconds>` (with a
+/// counter when that exists too), so that a new run starts in an empty folder: the trainer reads
+/// every episode of the folder and the join takes inference's record of an episode by its
+/// number, so a previous run's files would mix into this run's data. Nothing is deleted. The
+/// new place when something was moved; `None` when `run_dir` is absent or empty.
+pub fn set_aside_previous_run(run_dir: &Path) -> std::io::Result<Option<PathBuf>> {
+    let empty = match std::fs::read_dir(run_dir) {
+        Ok(mut entries) => entries.next().is_none(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e),
+    };
+    if empty {
+        return Ok(None);
+    }
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let name = run_dir
+        .file_name()
+        .map_or_else(|| "run".into(), |n| n.to_string_lossy().into_owned());
+    for k in 0..1000 {
+        let suffix = if k == 0 {
+            format!("{secs}")
+        } else {
+            format!("{secs}-{k}")
+        };
+        let to = run_dir.with_file_name(format!("{name}.{suffix}"));
+        if !to.exists() {
+            std::fs::rename(run_dir, &to)?;
+            return Ok(Some(to));
+        }
+    }
+    Err(std::io::Error::other(format!(
+        "{}: no free name to move the previous run to",
+        run_dir.display()
+    )))
+}
+
 /// Nice value of the trainer beside the live stack: below inference and the scene, so chunks
 /// stay on time, yet a share it finishes on (SCHED_IDLE starved it on 2 cores).
 pub const TRAINER_NICE: i32 = 5;

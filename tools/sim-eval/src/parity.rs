@@ -314,12 +314,7 @@ fn simulated(
 
 /// The folder of the stack's binaries: `--bin-dir`, else this executable's.
 fn bin_dir(a: &ParityArgs) -> PathBuf {
-    a.bin_dir.clone().unwrap_or_else(|| {
-        std::env::current_exe()
-            .ok()
-            .and_then(|p| p.parent().map(std::path::Path::to_path_buf))
-            .unwrap_or_else(|| PathBuf::from("target/release"))
-    })
+    a.bin_dir.clone().unwrap_or_else(demo::default_bin_dir)
 }
 
 /// The live rollouts: trial by trial, the cells in turn — as the demo alternates its
@@ -362,6 +357,13 @@ fn live(a: &ParityArgs, stop: &Arc<AtomicBool>) -> anyhow::Result<Side> {
         let p = PathBuf::from("rt-loop/rt-loop.toml");
         p.is_file().then_some(p)
     });
+    if let Some(to) = demo::stack::set_aside_previous_run(&layout.run_dir)? {
+        println!(
+            "parity: the previous live run in {} moved to {}",
+            layout.run_dir.display(),
+            to.display()
+        );
+    }
     std::fs::create_dir_all(&layout.run_dir)?;
     let mut sup = Supervisor::new(&layout.run_dir.join("logs"))?;
     let settings = StorySettings {
@@ -396,6 +398,11 @@ fn live(a: &ParityArgs, stop: &Arc<AtomicBool>) -> anyhow::Result<Side> {
     for l in &outcome.report.log {
         println!("  {l}");
     }
+    Ok(live_side(a, &outcome))
+}
+
+/// The live side's trials per cell from the rollouts' joined episodes.
+fn live_side(a: &ParityArgs, outcome: &demo::story::StoryOutcome) -> Side {
     let mut side = Side::empty(a.cells.len());
     for e in &outcome.report.episodes {
         let Some(i) = a
@@ -425,7 +432,7 @@ fn live(a: &ParityArgs, stop: &Arc<AtomicBool>) -> anyhow::Result<Side> {
             .clone()
             .unwrap_or_else(|| "stopped".into())
     });
-    Ok(side)
+    side
 }
 
 /// Runs both sides and writes `parity.json` and `parity.md` into the output folder.

@@ -19,6 +19,19 @@ pub(super) struct Live {
 }
 
 impl Live {
+    /// Output starting now: the status line redrawn in place when `live_line`, else printed
+    /// once a second.
+    pub(super) fn new(live_line: bool) -> Self {
+        Self {
+            started: Instant::now(),
+            status: StatusLine::default(),
+            telemetry: Vec::new(),
+            latest: None,
+            last_draw: Instant::now(),
+            live_line,
+        }
+    }
+
     pub(super) fn tick(&mut self, tap: &mut TelemetryTap) {
         for s in tap.drain() {
             self.telemetry.push(TelemetrySample::from_payload(&s));

@@ -19,7 +19,6 @@ pub mod training;
 
 use super::reference_latency::ReferenceLatency;
 use super::stack::RunLayout;
-use super::status::StatusLine;
 use super::story_file::StoryFacts;
 use super::supervisor::{ChildId, Supervisor};
 use super::telemetry_tap::{Readiness, TelemetryTap};
@@ -148,14 +147,7 @@ pub fn run_story(
     stop: &Arc<AtomicBool>,
 ) -> anyhow::Result<StoryOutcome> {
     let mut out = StoryOutcome::default();
-    let mut live = Live {
-        started: Instant::now(),
-        status: StatusLine::default(),
-        telemetry: Vec::new(),
-        latest: None,
-        last_draw: Instant::now(),
-        live_line: s.live_line,
-    };
+    let mut live = Live::new(s.live_line);
     // The reference beside the whole story (an hour at most; stopped when the story ends).
     let reference = ReferenceLatency::start(3600);
     let result = story_body(s, sup, world, stop, &mut live, &mut out);
@@ -509,14 +501,7 @@ pub fn run_rollouts(
     plans: &[RolloutPlan],
 ) -> anyhow::Result<StoryOutcome> {
     let mut out = StoryOutcome::default();
-    let mut live = Live {
-        started: Instant::now(),
-        status: StatusLine::default(),
-        telemetry: Vec::new(),
-        latest: None,
-        last_draw: Instant::now(),
-        live_line: s.live_line,
-    };
+    let mut live = Live::new(s.live_line);
     let result = (|| {
         std::fs::create_dir_all(s.layout.episodes())?;
         std::fs::create_dir_all(s.layout.inference_records())?;

@@ -430,15 +430,21 @@ impl Story<'_> {
     }
 }
 
-/// Inference's record of episode `n` (`inference-<n>.mcap`, or a name starting so).
+/// Inference's record of episode `n` (`inference-<n>.mcap`, or a name starting
+/// `inference-<n>-`: inference never overwrites a record, so a reused episode number gets a
+/// new file beside the old one). Of several, the one written last: the record of the run that
+/// just ended.
 pub fn find_inference_record(dir: &Path, n: u64) -> Option<PathBuf> {
-    let exact = dir.join(format!("inference-{n}.mcap"));
-    if exact.exists() {
-        return Some(exact);
-    }
+    let exact = format!("inference-{n}.mcap");
     let prefix = format!("inference-{n}-");
-    list_episodes(dir).ok()?.into_iter().find(|p| {
-        p.file_name()
-            .is_some_and(|f| f.to_string_lossy().starts_with(&prefix))
-    })
+    list_episodes(dir)
+        .ok()?
+        .into_iter()
+        .filter(|p| {
+            p.file_name().is_some_and(|f| {
+                let f = f.to_string_lossy();
+                f == exact || f.starts_with(&prefix)
+            })
+        })
+        .max_by_key(|p| std::fs::metadata(p).and_then(|m| m.modified()).ok())
 }

@@ -1,7 +1,8 @@
-//! The demo's integration tests, one binary: its command line and its errors.
+//! The demo's integration tests, one binary: its command line, its errors and its run folder.
 
 // Test scenarios read top to bottom: long test functions are allowed.
 #![allow(clippy::too_many_lines)]
 
 mod demo_cli;
 mod onnx_runtime_errors;
+mod run_folder;
