@@ -103,7 +103,7 @@ fn run(opts: &DemoOptions) -> anyhow::Result<ExitCode> {
     }
     if let Some(to) = stack::set_aside_previous_run(&layout.run_dir)? {
         println!(
-            "flowcorrect-demo: the previous run's output in {} moved to {}",
+            "flowcorrect-demo: the previous run's files in {} moved to {}",
             layout.run_dir.display(),
             to.display()
         );

@@ -25,18 +25,29 @@ pub struct RunLayout {
     pub trainer_config: Option<PathBuf>,
 }
 
-/// Moves the output of an earlier run at `run_dir` aside to `<run_dir>.<unix seconds>` (with a
-/// counter when that exists too), so that a new run starts in an empty folder: the trainer reads
-/// every episode of the folder and the join takes inference's record of an episode by its
-/// number, so a previous run's files would mix into this run's data. Nothing is deleted. The
-/// new place when something was moved; `None` when `run_dir` is absent or empty.
+/// What a run writes into its folder; [`set_aside_previous_run`] moves these, and only these.
+pub const RUN_ENTRIES: [&str; 6] = [
+    "recordings",
+    "adapters",
+    "logs",
+    "report",
+    "demonstrations",
+    "trainer-progress.json",
+];
+
+/// Moves what an earlier run wrote into `run_dir` ([`RUN_ENTRIES`]) aside, into a new sibling
+/// folder `<run_dir>.<unix seconds>` (with a counter when that exists too), so that a new run
+/// starts without it: the trainer reads every episode of the folder and the join takes
+/// inference's record of an episode by its number, so a previous run's files would mix into
+/// this run's data. Nothing is deleted, and other files in `run_dir` (a trainer configuration,
+/// say) stay where they are. The new folder when something was moved, `None` when nothing was
+/// there.
 pub fn set_aside_previous_run(run_dir: &Path) -> std::io::Result<Option<PathBuf>> {
-    let empty = match std::fs::read_dir(run_dir) {
-        Ok(mut entries) => entries.next().is_none(),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(e),
-    };
-    if empty {
+    let present: Vec<&str> = RUN_ENTRIES
+        .into_iter()
+        .filter(|e| run_dir.join(e).symlink_metadata().is_ok())
+        .collect();
+    if present.is_empty() {
         return Ok(None);
     }
     let secs = std::time::SystemTime::now()
@@ -45,22 +56,26 @@ pub fn set_aside_previous_run(run_dir: &Path) -> std::io::Result<Option<PathBuf>
     let name = run_dir
         .file_name()
         .map_or_else(|| "run".into(), |n| n.to_string_lossy().into_owned());
-    for k in 0..1000 {
-        let suffix = if k == 0 {
-            format!("{secs}")
-        } else {
-            format!("{secs}-{k}")
-        };
-        let to = run_dir.with_file_name(format!("{name}.{suffix}"));
-        if !to.exists() {
-            std::fs::rename(run_dir, &to)?;
-            return Ok(Some(to));
-        }
+    let to = (0..1000)
+        .map(|k| {
+            let suffix = if k == 0 {
+                format!("{secs}")
+            } else {
+                format!("{secs}-{k}")
+            };
+            run_dir.with_file_name(format!("{name}.{suffix}"))
+        })
+        .find(|p| std::fs::create_dir(p).is_ok())
+        .ok_or_else(|| {
+            std::io::Error::other(format!(
+                "{}: no free name to move the previous run to",
+                run_dir.display()
+            ))
+        })?;
+    for e in present {
+        std::fs::rename(run_dir.join(e), to.join(e))?;
     }
-    Err(std::io::Error::other(format!(
-        "{}: no free name to move the previous run to",
-        run_dir.display()
-    )))
+    Ok(Some(to))
 }
 
 /// Nice value of the trainer beside the live stack: below inference and the scene, so chunks

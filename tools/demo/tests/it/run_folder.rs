@@ -1,32 +1,41 @@
-//! A new run never mixes with the one before: the output folder of an earlier run is moved
-//! aside whole, and the join takes the inference record the run just wrote.
+//! A new run never mixes with the one before: what an earlier run wrote into the output
+//! folder is moved aside, and the join takes the inference record the run just wrote.
 
 use demo::stack::set_aside_previous_run;
 use demo::story::find_inference_record;
 use std::time::Duration;
 
 #[test]
-fn an_earlier_run_is_moved_aside_whole_and_an_empty_folder_stays() {
+fn an_earlier_run_is_moved_aside_and_other_files_stay() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("demo-output");
     assert_eq!(set_aside_previous_run(&run).unwrap(), None, "absent");
     std::fs::create_dir_all(&run).unwrap();
-    assert_eq!(set_aside_previous_run(&run).unwrap(), None, "empty");
-    assert!(run.is_dir());
+    std::fs::write(run.join("trainer.toml"), b"epochs = 40").unwrap();
+    assert_eq!(
+        set_aside_previous_run(&run).unwrap(),
+        None,
+        "no run's files there"
+    );
     std::fs::create_dir_all(run.join("recordings/episodes")).unwrap();
     std::fs::write(run.join("recordings/episodes/01-before-hard.mcap"), b"old").unwrap();
+    std::fs::create_dir_all(run.join("report")).unwrap();
     let first = set_aside_previous_run(&run).unwrap().expect("moved");
-    assert!(!run.exists());
+    assert!(!run.join("recordings").exists() && !run.join("report").exists());
+    assert_eq!(
+        std::fs::read(run.join("trainer.toml")).unwrap(),
+        b"epochs = 40"
+    );
     assert_eq!(
         std::fs::read(first.join("recordings/episodes/01-before-hard.mcap")).unwrap(),
         b"old"
     );
-    // A second run within the same second gets a name of its own; nothing is overwritten.
-    std::fs::create_dir_all(&run).unwrap();
-    std::fs::write(run.join("x"), b"second").unwrap();
+    assert!(first.join("report").is_dir());
+    // A second run within the same second gets a folder of its own; nothing is overwritten.
+    std::fs::create_dir_all(run.join("logs")).unwrap();
     let second = set_aside_previous_run(&run).unwrap().expect("moved");
     assert_ne!(first, second);
-    assert!(first.join("recordings").is_dir() && second.join("x").is_file());
+    assert!(first.join("recordings").is_dir() && second.join("logs").is_dir());
 }
 
 #[test]
