@@ -74,17 +74,23 @@ impl GridResult {
     }
 
     /// How the failed trials failed: each judgement or stop reason with its count, most
-    /// frequent first.
+    /// frequent first; where the object was never held, why the last grasp failed.
     pub fn failure_reasons(&self) -> Vec<(String, usize)> {
         let mut out: Vec<(String, usize)> = Vec::new();
         for r in self.cells.iter().flat_map(|c| c.runs.iter()) {
             if r.success() {
                 continue;
             }
-            let why = match r.stop_reason {
-                Some(stop) => format!("{} (loop stopped: {stop:?})", r.judgement.reason),
-                None => r.judgement.reason.to_string(),
-            };
+            let mut why = r.judgement.reason.to_string();
+            if r.events.grasps == 0 {
+                match r.events.last_grasp_failure {
+                    Some(f) => why.push_str(&format!(" (never held: grasp {f:?})")),
+                    None => why.push_str(" (never held: no grasp tried)"),
+                }
+            }
+            if let Some(stop) = r.stop_reason {
+                why.push_str(&format!(" (loop stopped: {stop:?})"));
+            }
             match out.iter_mut().find(|(w, _)| *w == why) {
                 Some((_, n)) => *n += 1,
                 None => out.push((why, 1)),

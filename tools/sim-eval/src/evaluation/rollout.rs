@@ -25,6 +25,7 @@ use shm_types::header::Header;
 use shm_types::inference_to_rt::ActionChunk;
 use shm_types::rt_to_inference::RobotState;
 use tabletop::judge::Judgement;
+use tabletop::scene::SceneEvents;
 use tabletop::teacher::Teacher;
 
 /// How a rollout runs.
@@ -79,6 +80,8 @@ pub struct RolloutResult {
     /// How rt-loop's commands followed the corrected target (cycles, envelope clamps,
     /// largest distance).
     pub command: CommandStats,
+    /// What happened in the scene (grasps tried and why they failed, pushes, releases).
+    pub events: SceneEvents,
 }
 
 impl RolloutResult {
@@ -148,6 +151,7 @@ pub fn run_rollout(
     result.duration_ns = ep.world.now_ns();
     result.stop_reason = ep.core.stop_reason();
     result.command = *ep.core.stats();
+    result.events = *ep.world.scene().events();
     result.presses = teacher.map_or(0, |t| t.presses());
     Ok(result)
 }
@@ -188,6 +192,7 @@ impl Episode {
             stop_reason: None,
             protective_stop: false,
             command: CommandStats::default(),
+            events: SceneEvents::default(),
         };
         Self {
             world,
