@@ -114,8 +114,8 @@ pub struct CorrectArgs {
     #[arg(long)]
     pub max_anchors: Option<usize>,
     /// Stage 1 loss weight of each anchor sample relative to a correction sample:
-    /// `flow_edit.anchor_weight` (unset: balanced, so that all anchors together weigh as much
-    /// as all corrections, at most 1 each).
+    /// `flow_edit.anchor_weight` (unset: all anchors together weigh a fifth of all
+    /// corrections, at most 1 each).
     #[arg(long)]
     pub anchor_weight: Option<f64>,
     /// LoRA rank: `flow_edit.rank`.

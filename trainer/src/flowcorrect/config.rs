@@ -106,8 +106,8 @@ pub struct FlowEditSettings {
     pub lr: f64,
     /// Samples per Adam step (0: all of them, one step per epoch).
     pub batch_size: usize,
-    /// Loss weight of each anchor sample relative to a correction sample. Unset: balanced
-    /// ([`balanced_anchor_weight`]), so that all anchors together weigh as much as all
+    /// Loss weight of each anchor sample relative to a correction sample. Unset:
+    /// [`balanced_anchor_weight`], so that all anchors together weigh [`ANCHOR_SHARE`] of all
     /// corrections, at most 1 each.
     pub anchor_weight: Option<f64>,
 }
@@ -193,13 +193,25 @@ pub enum CorrectConfigError {
     },
 }
 
-/// The anchor weight under which all anchor samples together weigh as much as all correction
-/// samples (1 when anchors are fewer: an anchor never outweighs a correction).
+/// The share of the corrections' total weight that all anchor samples together weigh by
+/// default (see [`balanced_anchor_weight`]).
+///
+/// Measured on the bundled pick-and-place policy, the corrected cell 3 evaluated on 50 trials
+/// of seed 2, adapters trained from four data sets (one `eval-correct` folder, two main-job
+/// runs with and without their live anchors): at share 1 (anchors as heavy as corrections)
+/// the adapter fixed 24–29 of 50, at 0.2 29–38 (35 on average against 27); the rest of the
+/// grid (seed 2, 10 trials a cell) did not move, because the gate, not stage 1's anchors,
+/// keeps the edit away from the other cells.
+pub const ANCHOR_SHARE: f64 = 0.2;
+
+/// The default weight of one anchor sample relative to a correction sample: all anchors
+/// together weigh [`ANCHOR_SHARE`] of all corrections, and an anchor never outweighs a
+/// correction (1 when there are no anchors).
 pub fn balanced_anchor_weight(corrections: usize, anchors: usize) -> f64 {
     if anchors == 0 {
         1.0
     } else {
-        (corrections as f64 / anchors as f64).min(1.0)
+        (ANCHOR_SHARE * corrections as f64 / anchors as f64).min(1.0)
     }
 }
 

@@ -1,4 +1,4 @@
-//! Stage 1's anchor weight: balanced against the corrections by default, as given otherwise,
+//! Stage 1's anchor weight: a fixed share of the corrections' by default, as given otherwise,
 //! and off with `use_anchors = false`; and the `trainer correct` command line, whose flags
 //! override single keys of the configuration and leave the rest at its defaults.
 
@@ -6,7 +6,7 @@ use clap::Parser;
 use std::path::Path;
 use trainer::cli::{Cli, Command, CorrectArgs};
 use trainer::flowcorrect::config::{
-    CorrectConfigError, FlowCorrectConfig, FlowEditSettings, balanced_anchor_weight,
+    ANCHOR_SHARE, CorrectConfigError, FlowCorrectConfig, FlowEditSettings, balanced_anchor_weight,
 };
 
 /// `trainer correct --data d --base b --out o EXTRA…` as parsed.
@@ -26,15 +26,16 @@ fn folders() -> FlowCorrectConfig {
 }
 
 #[test]
-fn anchors_weigh_as_much_as_corrections_in_total_by_default() {
-    assert_eq!(balanced_anchor_weight(30, 120), 0.25);
-    // Fewer anchors than corrections: an anchor never outweighs a correction.
-    assert_eq!(balanced_anchor_weight(30, 10), 1.0);
+fn anchors_weigh_a_fifth_of_the_corrections_in_total_by_default() {
+    assert_eq!(ANCHOR_SHARE, 0.2);
+    assert!((balanced_anchor_weight(30, 120) - 0.05).abs() < 1e-15);
+    assert!((balanced_anchor_weight(30, 10) - 0.6).abs() < 1e-15);
+    // Few anchors: an anchor never outweighs a correction.
+    assert_eq!(balanced_anchor_weight(30, 2), 1.0);
     assert_eq!(balanced_anchor_weight(30, 0), 1.0);
     let cfg = folders().training(10, 30, 120);
-    assert_eq!(cfg.flow_edit.anchor_weight, 0.25);
     let total_anchor = 120.0 * cfg.flow_edit.anchor_weight;
-    assert_eq!(total_anchor, 30.0);
+    assert!((total_anchor - 0.2 * 30.0).abs() < 1e-12, "{total_anchor}");
 }
 
 #[test]
