@@ -11,7 +11,11 @@
 //!   two chunks of a running rollout: base chunks first, adapted chunks after, no sequence gap,
 //!   no deadline miss within 1 s of the swap;
 //! - adapted chunks ran at the easy position too, and every chunk's gate decision is its α
-//!   against the package's threshold.
+//!   against the package's threshold;
+//! - the replay invariant: every chunk, base and adapted, re-run from its logged x0 on its
+//!   recorded observations, reproduces what rt-loop received (within 1e-5) and its gate α;
+//! - the trainer's targets ([`targets`]): an anchor's is the base end point, a corrected
+//!   row's that end point moved by exactly the nudge's offset in normalised space.
 //!
 //! Where the gate opens is learned from the live recordings, whose timing varies run to run,
 //! so it is printed (α of every adapted chunk at the easy position before the grasp), not
@@ -29,6 +33,9 @@
 
 // Test scenarios read top to bottom: long test functions are allowed.
 #![allow(clippy::too_many_lines)]
+
+#[path = "demo_story/targets.rs"]
+mod targets;
 
 use demo::story_file::StoryFile;
 use policy::package::AdapterPackage;
@@ -323,6 +330,10 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
         replay.adapted > 0 && replay.worst_alpha <= 1e-5,
         "{replay:?} {kept}"
     );
+
+    // What the trainer trained on: anchors ask for no edit, corrected rows for the nudge's.
+    let targets = targets::check(&episodes_dir, &policy, &mut replayer, &kept);
+    println!("training targets: {targets:?}");
 
     let report = out.join("report");
     assert!(report.join("summary.md").is_file(), "summary.md {kept}");

@@ -29,6 +29,8 @@ pub struct CorrectionSample {
     pub task: String,
     /// Chunk sequence number.
     pub chunk_seq: u64,
+    /// The adapter the chunk ran with (0: the base policy alone).
+    pub adapter_id: u64,
     /// The K observation frames the chunk was conditioned on, oldest first.
     pub observations: Vec<ObservationRecord>,
     /// Logged ODE start, normalised policy space, H rows.
@@ -84,11 +86,13 @@ pub struct CorrectionSet {
 }
 
 /// The observation history the chunk was conditioned on, oldest first, by inference's frame
-/// rule: frame K−1 is the newest observation at or before the chunk's observation stamp (its
-/// start when the stamp is missing), frame k the one nearest `stamp(K−1) − (K−1−k) · 0.1 s`
-/// among those, so at the start of an episode the first frame repeats.
+/// rule: frame K−1 is the newest observation at or before the chunk's observation stamp, frame
+/// k the one nearest `stamp(K−1) − (K−1−k) · 0.1 s` among those, so at the start of an episode
+/// the first frame repeats. A stamp of 0 is the stamp of a frame taken at 0 (the simulated
+/// clock starts there) when the episode has one, else missing (then the chunk's start).
 pub fn history(ep: &Episode, chunk: &ChunkRecord) -> Option<Vec<ObservationRecord>> {
-    let stamp = if chunk.observation_stamp_ns > 0 {
+    let stamp = if chunk.observation_stamp_ns > 0 || ep.observations.iter().any(|o| o.stamp_ns == 0)
+    {
         chunk.observation_stamp_ns
     } else {
         chunk.start_stamp_ns
@@ -208,6 +212,7 @@ pub fn join_chunk(
         episode: ep.path.clone(),
         task: ep.meta.task.clone(),
         chunk_seq: chunk.seq,
+        adapter_id: chunk.adapter_id,
         observations,
         x0: chunk.x0.clone(),
         a_base: chunk.a_base.clone(),

@@ -10,6 +10,7 @@ use super::export::{AdapterContents, lora_from_safetensors, write_adapter};
 use super::flow_edit::EditSample;
 use super::gate::Gate;
 use super::lora::Lora;
+use super::rebase::{REPLAY_TOLERANCE, rebase_on_end_points};
 use super::train::{AdapterTrainingConfig, TrainedAdapter, train_adapter};
 use super::trunk::Trunk;
 use crate::dataset::corrections::{CorrectionSample, CorrectionSet, load_corrections};
@@ -91,12 +92,11 @@ pub fn run_correct(
     let set = load_set(cfg)?;
     let (samples, gate_only) = condition(&set, base, conditioner)?;
     let (start, version) = starting_point(cfg, base)?;
-    let training = cfg.training(
-        base.package.manifest.ode_steps,
-        set.corrections.len(),
-        set.anchors.len(),
-    );
     let mut trunk = base.trunk(cfg.threads, cfg.trunk_rows(&base.package.manifest.dims))?;
+    let (samples, gate_only) = rebase(&mut trunk, base, &set, samples, gate_only, &cfg.data)?;
+    let corrections = samples.iter().filter(|s| !s.anchor).count();
+    let anchors = samples.len() - corrections;
+    let training = cfg.training(base.package.manifest.ode_steps, corrections, anchors);
     let (adapter, train_seconds) = train_with_progress(
         &mut trunk,
         base,
@@ -105,11 +105,7 @@ pub fn run_correct(
         start,
         &mut report,
     )?;
-    let counts = (
-        set.corrections.len(),
-        set.anchors.len(),
-        set.uncorrected.len(),
-    );
+    let counts = (corrections, anchors, gate_only.len());
     let table = training_table(&training, &adapter, counts, train_seconds, cfg.resume, &set);
     let sha256 = write_package(cfg, base, &adapter, version, &training, table, &mut report)?;
     Ok(CorrectSummary {
@@ -134,6 +130,45 @@ fn load_set(cfg: &FlowCorrectConfig) -> anyhow::Result<CorrectionSet> {
         cfg.data.display()
     );
     Ok(set)
+}
+
+/// The replay invariant and the end-point targets ([`rebase_on_end_points`]) for the samples
+/// of both stages; what was refused is printed, and the training is refused when no corrected
+/// chunk is left.
+fn rebase(
+    trunk: &mut dyn Trunk,
+    base: &BasePolicy,
+    set: &CorrectionSet,
+    samples: Vec<EditSample>,
+    gate_only: Vec<EditSample>,
+    data: &std::path::Path,
+) -> anyhow::Result<(Vec<EditSample>, Vec<EditSample>)> {
+    let joined: Vec<&CorrectionSample> = set.corrections.iter().chain(&set.anchors).collect();
+    let (samples, a) = rebase_on_end_points(trunk, base, &joined, samples, REPLAY_TOLERANCE)?;
+    let joined: Vec<&CorrectionSample> = set.uncorrected.iter().collect();
+    let (gate_only, b) = rebase_on_end_points(trunk, base, &joined, gate_only, REPLAY_TOLERANCE)?;
+    for why in a.refused.iter().chain(&b.refused) {
+        eprintln!("refused: {why}");
+    }
+    let (worst, at) = if b.worst > a.worst {
+        (b.worst, &b.worst_at)
+    } else {
+        (a.worst, &a.worst_at)
+    };
+    eprintln!(
+        "replay: {} chunks re-run from their x0 reproduce the logged actions within {worst:.1e} \
+         ({at}); targets moved onto the base end point by at most {:.1e}; {} adapted chunks \
+         kept as logged",
+        a.checked + b.checked,
+        a.largest_shift.max(b.largest_shift),
+        a.adapted + b.adapted
+    );
+    anyhow::ensure!(
+        samples.iter().any(|s| !s.anchor),
+        "{}: no corrected chunk left after the replay check",
+        data.display()
+    );
+    Ok((samples, gate_only))
 }
 
 /// The training samples of `set`, conditioned by `conditioner` (dropped at the end): the

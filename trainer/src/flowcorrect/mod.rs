@@ -7,6 +7,8 @@
 //! - [`adam`]: the optimiser,
 //! - [`trunk`]: the frozen trunk (ONNX Runtime) that gives hidden states,
 //! - [`flow_edit`]: stage 1, [`gate`]: stage 2, [`train`]: both in order with the ablations,
+//! - [`rebase`]: the replay invariant before training, every target measured from the base
+//!   ODE's own end point,
 //! - [`config`]: the settings of `trainer correct` (TOML, with every default),
 //! - [`command`]: `trainer correct` itself, from episodes to the written package,
 //! - [`export`]: the adapter package and `lora.safetensors` for continued training,
@@ -23,6 +25,7 @@ pub mod flow_edit;
 pub mod gate;
 pub mod head;
 pub mod lora;
+pub mod rebase;
 pub mod synthetic;
 pub mod train;
 pub mod trunk;

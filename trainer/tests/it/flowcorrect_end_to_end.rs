@@ -8,14 +8,18 @@ use policy::runner::{ChunkMatrix, GateMode, Observation, PolicyRunner, Sample};
 use shm_types::action::Action;
 use shm_types::dims::{ACTION_PERIOD_NS, H_EXEC, H_PRED, K_OBS};
 use shm_types::episode::{
-    ChunkRecord, EpisodeKind, EpisodeMeta, EpisodeWriter, ObservationRecord, Outcome, StepRecord,
+    ChunkRecord, Episode, EpisodeKind, EpisodeMeta, EpisodeWriter, ObservationRecord, Outcome,
+    StepRecord,
 };
 use shm_types::normalization::Normalizer;
 use shm_types::offset::Offset;
 use shm_types::pose::Pose;
+use std::collections::BTreeMap;
 use std::path::Path;
 use trainer::dataset::Normalization;
-use trainer::dataset::corrections::{CorrectionSample, CorrectionSet, Selection, load_corrections};
+use trainer::dataset::corrections::{
+    CorrectionSample, CorrectionSet, Selection, history, load_corrections,
+};
 use trainer::dataset::downsample::farthest_point_sample;
 use trainer::export::write_policy_package;
 use trainer::flowcorrect::command::correct;
@@ -155,19 +159,71 @@ pub(crate) fn write_episode(
 
 /// The runner's observation for a sample (the same downsampling the trainer's encoder uses).
 fn observation(s: &CorrectionSample) -> Observation {
+    observation_of(&s.observations)
+}
+
+/// The runner's observation for K frames, oldest first.
+fn observation_of(frames: &[ObservationRecord]) -> Observation {
     let mut obs = Observation::zeros(M);
-    for (k, o) in s.observations.iter().enumerate() {
+    for (k, o) in frames.iter().enumerate() {
         let pts = farthest_point_sample(&o.points, M);
         obs.points[k * M..(k + 1) * M].copy_from_slice(&pts);
         obs.proprio[k] = o.proprio;
         obs.stamps_ns[k] = o.stamp_ns;
     }
-    assert_eq!(s.observations.len(), K_OBS);
+    assert_eq!(frames.len(), K_OBS);
     obs
+}
+
+/// Rewrites the episode at `path` as the base policy of `runner` would have produced it: each
+/// chunk's rows are what the policy computes from the chunk's x0 on its observations (decoded
+/// as rt-loop decodes them), each step runs its row (moved by [`OFFSET`] where corrected). The
+/// trainer's replay check refuses rows the policy did not compute.
+fn record_policy_rows(path: &Path, runner: &mut PolicyRunner) {
+    let ep = Episode::read(path).unwrap();
+    let mut w = EpisodeWriter::create(path, &ep.meta).unwrap();
+    for o in &ep.observations {
+        w.observation(o).unwrap();
+    }
+    let mut rows: BTreeMap<u64, Vec<[f32; 10]>> = BTreeMap::new();
+    let mut out = Sample::default();
+    for c in &ep.chunks {
+        let obs = observation_of(&history(&ep, c).unwrap());
+        let x0: ChunkMatrix = std::array::from_fn(|k| c.x0[k]);
+        runner.sample(&obs, &x0, &mut out).unwrap();
+        let decoded: Vec<[f32; 10]> = out
+            .actions
+            .iter()
+            .map(|a| Action::from_policy(a).unwrap().to_policy())
+            .collect();
+        w.chunk(&ChunkRecord {
+            a_base: decoded.clone(),
+            ..c.clone()
+        })
+        .unwrap();
+        rows.insert(c.seq, decoded);
+    }
+    for s in &ep.steps {
+        let base = rows[&s.chunk_seq][s.index_in_chunk as usize];
+        let a_corr = if s.mask { corrected(&base) } else { base };
+        w.step(&StepRecord {
+            executed: a_corr,
+            a_base: Some(base),
+            a_corr: Some(a_corr),
+            ..s.clone()
+        })
+        .unwrap();
+    }
+    w.finish(ep.meta.outcome.unwrap()).unwrap();
 }
 
 fn x0(s: &CorrectionSample) -> ChunkMatrix {
     std::array::from_fn(|k| s.x0[k])
+}
+
+/// The rows decoded as rt-loop decodes them (6D rotation re-orthonormalised).
+fn decoded(a: &ChunkMatrix) -> ChunkMatrix {
+    std::array::from_fn(|k| Action::from_policy(&a[k]).unwrap().to_policy())
 }
 
 fn distance(a: &ChunkMatrix, b: &[[f32; 10]]) -> f64 {
@@ -204,9 +260,17 @@ fn check_gated_edit(runner: &mut PolicyRunner, set: &CorrectionSet) {
             "gate closed on a corrected chunk (α {})",
             with.alpha
         );
+        // The target the trainer trains on: the base policy's own rows moved by the
+        // correction's edit (a_corr and a_base are rt-loop's decoded rows).
+        let target: Vec<[f32; 10]> = (0..H_PRED)
+            .map(|k| {
+                std::array::from_fn(|j| without.actions[k][j] + s.a_corr[k][j] - s.a_base[k][j])
+            })
+            .collect();
+        assert!(distance(&decoded(&without.actions), &s.a_base) < 1e-4);
         let (d_with, d_without) = (
-            distance(&with.actions, &s.a_corr),
-            distance(&without.actions, &s.a_corr),
+            distance(&with.actions, &target),
+            distance(&without.actions, &target),
         );
         assert!(
             d_with < 0.5 * d_without,
@@ -247,6 +311,10 @@ pub(crate) fn base_and_episodes(root: &Path) -> (std::path::PathBuf, std::path::
     write_episode(&data.join("b-anchor.mcap"), EpisodeKind::Rollout, 3, |_| {
         false
     });
+    let mut runner = PolicyRunner::new(&PolicyPackage::load(&base_dir).unwrap(), 1).unwrap();
+    for e in ["a-corrected.mcap", "b-anchor.mcap"] {
+        record_policy_rows(&data.join(e), &mut runner);
+    }
     (base_dir, data)
 }
 

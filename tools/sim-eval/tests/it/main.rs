@@ -1,4 +1,4 @@
-//! The simulated clock's integration tests, one binary: the scene's tasks, determinism, teacher and allocation; the world's arm; rollouts, grids and the correction rate.
+//! The simulated clock's integration tests, one binary: the scene's tasks, determinism, teacher and allocation; the world's arm; rollouts, grids, the correction rate and the trainer's replay check.
 
 // Test scenarios read top to bottom: long test functions are allowed.
 #![allow(clippy::too_many_lines)]
@@ -7,6 +7,7 @@ mod correction_rate;
 mod evaluation_grid;
 mod evaluation_policy;
 mod evaluation_rollout;
+mod replay_check;
 mod scene_alloc;
 mod scene_demos;
 mod scene_determinism;
