@@ -239,8 +239,8 @@ fn correct_defaults_help() -> String {
 /// Arguments of `trainer base`.
 #[derive(Debug, Args)]
 pub struct BaseArgs {
-    /// Task (`pick-place`, `pour`, `upright`, `insert`).
-    #[arg(long)]
+    /// Task, as the episode files name it.
+    #[arg(long, value_parser = ["pick-place", "pouring", "cup-upright", "insertion"])]
     pub task: String,
     /// Configuration file (sizes, epochs, learning rate, paths); defaults apply when absent.
     #[arg(long, default_value = "trainer/trainer.toml")]
