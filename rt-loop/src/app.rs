@@ -23,7 +23,7 @@ use crate::recorder::{
     RecordItem, RecordSink, RecorderControl, RecorderReport, new_queue, run_recorder,
 };
 use crate::robot_link::RobotLink;
-use crate::rt_setup::RtConfig;
+use crate::rt_setup::{Pacing, RtConfig};
 use crate::rtde_link::RtdeLink;
 use rtde::{RtdeClient, RtdeConfig};
 
@@ -59,6 +59,10 @@ pub struct Cli {
     /// Override `rt.cpu`.
     #[arg(long)]
     pub cpu: Option<i32>,
+    /// Override `rt.pacing`: `timer` (the loop's own 8 ms deadline) or `robot` (each cycle
+    /// starts when the controller's state package arrives).
+    #[arg(long, value_enum)]
+    pub pacing: Option<PacingArg>,
     /// Do not lock memory.
     #[arg(long)]
     pub no_mlock: bool,
@@ -106,6 +110,9 @@ impl Cli {
         if let Some(v) = self.cpu {
             c.rt.cpu = v;
         }
+        if let Some(v) = self.pacing {
+            c.rt.pacing = v.into();
+        }
         if self.no_mlock {
             c.rt.lock_memory = false;
         }
@@ -120,6 +127,24 @@ impl Cli {
     }
 }
 
+/// `--pacing`'s values (`rt.pacing` in the file).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PacingArg {
+    /// The loop's own CLOCK_MONOTONIC deadline.
+    Timer,
+    /// The controller's state package.
+    Robot,
+}
+
+impl From<PacingArg> for Pacing {
+    fn from(p: PacingArg) -> Self {
+        match p {
+            PacingArg::Timer => Pacing::Timer,
+            PacingArg::Robot => Pacing::Robot,
+        }
+    }
+}
+
 /// How the run ended.
 #[derive(Clone, Debug)]
 pub struct RunSummary {
@@ -129,6 +154,10 @@ pub struct RunSummary {
     pub cycles: u64,
     /// Deadline misses.
     pub deadline_misses: u64,
+    /// What started the cycles.
+    pub pacing: Pacing,
+    /// Robot-paced cycles that ran without a new state (none within two periods).
+    pub state_timeouts: u64,
     /// Envelope clamps.
     pub envelope_clamps: u64,
     /// How the commands followed the corrected target (cycles, clamps, largest distance).
@@ -324,7 +353,14 @@ fn run_loop<L: RobotLink>(
         eprintln!("rt-loop: fault drill: the loop body panics after {n} cycles");
     }
     apply_rt_setup(&config.rt);
-    eprintln!("rt-loop: running at 125 Hz");
+    let pacing = lp.set_pacing(config.rt.pacing);
+    eprintln!(
+        "rt-loop: running at 125 Hz, {}",
+        match pacing {
+            Pacing::Timer => "paced by its own timer",
+            Pacing::Robot => "paced by the robot's state packages",
+        }
+    );
     print_ready_line();
     let reason = lp.run(stop);
     lp.link_mut().finish();
@@ -332,6 +368,8 @@ fn run_loop<L: RobotLink>(
         reason,
         cycles: lp.counters.cycles,
         deadline_misses: lp.counters.deadline_misses,
+        pacing,
+        state_timeouts: lp.counters.state_timeouts,
         envelope_clamps: lp.core().envelope().clamps,
         command: *lp.core().stats(),
         wake_p99_ns: lp.wake_histogram.quantile_ns(0.99),
@@ -441,10 +479,17 @@ pub fn print_summary(s: &RunSummary) {
         100.0 * c.clamped_share(),
         c.max_deviation_m * 1e3
     );
-    eprintln!(
-        "rt-loop: wake-up latency p99 over the run {:.0} µs",
-        s.wake_p99_ns as f64 / 1e3
-    );
+    match s.pacing {
+        Pacing::Timer => eprintln!(
+            "rt-loop: wake-up latency p99 over the run {:.0} µs (from the timer's deadline)",
+            s.wake_p99_ns as f64 / 1e3
+        ),
+        Pacing::Robot => eprintln!(
+            "rt-loop: wake-up latency p99 over the run {:.0} µs (from the state package's arrival); {} cycles without a new state",
+            s.wake_p99_ns as f64 / 1e3,
+            s.state_timeouts
+        ),
+    }
     if let Some(p) = &s.episode {
         eprintln!("rt-loop: episode {}", p.display());
     }

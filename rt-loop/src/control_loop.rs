@@ -23,6 +23,7 @@ use crate::nudge_packet::NudgeIntake;
 use crate::ports::LoopPorts;
 use crate::recorder::{RecordItem, RecordSink};
 use crate::robot_link::{LinkError, RobotLink, feedback_of};
+use crate::rt_setup::Pacing;
 
 /// Cycles between two telemetry samples (5 Hz).
 pub const TELEMETRY_EVERY: u64 = 25;
@@ -40,6 +41,8 @@ pub struct LoopCounters {
     pub link_errors: u64,
     /// Chunks received from the port (accepted or not).
     pub chunks_received: u64,
+    /// Robot-paced cycles that ran without a new state: none arrived within two periods.
+    pub state_timeouts: u64,
 }
 
 /// The loop and everything it owns.
@@ -67,6 +70,8 @@ pub struct ControlLoop<'q, L: RobotLink> {
     pub counters: LoopCounters,
     /// Fault drill: panic in the loop body once this many cycles ran.
     panic_after_cycles: Option<u64>,
+    /// What starts a cycle.
+    pacing: Pacing,
 }
 
 impl<'q, L: RobotLink> ControlLoop<'q, L> {
@@ -113,6 +118,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             wake_histogram: RunHistogram::new(),
             counters: LoopCounters::default(),
             panic_after_cycles: None,
+            pacing: Pacing::Timer,
         })
     }
 
@@ -121,6 +127,21 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
     /// unwinding stops the servo program and finishes the recording.
     pub fn set_panic_after_cycles(&mut self, cycles: Option<u64>) {
         self.panic_after_cycles = cycles;
+    }
+
+    /// Chooses what starts a cycle; returns the pacing in effect: [`Pacing::Robot`] needs a
+    /// link that can be waited on ([`RobotLink::paces`]), others keep the timer.
+    pub fn set_pacing(&mut self, pacing: Pacing) -> Pacing {
+        self.pacing = match pacing {
+            Pacing::Robot if self.link.paces() => Pacing::Robot,
+            _ => Pacing::Timer,
+        };
+        self.pacing
+    }
+
+    /// What starts a cycle.
+    pub fn pacing(&self) -> Pacing {
+        self.pacing
     }
 
     /// The core.
@@ -182,7 +203,10 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             nudge: self.intake.latest(),
             chunk: got_chunk.then_some(&self.chunk),
         });
-        if !matches!(out.command, Command::Idle) && self.link.send(&out.command).is_err() {
+        // Idle too: a link whose controller wants a command every cycle (RTDE's servo program
+        // and its watchdog) sends a hold now, in this controller cycle, not before the next
+        // cycle's own command (which would give that controller cycle two).
+        if self.link.send(&out.command).is_err() {
             self.counters.link_errors += 1;
         }
         if out.chunk_accepted {
@@ -253,23 +277,31 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
         }
     }
 
-    /// Runs cycles at 125 Hz on CLOCK_MONOTONIC until the core stops (or `stop` is raised,
-    /// which stops the robot safely first); returns why it stopped.
+    /// Runs cycles at 125 Hz until the core stops (or `stop` is raised, which stops the robot
+    /// safely first); returns why it stopped. The pacing ([`Self::set_pacing`]) says what
+    /// starts each cycle.
     pub fn run(&mut self, stop: &AtomicBool) -> StopReason {
         self.run_observed(stop, |_, _| {})
     }
 
     /// [`Self::run`], calling `observe(wake_latency_ns, compute_ns)` after every cycle (for
     /// benchmarks; it must not allocate on a real-time run).
+    ///
+    /// Timer pacing: the wake-up latency is how late the thread woke after its
+    /// CLOCK_MONOTONIC deadline (what cyclictest measures). Robot pacing: how long after the
+    /// kernel received the state package the thread ran (the same path: an interrupt, a
+    /// wake-up, a context switch); a cycle that timed out waiting is measured from its
+    /// timeout. A deadline miss is a cycle that finished more than a period after its
+    /// deadline (timer) or after its state arrived (robot).
     pub fn run_observed(
         &mut self,
         stop: &AtomicBool,
         mut observe: impl FnMut(u64, u64),
     ) -> StopReason {
         let mut deadline = monotonic_now_ns() + CONTROL_PERIOD_NS;
+        let mut last_rx = self.link.last_receive_ns();
         loop {
-            crate::rt_setup::sleep_until(deadline);
-            let wake = monotonic_now_ns();
+            let (wake, timed_out) = self.wait_for_cycle(deadline);
             if stop.load(Ordering::Relaxed) {
                 self.core.request_stop();
             }
@@ -281,21 +313,79 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
                 );
             }
             let done = monotonic_now_ns();
-            self.wake_latency.push(wake.saturating_sub(deadline));
-            self.wake_histogram.push(wake.saturating_sub(deadline));
+            // The instant this cycle was due: the timer's deadline, or the state's arrival.
+            let due = match self.pacing {
+                Pacing::Timer => deadline,
+                Pacing::Robot => {
+                    let rx = self.link.last_receive_ns();
+                    let fresh = rx.filter(|&t| Some(t) != last_rx && t <= wake);
+                    last_rx = rx;
+                    match fresh {
+                        Some(t) if !timed_out => t,
+                        _ => deadline + ROBOT_WAIT_GRACE_NS,
+                    }
+                }
+            };
+            let latency = wake.saturating_sub(due);
+            self.wake_latency.push(latency);
+            self.wake_histogram.push(latency);
             self.compute.push(done - wake);
-            observe(wake.saturating_sub(deadline), done - wake);
-            if done > deadline + CONTROL_PERIOD_NS {
+            observe(latency, done - wake);
+            if done > due + CONTROL_PERIOD_NS {
                 self.counters.deadline_misses += 1;
             }
             if out.state == LoopState::Stopped {
                 return out.stop_reason.unwrap_or(StopReason::Requested);
             }
-            deadline += CONTROL_PERIOD_NS;
-            if deadline + CONTROL_PERIOD_NS < done {
-                // Overran by more than a period: skip the missed slots instead of bursting.
-                deadline = done - (done - deadline) % CONTROL_PERIOD_NS + CONTROL_PERIOD_NS;
+            deadline = match self.pacing {
+                // The next state is due a period after this one arrived.
+                Pacing::Robot => due.min(wake) + CONTROL_PERIOD_NS,
+                Pacing::Timer => {
+                    let mut next = deadline + CONTROL_PERIOD_NS;
+                    if next + CONTROL_PERIOD_NS < done {
+                        // Overran by more than a period: skip the missed slots instead of
+                        // bursting.
+                        next = done - (done - next) % CONTROL_PERIOD_NS + CONTROL_PERIOD_NS;
+                    }
+                    next
+                }
+            };
+        }
+    }
+
+    /// Sleeps until the next cycle is due: the timer's `deadline`, or (robot pacing) the
+    /// state's arrival, at the latest [`ROBOT_WAIT_GRACE_NS`] after `deadline`. Returns the
+    /// wake-up time and whether a robot-paced wait timed out.
+    fn wait_for_cycle(&mut self, deadline: u64) -> (u64, bool) {
+        match self.pacing {
+            Pacing::Timer => {
+                crate::rt_setup::sleep_until(deadline);
+                (monotonic_now_ns(), false)
+            }
+            Pacing::Robot => {
+                let give_up = deadline + ROBOT_WAIT_GRACE_NS;
+                let left = give_up.saturating_sub(monotonic_now_ns());
+                let timed_out = match self.link.wait_state(left) {
+                    Ok(true) => false,
+                    Ok(false) => true,
+                    Err(_) => {
+                        // A dead link returns at once: keep the period (the state watchdog
+                        // stops the loop) instead of spinning.
+                        crate::rt_setup::sleep_until(give_up);
+                        true
+                    }
+                };
+                if timed_out {
+                    self.counters.state_timeouts += 1;
+                }
+                (monotonic_now_ns(), timed_out)
             }
         }
     }
 }
+
+/// How long after a state was due a robot-paced loop runs a cycle without it: one period,
+/// so a state package late by less than a cycle costs nothing (the cycle runs when it
+/// comes, one command per controller cycle), and a silent controller still gets cycles (and
+/// the state watchdog its chance to stop the loop).
+pub const ROBOT_WAIT_GRACE_NS: u64 = CONTROL_PERIOD_NS;

@@ -114,6 +114,19 @@ impl RunHistogram {
         self.total += 1;
     }
 
+    /// Adds every sample of `other`.
+    pub fn merge(&mut self, other: &Self) {
+        for (a, b) in self.counts.iter_mut().zip(other.counts.iter()) {
+            *a = a.saturating_add(*b);
+        }
+        self.total += other.total;
+    }
+
+    /// Samples pushed.
+    pub fn count(&self) -> u64 {
+        self.total
+    }
+
     /// Nearest-rank quantile `q` (0 … 1) as the upper edge of its bucket, ns; 0 when empty.
     pub fn quantile_ns(&self, q: f64) -> u64 {
         if self.total == 0 {

@@ -13,8 +13,29 @@ pub trait RobotLink {
     /// updated. The link stamps `out.header.stamp_ns` with the local receive time.
     fn poll_state(&mut self, out: &mut RobotState) -> Result<bool, LinkError>;
 
-    /// Sends this cycle's command.
+    /// Sends this cycle's command; called once every cycle, [`Command::Idle`] included (a
+    /// link whose controller needs a command every cycle sends a hold for it).
     fn send(&mut self, command: &Command) -> Result<(), LinkError>;
+
+    /// Whether [`Self::wait_state`] can pace the loop: the link can sleep until the
+    /// controller's next state arrives. The default cannot (the loop then keeps its timer).
+    fn paces(&self) -> bool {
+        false
+    }
+
+    /// Sleeps until the controller's next state can be taken or `timeout_ns` passed; returns
+    /// whether it can be taken (the following [`Self::poll_state`] takes it). Only called
+    /// when [`Self::paces`]; the default returns at once.
+    fn wait_state(&mut self, timeout_ns: u64) -> Result<bool, LinkError> {
+        let _ = timeout_ns;
+        Ok(false)
+    }
+
+    /// When the newest state taken by [`Self::poll_state`] reached this host (the kernel's
+    /// receive stamp, CLOCK_MONOTONIC), if the link knows it.
+    fn last_receive_ns(&self) -> Option<u64> {
+        None
+    }
 
     /// Ends the session after the loop stopped (the RTDE link stops the servo program).
     /// Called once, outside the real-time loop; the default does nothing.

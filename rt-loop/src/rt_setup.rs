@@ -2,10 +2,28 @@
 //! prefaulted stack. Each step is reported; where the OS refuses, the report says so with a
 //! clear warning and the loop runs on without it (normal scheduling, unlocked memory).
 
+/// What starts a cycle of the loop.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Pacing {
+    /// The loop's own CLOCK_MONOTONIC deadline every 8 ms; the robot's state is polled.
+    /// Its phase drifts against the controller's cycle, so the command the controller reads
+    /// is 0–8 ms old and, where the two clocks cross, a controller cycle sees two commands
+    /// or none. For controllers that cannot be waited on.
+    #[default]
+    Timer,
+    /// The controller's state package: the loop sleeps until it arrives (its deadline is the
+    /// watchdog: two periods after the last state, a cycle runs anyway), computes, and sends
+    /// at once, one command per controller cycle (what the ROS 2 UR driver does).
+    Robot,
+}
+
 /// What to ask for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RtConfig {
+    /// What starts a cycle: `timer` or `robot`.
+    pub pacing: Pacing,
     /// SCHED_FIFO priority (1–99); 0 keeps normal scheduling.
     pub priority: i32,
     /// CPU to pin the loop thread to; negative keeps the default affinity.
@@ -19,6 +37,7 @@ pub struct RtConfig {
 impl Default for RtConfig {
     fn default() -> Self {
         Self {
+            pacing: Pacing::Timer,
             priority: 80,
             cpu: -1,
             lock_memory: true,

@@ -144,6 +144,23 @@ impl RobotLink for RtdeLink {
         }
     }
 
+    fn paces(&self) -> bool {
+        true
+    }
+
+    fn wait_state(&mut self, timeout_ns: u64) -> Result<bool, LinkError> {
+        if self.lost {
+            return Err(LinkError::Closed);
+        }
+        self.client
+            .wait_readable(timeout_ns)
+            .map_err(|e| self.fail(e))
+    }
+
+    fn last_receive_ns(&self) -> Option<u64> {
+        self.client.last_receive_ns()
+    }
+
     fn send(&mut self, command: &Command) -> Result<(), LinkError> {
         let watchdog = self.client.next_watchdog();
         let cmd = match command {

@@ -277,6 +277,17 @@ impl Framer {
         n
     }
 
+    /// Whether a complete package (or a header that is an error) is buffered, so that
+    /// [`Framer::next_package`] returns without more bytes.
+    pub fn has_package(&self) -> bool {
+        let avail = &self.buf[self.start..self.end];
+        if avail.len() < HEADER_LEN {
+            return false;
+        }
+        let size = u16::from_be_bytes([avail[0], avail[1]]) as usize;
+        !(HEADER_LEN..=MAX_PACKAGE_LEN).contains(&size) || avail.len() >= size
+    }
+
     /// The next complete package, `Ok(None)` if more bytes are needed.
     pub fn next_package(&mut self) -> Result<Option<Package<'_>>, RtdeError> {
         let avail = &self.buf[self.start..self.end];

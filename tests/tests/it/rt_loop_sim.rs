@@ -3,7 +3,9 @@
 //! chunk path with bounded tracking error; when the source dies the arm holds and stops without
 //! a jump and stays stopped; a held nudge shifts the executed path by the filtered offset. A
 //! counting allocator proves the loop body over the real RTDE link (non-blocking receive,
-//! state-package decode, input-package encode and send) allocates nothing.
+//! state-package decode, input-package encode and send) allocates nothing. Paced by the
+//! robot, the loop answers every controller cycle with one command (the simulator counts),
+//! where a timer-paced loop against a controller clock that runs off leaves cycles empty.
 
 use std::net::UdpSocket;
 use std::sync::Arc;
@@ -18,7 +20,8 @@ use rt_loop::control_loop::ControlLoop;
 use rt_loop::nudge_input::NudgeInput;
 use rt_loop::nudge_packet::{NudgePacket, PACKET_LEN};
 use rt_loop::ports::LoopPorts;
-use rt_loop::rt_setup::sleep_until;
+use rt_loop::robot_link::RobotLink;
+use rt_loop::rt_setup::{Pacing, sleep_until};
 use rt_loop::rtde_link::RtdeLink;
 use rtde::{RtdeClient, RtdeConfig, ScriptParams};
 use shm_types::clock::monotonic_now_ns;
@@ -76,7 +79,7 @@ fn path_at(start: Pose, t0_ns: u64, t_ns: u64) -> Action {
 }
 
 struct Rig {
-    _server: UrSimServer,
+    server: UrSimServer,
     lp: ControlLoop<'static, RtdeLink>,
     nudge_addr: std::net::SocketAddr,
     answer: Arc<AtomicBool>,
@@ -90,8 +93,12 @@ struct Rig {
 
 impl Rig {
     fn new(name: &str) -> Self {
+        Self::with_server(name, ServerConfig::ephemeral())
+    }
+
+    fn with_server(name: &str, server_config: ServerConfig) -> Self {
         let serial = integration_tests::one_at_a_time();
-        let server = UrSimServer::start(ServerConfig::ephemeral()).expect("simulator starts");
+        let server = UrSimServer::start(server_config).expect("simulator starts");
         let a = server.addrs();
         // Ports and the nudge socket first, as rt-loop does: the servo program's watchdog runs
         // from the handshake on, and iceoryx2's set-up can be slow on a loaded machine.
@@ -144,7 +151,7 @@ impl Rig {
                 .expect("spawn chunk-source thread")
         };
         Self {
-            _server: server,
+            server,
             lp,
             nudge_addr,
             answer,
@@ -364,4 +371,112 @@ fn loop_body_over_the_rtde_link_does_not_allocate() {
     assert!(advanced > 1.5, "controller time advanced {advanced} s");
     assert!(servoed > 240, "servoed {servoed} of 250 cycles");
     assert_eq!(n, 0, "250 cycles over RTDE allocated {n} times");
+}
+
+/// Cycles a pacing needs to settle: the first cycle after a switch may still share a
+/// controller cycle with the last command of the old phase.
+const SETTLE_CYCLES: usize = 10;
+
+/// Runs the loop's own `run_observed` for `seconds` (counting allocations on this thread)
+/// and returns the allocations and every cycle's wake-up latency; the simulator's command
+/// timing starts afresh after [`SETTLE_CYCLES`] cycles.
+fn run_for(rig: &mut Rig, seconds: u64) -> (u64, Vec<u64>) {
+    let stop = Arc::new(AtomicBool::new(false));
+    let timer = {
+        let stop = stop.clone();
+        std::thread::Builder::new()
+            .name("stop-timer".into())
+            .spawn(move || {
+                std::thread::sleep(Duration::from_secs(seconds));
+                stop.store(true, Ordering::Relaxed);
+            })
+            .expect("spawn stop-timer thread")
+    };
+    let mut latencies = Vec::with_capacity(200 * seconds as usize + 1_000);
+    let server = &rig.server;
+    ALLOCATIONS.with(|a| a.set(0));
+    COUNTING.with(|c| c.set(true));
+    rig.lp.run_observed(&stop, |wake, _| {
+        if latencies.len() == SETTLE_CYCLES {
+            // The test's own bookkeeping, not the loop's: not counted.
+            COUNTING.with(|c| c.set(false));
+            server.reset_command_timing();
+            COUNTING.with(|c| c.set(true));
+        }
+        if latencies.len() < latencies.capacity() {
+            latencies.push(wake);
+        }
+    });
+    COUNTING.with(|c| c.set(false));
+    timer.join().unwrap();
+    (ALLOCATIONS.with(|a| a.get()), latencies)
+}
+
+#[test]
+fn paced_by_the_robot_every_controller_cycle_gets_one_command_and_nothing_allocates() {
+    // The controller's clock runs 5 % fast: in 3 s a loop on its own timer slips 19 ms, more
+    // than two cycles, against it (the second half of this test shows that it does).
+    let fast = ServerConfig {
+        clock_ppm: 50_000.0,
+        ..ServerConfig::ephemeral()
+    };
+    let mut rig = Rig::with_server("robot-paced", fast.clone());
+    assert_eq!(rig.lp.set_pacing(Pacing::Robot), Pacing::Robot);
+    rig.drive(190, |_, _, _| {});
+    assert_eq!(rig.lp.core().state(), LoopState::Running);
+    let cycles_before = rig.lp.counters.cycles;
+    let (allocations, latencies) = run_for(&mut rig, 3);
+    let t = rig.server.command_timing();
+    let c = rig.lp.counters;
+    assert_eq!(
+        allocations, 0,
+        "the robot-paced loop allocated {allocations} times"
+    );
+    assert!(
+        c.cycles - cycles_before > 300,
+        "ran {} cycles",
+        c.cycles - cycles_before
+    );
+    // Where the loop itself was late (a stalled thread on a shared machine) a cycle may go
+    // without a command or get two; nothing else may cause either.
+    let late = latencies
+        .iter()
+        .filter(|&&l| l > CONTROL_PERIOD_NS / 2)
+        .count() as u64;
+    let excused = late + c.state_timeouts + c.deadline_misses;
+    assert!(
+        t.missing + t.skipped <= 2 * excused,
+        "robot-paced: {} ({late} late wake-ups, {} state timeouts, {} deadline misses)",
+        t.line(),
+        c.state_timeouts,
+        c.deadline_misses
+    );
+    // Every wake-up was measured from a state package's arrival, so it is short, not the
+    // 0–8 ms phase of a timer.
+    let median = {
+        let mut l = latencies.clone();
+        l.sort_unstable();
+        l[l.len() / 2]
+    };
+    assert!(
+        median < 2_000_000,
+        "median wake-up after the state {median} ns"
+    );
+    assert!(
+        rig.lp.link().last_receive_ns().is_some(),
+        "the kernel stamps received states"
+    );
+    drop(rig);
+
+    // The same controller, the loop on its own timer: cycles without a new command appear.
+    let mut rig = Rig::with_server("timer-paced", fast);
+    assert_eq!(rig.lp.set_pacing(Pacing::Timer), Pacing::Timer);
+    rig.drive(190, |_, _, _| {});
+    let _ = run_for(&mut rig, 3);
+    let t = rig.server.command_timing();
+    assert!(
+        t.missing >= 2,
+        "timer-paced against a fast controller: {}",
+        t.line()
+    );
 }

@@ -27,6 +27,10 @@ pub struct Args {
     /// stream then never waits on a page fault (for example after the OS dropped its caches).
     #[arg(long)]
     pub lock_memory: bool,
+    /// The controller's clock rate against the host's, ppm (a real controller's crystal is
+    /// some tens of ppm off; a client on its own timer then drifts against its cycle).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub clock_ppm: f64,
     /// Write every controller cycle (measured TCP pose, modes) to this new file, for fault
     /// tests and analysis (the format is `ur_sim::trace`'s).
     #[arg(long, value_name = "FILE")]

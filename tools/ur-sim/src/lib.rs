@@ -10,6 +10,8 @@
 //! - [`dashboard`], [`server`]: the socket edge (RTDE 30004, script 30002/30003, dashboard 29999);
 //!   the dashboard also takes the simulator's fault commands (`sim protective stop`,
 //!   `sim emergency stop`, `sim release emergency stop`).
+//! - [`command_timing`]: per controller cycle, the age of the command it used and the cycles
+//!   that saw no new command or skipped one (printed when a client disconnects).
 //! - [`trace`]: the per-cycle record of what the arm did (`--trace`), read by fault tests.
 //!
 //! In-process use (scene, evaluation): build a [`UrSim`], write the input registers (or call
@@ -19,6 +21,7 @@
 
 pub mod arm;
 pub mod cli;
+pub mod command_timing;
 pub mod dashboard;
 pub mod fields;
 pub mod kinematics;

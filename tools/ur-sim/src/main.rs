@@ -13,6 +13,7 @@ fn main() -> anyhow::Result<()> {
             cpu: -1,
             lock_memory: true,
             prefault_stack_kib: 0,
+            ..Default::default()
         });
         for line in report.lines() {
             eprintln!("ur-sim: {line}");
@@ -22,6 +23,7 @@ fn main() -> anyhow::Result<()> {
     cfg.sim.arm.start_running = !a.powered_off;
     cfg.sim.protective_unlock_delay_s = a.unlock_delay;
     cfg.trace = a.trace.clone();
+    cfg.clock_ppm = a.clock_ppm;
     if let Some(p) = &a.home_tcp {
         let pose: [f64; 6] = std::array::from_fn(|i| p[i]);
         cfg.sim.arm.initial_q = ur_sim::kinematics::inverse_near(&pose, &cfg.sim.arm.initial_q)

@@ -13,6 +13,7 @@ use rtde::messages::{MESSAGE_ERROR, MESSAGE_INFO, encode};
 use rtde::{Framer, RtdeError};
 use shm_types::clock::monotonic_now_ns;
 
+use super::command_timing::{CommandTiming, CommandTimingStats};
 use super::dashboard;
 use super::rtde_session::{InputOwners, RtdeSession};
 use super::sim::{CYCLE_NS, SimConfig, UrSim};
@@ -35,6 +36,15 @@ pub struct ServerConfig {
     pub sim: SimConfig,
     /// Write a [`crate::trace`] of every controller cycle to this file (a new one).
     pub trace: Option<std::path::PathBuf>,
+    /// SCHED_FIFO priority of the controller's tick thread (0: normal scheduling), as a
+    /// real controller's cycle runs; in-process users (benchmarks) set it.
+    pub tick_priority: i32,
+    /// CPU the tick thread is pinned to (negative: any).
+    pub tick_cpu: i32,
+    /// How fast the controller's clock runs against this host's, parts per million: a real
+    /// controller's crystal is some tens of ppm off, so a client on its own timer drifts
+    /// against the controller's cycle. 0: the host's clock exactly.
+    pub clock_ppm: f64,
 }
 
 impl Default for ServerConfig {
@@ -54,6 +64,9 @@ impl ServerConfig {
             dashboard_port: 29999 + offset,
             sim: SimConfig::default(),
             trace: None,
+            tick_priority: 0,
+            tick_cpu: -1,
+            clock_ppm: 0.0,
         }
     }
 
@@ -85,12 +98,15 @@ pub struct BoundAddrs {
 struct Conn {
     session: RtdeSession,
     stream: TcpStream,
+    timing: CommandTiming,
 }
 
 pub(crate) struct Core {
     pub(crate) sim: UrSim,
     owners: InputOwners,
     conns: Vec<(u64, Conn)>,
+    /// Command timing of the connections closed so far.
+    timing_closed: CommandTimingStats,
 }
 
 pub(crate) struct Shared {
@@ -141,6 +157,7 @@ impl UrSimServer {
                 sim: UrSim::new(cfg.sim.clone(), monotonic_now_ns()),
                 owners: InputOwners::new(),
                 conns: Vec::new(),
+                timing_closed: CommandTimingStats::default(),
             }),
             stop: AtomicBool::new(false),
             next_id: AtomicU64::new(1),
@@ -156,10 +173,29 @@ impl UrSimServer {
             .transpose()?;
         let mut threads = Vec::new();
         let s = shared.clone();
+        // A controller whose clock runs fast has shorter cycles on the host's clock.
+        let cfg_period_ns = CYCLE_NS as f64 / (1.0 + cfg.clock_ppm.clamp(-1e4, 1e4) * 1e-6);
+        let tick_rt = rt_loop::rt_setup::RtConfig {
+            priority: cfg.tick_priority,
+            cpu: cfg.tick_cpu,
+            lock_memory: false,
+            prefault_stack_kib: 0,
+            ..Default::default()
+        };
         threads.push(
             std::thread::Builder::new()
                 .name("ur-sim-tick".into())
-                .spawn(move || tick(s, trace))?,
+                .spawn(move || {
+                    if tick_rt.priority > 0 || tick_rt.cpu >= 0 {
+                        let report = rt_loop::rt_setup::apply(&tick_rt);
+                        if report.degraded() {
+                            for line in report.lines() {
+                                eprintln!("ur-sim: tick thread: {line}");
+                            }
+                        }
+                    }
+                    tick(s, trace, cfg_period_ns)
+                })?,
         );
         for (l, kind) in [
             (rtde, Kind::Rtde),
@@ -184,6 +220,28 @@ impl UrSimServer {
     /// Bound addresses.
     pub fn addrs(&self) -> BoundAddrs {
         self.addrs
+    }
+
+    /// The command timing of every RTDE connection so far, closed and open ones together
+    /// ([`crate::command_timing`]).
+    pub fn command_timing(&self) -> CommandTimingStats {
+        let core = self.shared.lock();
+        let mut all = core.timing_closed.clone();
+        for (_, c) in &core.conns {
+            all.merge(c.timing.stats());
+        }
+        all
+    }
+
+    /// Starts every connection's command timing afresh (and forgets the closed ones'), so
+    /// that [`Self::command_timing`] covers only what follows (a benchmark's run, not its
+    /// set-up).
+    pub fn reset_command_timing(&self) {
+        let mut core = self.shared.lock();
+        core.timing_closed = CommandTimingStats::default();
+        for (_, c) in core.conns.iter_mut() {
+            c.timing.reset_stats();
+        }
     }
 
     /// Runs `f` on the simulator under its lock (tests and tools inspect or perturb it).
@@ -284,11 +342,18 @@ fn record_cycle(trace: &mut Option<TraceWriter>, sim: &UrSim) {
     }
 }
 
-fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>) {
+/// The controller's cycle: every `period_ns` of host time (8 ms of controller time), one
+/// simulator cycle, then the state packages.
+fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>, period_ns: f64) {
     let mut buf = vec![0u8; rtde::wire::MAX_PACKAGE_LEN];
-    let mut next = monotonic_now_ns() + CYCLE_NS;
+    // Cycle k is due at origin + k·period (fractional nanoseconds kept, so a ppm offset
+    // accumulates as a real crystal's does).
+    let mut origin = monotonic_now_ns();
+    let mut k = 1u64;
+    let due = |origin: u64, k: u64| origin + (k as f64 * period_ns) as u64;
     while !s.stop.load(Ordering::Acquire) {
         let now = monotonic_now_ns();
+        let next = due(origin, k);
         if now < next {
             std::thread::sleep(Duration::from_nanos(next - now));
             continue;
@@ -296,9 +361,11 @@ fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>) {
         // A cycle this late leaves rt-loop's state watchdog (50 ms by default) close to firing:
         // say so, and whether the wake-up or the lock was late, so a stall can be placed.
         let late_ms = (now - next) as f64 / 1e6;
-        next += CYCLE_NS;
-        if next + 10 * CYCLE_NS < now {
-            next = now + CYCLE_NS; // far behind (suspended): skip, do not burst
+        k += 1;
+        if due(origin, k) + 10 * CYCLE_NS < now {
+            // Far behind (suspended): skip, do not burst.
+            origin = now;
+            k = 1;
         }
         let asked = monotonic_now_ns();
         let mut guard = s.lock();
@@ -317,6 +384,8 @@ fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>) {
             eprintln!("ur-sim: {}", m.text);
         }
         for (id, c) in core.conns.iter_mut() {
+            // This cycle took the inputs written since the last one.
+            c.timing.on_cycle();
             if !c.session.output_due(cycle) {
                 continue;
             }
@@ -336,6 +405,7 @@ fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>) {
                 Ok(n) => ok &= write(&buf[..n]),
                 Err(_) => ok = false,
             }
+            c.timing.on_state_sent(monotonic_now_ns());
             if !ok {
                 dead.push(*id);
             }
@@ -344,6 +414,7 @@ fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>) {
             if let Some(i) = core.conns.iter().position(|(k, _)| *k == id) {
                 let (_, c) = core.conns.remove(i);
                 c.session.release(&mut core.owners);
+                close_timing(&mut core.timing_closed, &c.timing);
                 let _ = c.stream.shutdown(Shutdown::Both);
             }
         }
@@ -351,6 +422,16 @@ fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>) {
     if let Some(w) = trace.as_mut() {
         let _ = w.flush();
     }
+}
+
+/// Adds a closed connection's command timing to the server's and, if it sent commands,
+/// prints its line.
+fn close_timing(closed: &mut CommandTimingStats, timing: &CommandTiming) {
+    let t = timing.stats();
+    if t.cycles > 0 {
+        eprintln!("ur-sim: RTDE client: {}", t.line());
+    }
+    closed.merge(t);
 }
 
 fn serve_rtde(mut stream: TcpStream, s: Arc<Shared>) {
@@ -364,6 +445,7 @@ fn serve_rtde(mut stream: TcpStream, s: Arc<Shared>) {
         Conn {
             session: RtdeSession::new(id),
             stream: write_half,
+            timing: CommandTiming::new(),
         },
     ));
     let mut framer = Framer::new();
@@ -392,6 +474,9 @@ fn serve_rtde(mut stream: TcpStream, s: Arc<Shared>) {
                 };
                 reply.clear();
                 let conn = &mut core.conns[pos].1;
+                if pkg.ty == rtde::PackageType::DataPackage {
+                    conn.timing.on_command(monotonic_now_ns());
+                }
                 conn.session
                     .handle(pkg, &mut core.sim, &mut core.owners, &mut reply)?;
                 if !reply.is_empty() {
@@ -405,6 +490,8 @@ fn serve_rtde(mut stream: TcpStream, s: Arc<Shared>) {
     if let Some(i) = core.conns.iter().position(|(k, _)| *k == id) {
         let (_, c) = core.conns.remove(i);
         c.session.release(&mut core.owners);
+        let core = &mut *core;
+        close_timing(&mut core.timing_closed, &c.timing);
     }
     if let Err(e) = result {
         let text = format!("RTDE connection closed: {e}");

@@ -70,6 +70,37 @@ pub struct RtdeClient {
     watchdog: i32,
     read_timeout: Duration,
     last_state: Instant,
+    /// The kernel's receive time of the newest bytes read without waiting, on
+    /// CLOCK_MONOTONIC (from `SO_TIMESTAMPNS`); `None` until one arrived or where the socket
+    /// gives none.
+    rx_stamp_ns: Option<u64>,
+}
+
+/// Nanoseconds on `clock` (CLOCK_MONOTONIC or CLOCK_REALTIME).
+fn clock_ns(clock: libc::clockid_t) -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; both clocks exist on every Linux.
+    unsafe { libc::clock_gettime(clock, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Asks the kernel to stamp every received segment (`SO_TIMESTAMPNS`, CLOCK_REALTIME); the
+/// stamps come with `recvmsg` as control messages. Refused, reads simply carry none.
+fn enable_rx_timestamps(fd: libc::c_int) {
+    let on: libc::c_int = 1;
+    // SAFETY: `fd` is an open socket and `on` a valid c_int of the size passed.
+    unsafe {
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_TIMESTAMPNS,
+            (&on as *const libc::c_int).cast::<libc::c_void>(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
 }
 
 fn resolve(host: &str, port: u16) -> Result<SocketAddr, RtdeError> {
@@ -99,7 +130,9 @@ impl RtdeClient {
             watchdog: 0,
             read_timeout: cfg.read_timeout.max(Duration::from_millis(1)),
             last_state: Instant::now(),
+            rx_stamp_ns: None,
         };
+        enable_rx_timestamps(c.stream.as_raw_fd());
         let mut buf = vec![0u8; MAX_PACKAGE_LEN];
 
         let n = encode::request_protocol_version(&mut buf, PROTOCOL_VERSION)?;
@@ -282,24 +315,38 @@ impl RtdeClient {
 
     /// One read that does not wait (`MSG_DONTWAIT`, the socket itself stays blocking for
     /// the set-up and [`Self::receive`]); returns the byte count, 0 when nothing is waiting.
+    /// The kernel's receive stamp of the bytes read, if it gave one, goes to `rx_stamp_ns`.
     fn fill_now(&mut self) -> Result<usize, RtdeError> {
         let fd = self.stream.as_raw_fd();
         let space = self.framer.space();
         if space.is_empty() {
             return Ok(0);
         }
-        // SAFETY: `space` is a valid, exclusively borrowed buffer of `space.len()` bytes for
-        // the duration of the call, and `fd` is the open socket owned by `self.stream`.
-        let n = unsafe {
-            libc::recv(
-                fd,
-                space.as_mut_ptr().cast::<libc::c_void>(),
-                space.len(),
-                libc::MSG_DONTWAIT,
-            )
+        let mut iov = libc::iovec {
+            iov_base: space.as_mut_ptr().cast::<libc::c_void>(),
+            iov_len: space.len(),
         };
+        // Room for one SCM_TIMESTAMPNS control message (a cmsghdr and a timespec), aligned.
+        let mut control = [0u64; 8];
+        // SAFETY: an all-zero msghdr is a valid "no name, no buffers" header; the fields
+        // used are set below.
+        let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = control.as_mut_ptr().cast::<libc::c_void>();
+        msg.msg_controllen = std::mem::size_of_val(&control) as _;
+        // SAFETY: `msg` points at `iov` (the framer's free space, exclusively borrowed, of
+        // `iov_len` bytes) and at `control` (64 writable bytes), all alive for the call; `fd`
+        // is the open socket owned by `self.stream`.
+        let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT) };
         if n > 0 {
             self.framer.commit(n as usize);
+            if let Some(real) = rx_stamp_of(&msg) {
+                // The stamp is CLOCK_REALTIME: carry it over to CLOCK_MONOTONIC by how long
+                // ago it was.
+                let ago = clock_ns(libc::CLOCK_REALTIME).saturating_sub(real);
+                self.rx_stamp_ns = Some(clock_ns(libc::CLOCK_MONOTONIC).saturating_sub(ago));
+            }
             return Ok(n as usize);
         }
         if n == 0 {
@@ -311,6 +358,53 @@ impl RtdeClient {
             std::io::ErrorKind::Interrupted => Ok(0),
             _ => Err(e.into()),
         }
+    }
+
+    /// Waits until the controller's next bytes can be read or `timeout_ns` passed (`ppoll`,
+    /// restarted when a signal interrupts it); returns whether bytes are waiting. A package
+    /// already complete in the buffer counts as waiting. Does not allocate. This is what a
+    /// loop paced by the robot sleeps in: it wakes when the state package arrives.
+    pub fn wait_readable(&mut self, timeout_ns: u64) -> Result<bool, RtdeError> {
+        if self.framer.has_package() {
+            return Ok(true);
+        }
+        let give_up = clock_ns(libc::CLOCK_MONOTONIC).saturating_add(timeout_ns);
+        let mut fds = libc::pollfd {
+            fd: self.stream.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        loop {
+            let left = give_up.saturating_sub(clock_ns(libc::CLOCK_MONOTONIC));
+            let ts = libc::timespec {
+                tv_sec: (left / 1_000_000_000) as libc::time_t,
+                tv_nsec: (left % 1_000_000_000) as libc::c_long,
+            };
+            // SAFETY: `fds` is one valid pollfd for the open socket, `ts` a valid timespec,
+            // and a null signal mask keeps the thread's own.
+            let rc = unsafe { libc::ppoll(&mut fds, 1, &ts, std::ptr::null()) };
+            if rc > 0 {
+                if fds.revents & (libc::POLLERR | libc::POLLNVAL) != 0 {
+                    return Err(RtdeError::Closed);
+                }
+                // POLLIN or POLLHUP: the read that follows says which.
+                return Ok(true);
+            }
+            if rc == 0 {
+                return Ok(false);
+            }
+            let e = std::io::Error::last_os_error();
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e.into());
+            }
+        }
+    }
+
+    /// When the kernel received the newest bytes taken by [`Self::try_receive`], on
+    /// CLOCK_MONOTONIC; `None` before the first such read or where the OS gives no stamps.
+    /// A loop paced by the robot measures its wake-up latency from it.
+    pub fn last_receive_ns(&self) -> Option<u64> {
+        self.rx_stamp_ns
     }
 
     /// Takes what the controller sent without waiting: decodes the newest state package
@@ -389,4 +483,21 @@ impl RtdeClient {
     pub fn last_text_level(&self) -> Option<u8> {
         self.last_text_level
     }
+}
+
+/// The `SCM_TIMESTAMPNS` stamp (CLOCK_REALTIME, ns) among `msg`'s control messages, if any.
+fn rx_stamp_of(msg: &libc::msghdr) -> Option<u64> {
+    // SAFETY: `msg` was filled by a successful recvmsg, so its control buffer holds
+    // `msg_controllen` bytes of well-formed control messages that CMSG_FIRSTHDR/NXTHDR walk.
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::timespec>());
+                return Some(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64);
+            }
+            c = libc::CMSG_NXTHDR(msg, c);
+        }
+    }
+    None
 }

@@ -18,6 +18,7 @@ use bench::jitter::{
     serve_chunks, spawn_cyclictest,
 };
 use clap::Parser;
+use rt_loop::app::PacingArg;
 use rt_loop::control_core::CoreConfig;
 use rt_loop::control_loop::ControlLoop;
 use rt_loop::nudge_input::NudgeInput;
@@ -55,6 +56,18 @@ struct Cli {
     /// Drive the UR10 simulator over RTDE instead of the in-process robot model.
     #[arg(long)]
     sim: bool,
+    /// What starts a cycle (`robot` needs `--sim`: the loop waits for the simulator's state
+    /// package).
+    #[arg(long, value_enum, default_value = "timer")]
+    pacing: PacingArg,
+    /// CPU of the simulator's controller thread (SCHED_FIFO, 10 below the loop); with
+    /// `--sim`. Default: the load's CPU, the other core.
+    #[arg(long)]
+    sim_cpu: Option<usize>,
+    /// The simulated controller's clock against the host's, ppm (a crystal's tens of ppm:
+    /// without it a timer-paced loop would keep one phase against the controller forever).
+    #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
+    sim_clock_ppm: f64,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -63,7 +76,12 @@ fn main() -> anyhow::Result<()> {
     let stop_source = Arc::new(AtomicBool::new(false));
     let latency = Duration::from_millis(60);
     if cli.sim {
-        let server = UrSimServer::start(ServerConfig::ephemeral())?;
+        let server = UrSimServer::start(ServerConfig {
+            tick_priority: (cli.priority - 10).max(1),
+            tick_cpu: cli.sim_cpu.unwrap_or(cli.load_cpu) as i32,
+            clock_ppm: cli.sim_clock_ppm,
+            ..ServerConfig::ephemeral()
+        })?;
         let a = server.addrs();
         let client = RtdeClient::connect(&RtdeConfig {
             host: a.rtde.ip().to_string(),
@@ -101,7 +119,7 @@ fn main() -> anyhow::Result<()> {
             "bench-jitter: robot = UR10 simulator over RTDE at {}",
             a.rtde
         );
-        measure(&cli, &prefix, link, source, stop_source)
+        measure(&cli, &prefix, link, source, stop_source, Some(&server))
     } else {
         let source = {
             let (p, s) = (prefix.clone(), stop_source.clone());
@@ -117,6 +135,7 @@ fn main() -> anyhow::Result<()> {
             ModelRobotLink::new(start_pose, 0.03),
             source,
             stop_source,
+            None,
         )
     }
 }
@@ -128,6 +147,7 @@ fn measure<L: RobotLink>(
     link: L,
     source: std::thread::JoinHandle<anyhow::Result<u64>>,
     stop_source: Arc<AtomicBool>,
+    sim: Option<&UrSimServer>,
 ) -> anyhow::Result<()> {
     let ports = LoopPorts::open(prefix)?;
     let nudge = NudgeInput::bind("127.0.0.1:0".parse()?)?;
@@ -146,6 +166,8 @@ fn measure<L: RobotLink>(
         2_000_000_000,
     )
     .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let pacing = lp.set_pacing(cli.pacing.into());
+    eprintln!("bench-jitter: pacing {pacing:?}");
     let _load =
         (cli.load_threads > 0).then(|| CpuLoad::start(cli.load_threads, Some(cli.load_cpu)));
     eprintln!(
@@ -166,6 +188,13 @@ fn measure<L: RobotLink>(
             .expect("spawn record-drain thread");
         apply_rt(cli);
         let reason = lp.run_observed(&stop, |w, c| {
+            // The simulator's figures start once the loop's own pacing settled (the set-up
+            // fed the servo program from another phase).
+            if wake.len() == 10
+                && let Some(s) = sim
+            {
+                s.reset_command_timing();
+            }
             if wake.len() < wake.capacity() {
                 wake.push(w.min(u32::MAX as u64) as u32);
                 compute.push(c.min(u32::MAX as u64) as u32);
@@ -175,26 +204,60 @@ fn measure<L: RobotLink>(
         eprintln!("bench-jitter: loop stopped: {reason:?}");
         drainer.join().unwrap_or(0)
     });
+    // Before the link ends its session: the timing of the run, not of the stop.
+    let timing = sim.map(UrSimServer::command_timing);
     timer.join().ok();
     stop_source.store(true, Ordering::Relaxed);
     let answered = source
         .join()
         .map_err(|_| anyhow::anyhow!("chunk source panicked"))??;
+    let figures = RunFigures {
+        counters: lp.counters,
+        pacing: lp.pacing(),
+        clamps: lp.core().envelope().clamps,
+        answered,
+        records: drain,
+        timing,
+    };
+    print_figures(&mut wake, &mut compute, &figures, cyclictest)
+}
+
+/// What a run counted besides its latencies.
+struct RunFigures {
+    counters: rt_loop::control_loop::LoopCounters,
+    pacing: rt_loop::rt_setup::Pacing,
+    clamps: u64,
+    answered: u64,
+    records: u64,
+    timing: Option<ur_sim::command_timing::CommandTimingStats>,
+}
+
+/// Prints the run's table, its counters, the simulator's command timing and cyclictest's
+/// figures beside the loop's.
+fn print_figures(
+    wake: &mut [u32],
+    compute: &mut [u32],
+    f: &RunFigures,
+    cyclictest: Option<std::process::Child>,
+) -> anyhow::Result<()> {
     let period = CONTROL_PERIOD_NS;
-    let wake_s = LatencySummary::from_ns(&mut wake, period);
-    let compute_s = LatencySummary::from_ns(&mut compute, period);
+    let wake_s = LatencySummary::from_ns(wake, period);
+    let compute_s = LatencySummary::from_ns(compute, period);
     println!("{TABLE_HEADER}");
     println!("{}", wake_s.row("rt-loop wake-up latency"));
     println!("{}", compute_s.row("rt-loop cycle compute"));
-    let c = &lp.counters;
+    let c = &f.counters;
     println!(
-        "\nrt-loop: {} cycles, {} deadline misses (work done after the next period began), {} chunks answered, {} records, {} envelope clamps",
-        c.cycles,
-        c.deadline_misses,
-        answered,
-        drain,
-        lp.core().envelope().clamps
+        "\nrt-loop: {} cycles, {} deadline misses (work done after the next period began), {} robot-paced cycles without a new state, {} chunks answered, {} records, {} envelope clamps",
+        c.cycles, c.deadline_misses, c.state_timeouts, f.answered, f.records, f.clamps
     );
+    if let Some(t) = &f.timing {
+        println!(
+            "simulator, per controller cycle of the run ({:?} pacing): {}",
+            f.pacing,
+            t.line()
+        );
+    }
     if let Some(child) = cyclictest {
         compare_with_cyclictest(child, &wake_s, &compute_s, c.deadline_misses)?;
     }
@@ -254,6 +317,7 @@ fn apply_rt(cli: &Cli) {
         cpu: cli.cpu as i32,
         lock_memory: true,
         prefault_stack_kib: 256,
+        ..RtConfig::default()
     });
     for line in rt.lines() {
         eprintln!("{line}");
