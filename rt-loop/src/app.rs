@@ -164,6 +164,10 @@ pub struct RunSummary {
     pub command: CommandStats,
     /// Wake-up latency p99 over the run (5 µs resolution), ns.
     pub wake_p99_ns: u64,
+    /// The core's `step` (no IO) p99 over the run (5 µs resolution), ns.
+    pub core_step_p99_ns: u64,
+    /// The whole cycle (core and IO) p99 over the run (5 µs resolution), ns.
+    pub cycle_p99_ns: u64,
     /// Record items dropped.
     pub recorder_drops: u64,
     /// Nudge packets dropped.
@@ -373,6 +377,8 @@ fn run_loop<L: RobotLink>(
         envelope_clamps: lp.core().envelope().clamps,
         command: *lp.core().stats(),
         wake_p99_ns: lp.wake_histogram.quantile_ns(0.99),
+        core_step_p99_ns: lp.core_step_histogram.quantile_ns(0.99),
+        cycle_p99_ns: lp.compute_histogram.quantile_ns(0.99),
         recorder_drops: lp.recorder_drops(),
         nudge_drops: lp.intake().dropped() + lp.nudge_foreign(),
         episode: None,
@@ -490,6 +496,11 @@ pub fn print_summary(s: &RunSummary) {
             s.state_timeouts
         ),
     }
+    eprintln!(
+        "rt-loop: cycle p99 over the run {:.0} µs, of which the core's step (no IO) p99 {:.0} µs",
+        s.cycle_p99_ns as f64 / 1e3,
+        s.core_step_p99_ns as f64 / 1e3
+    );
     if let Some(p) = &s.episode {
         eprintln!("rt-loop: episode {}", p.display());
     }

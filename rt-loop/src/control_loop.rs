@@ -45,6 +45,18 @@ pub struct LoopCounters {
     pub state_timeouts: u64,
 }
 
+/// What one cycle took.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CycleTiming {
+    /// How late the cycle started (see [`ControlLoop::run_observed`]), ns.
+    pub wake_latency_ns: u64,
+    /// The whole cycle: robot link, nudge socket, chunk port, core, sending, publishing and
+    /// records, ns.
+    pub compute_ns: u64,
+    /// The core's `step` alone, the pure computation within `compute_ns`, ns.
+    pub core_step_ns: u64,
+}
+
 /// The loop and everything it owns.
 pub struct ControlLoop<'q, L: RobotLink> {
     core: ControlCore,
@@ -64,6 +76,13 @@ pub struct ControlLoop<'q, L: RobotLink> {
     pub wake_latency: LatencyWindow<STATS_WINDOW>,
     /// Compute time of the last cycles, ns.
     pub compute: LatencyWindow<STATS_WINDOW>,
+    /// Time of the core's `step` alone (pure computation, no IO) in every cycle since
+    /// start, ns.
+    pub core_step_histogram: RunHistogram,
+    /// Time of every whole cycle (wake-up to the end of its IO) since start, ns.
+    pub compute_histogram: RunHistogram,
+    /// The core's `step` in the last cycle, ns.
+    last_core_step_ns: u64,
     /// Wake-up latency of every cycle since start (whole-run percentiles, as cyclictest's).
     pub wake_histogram: RunHistogram,
     /// Counters.
@@ -115,6 +134,9 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             last_gate_open: 0,
             wake_latency: LatencyWindow::new(),
             compute: LatencyWindow::new(),
+            core_step_histogram: RunHistogram::new(),
+            compute_histogram: RunHistogram::new(),
+            last_core_step_ns: 0,
             wake_histogram: RunHistogram::new(),
             counters: LoopCounters::default(),
             panic_after_cycles: None,
@@ -197,12 +219,14 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             self.counters.chunks_received += 1;
         }
         let feedback = feedback_of(&self.state);
+        let step_start = monotonic_now_ns();
         let out = self.core.step(&CycleInput {
             now_ns,
             robot: &feedback,
             nudge: self.intake.latest(),
             chunk: got_chunk.then_some(&self.chunk),
         });
+        self.last_core_step_ns = monotonic_now_ns() - step_start;
         // Idle too: a link whose controller wants a command every cycle (RTDE's servo program
         // and its watchdog) sends a hold now, in this controller cycle, not before the next
         // cycle's own command (which would give that controller cycle two).
@@ -281,11 +305,11 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
     /// safely first); returns why it stopped. The pacing ([`Self::set_pacing`]) says what
     /// starts each cycle.
     pub fn run(&mut self, stop: &AtomicBool) -> StopReason {
-        self.run_observed(stop, |_, _| {})
+        self.run_observed(stop, |_| {})
     }
 
-    /// [`Self::run`], calling `observe(wake_latency_ns, compute_ns)` after every cycle (for
-    /// benchmarks; it must not allocate on a real-time run).
+    /// [`Self::run`], calling `observe` with every cycle's [`CycleTiming`] (for benchmarks;
+    /// it must not allocate on a real-time run).
     ///
     /// Timer pacing: the wake-up latency is how late the thread woke after its
     /// CLOCK_MONOTONIC deadline (what cyclictest measures). Robot pacing: how long after the
@@ -296,7 +320,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
     pub fn run_observed(
         &mut self,
         stop: &AtomicBool,
-        mut observe: impl FnMut(u64, u64),
+        mut observe: impl FnMut(CycleTiming),
     ) -> StopReason {
         let mut deadline = monotonic_now_ns() + CONTROL_PERIOD_NS;
         let mut last_rx = self.link.last_receive_ns();
@@ -330,7 +354,13 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             self.wake_latency.push(latency);
             self.wake_histogram.push(latency);
             self.compute.push(done - wake);
-            observe(latency, done - wake);
+            self.compute_histogram.push(done - wake);
+            self.core_step_histogram.push(self.last_core_step_ns);
+            observe(CycleTiming {
+                wake_latency_ns: latency,
+                compute_ns: done - wake,
+                core_step_ns: self.last_core_step_ns,
+            });
             if done > due + CONTROL_PERIOD_NS {
                 self.counters.deadline_misses += 1;
             }

@@ -396,7 +396,8 @@ fn run_for(rig: &mut Rig, seconds: u64) -> (u64, Vec<u64>) {
     let server = &rig.server;
     ALLOCATIONS.with(|a| a.set(0));
     COUNTING.with(|c| c.set(true));
-    rig.lp.run_observed(&stop, |wake, _| {
+    rig.lp.run_observed(&stop, |timing| {
+        let wake = timing.wake_latency_ns;
         if latencies.len() == SETTLE_CYCLES {
             // The test's own bookkeeping, not the loop's: not counted.
             COUNTING.with(|c| c.set(false));

@@ -156,6 +156,7 @@ fn measure<L: RobotLink>(
     let cycles = (cli.duration_s * 1_000_000_000 / CONTROL_PERIOD_NS) as usize + 1_000;
     let mut wake: Vec<u32> = Vec::with_capacity(cycles);
     let mut compute: Vec<u32> = Vec::with_capacity(cycles);
+    let mut core_step: Vec<u32> = Vec::with_capacity(cycles);
     let mut lp = ControlLoop::new(
         CoreConfig::default(),
         link,
@@ -187,7 +188,7 @@ fn measure<L: RobotLink>(
             })
             .expect("spawn record-drain thread");
         apply_rt(cli);
-        let reason = lp.run_observed(&stop, |w, c| {
+        let reason = lp.run_observed(&stop, |t| {
             // The simulator's figures start once the loop's own pacing settled (the set-up
             // fed the servo program from another phase).
             if wake.len() == 10
@@ -196,8 +197,9 @@ fn measure<L: RobotLink>(
                 s.reset_command_timing();
             }
             if wake.len() < wake.capacity() {
-                wake.push(w.min(u32::MAX as u64) as u32);
-                compute.push(c.min(u32::MAX as u64) as u32);
+                wake.push(t.wake_latency_ns.min(u32::MAX as u64) as u32);
+                compute.push(t.compute_ns.min(u32::MAX as u64) as u32);
+                core_step.push(t.core_step_ns.min(u32::MAX as u64) as u32);
             }
         });
         done.store(true, Ordering::Relaxed);
@@ -219,7 +221,11 @@ fn measure<L: RobotLink>(
         records: drain,
         timing,
     };
-    print_figures(&mut wake, &mut compute, &figures, cyclictest)
+    print_figures(
+        [&mut wake, &mut compute, &mut core_step],
+        &figures,
+        cyclictest,
+    )
 }
 
 /// What a run counted besides its latencies.
@@ -235,17 +241,22 @@ struct RunFigures {
 /// Prints the run's table, its counters, the simulator's command timing and cyclictest's
 /// figures beside the loop's.
 fn print_figures(
-    wake: &mut [u32],
-    compute: &mut [u32],
+    [wake, compute, core_step]: [&mut [u32]; 3],
     f: &RunFigures,
     cyclictest: Option<std::process::Child>,
 ) -> anyhow::Result<()> {
     let period = CONTROL_PERIOD_NS;
     let wake_s = LatencySummary::from_ns(wake, period);
     let compute_s = LatencySummary::from_ns(compute, period);
+    let core_s = LatencySummary::from_ns(core_step, period);
     println!("{TABLE_HEADER}");
     println!("{}", wake_s.row("rt-loop wake-up latency"));
-    println!("{}", compute_s.row("rt-loop cycle compute"));
+    println!("{}", compute_s.row("rt-loop whole cycle (core + IO)"));
+    println!("{}", core_s.row("rt-loop core step (no IO)"));
+    println!(
+        "IO and bookkeeping around the core: p50 {:.1} µs",
+        (compute_s.p50_us - core_s.p50_us).max(0.0)
+    );
     let c = &f.counters;
     println!(
         "\nrt-loop: {} cycles, {} deadline misses (work done after the next period began), {} robot-paced cycles without a new state, {} chunks answered, {} records, {} envelope clamps",
