@@ -62,7 +62,7 @@ pub struct Cli {
     /// Override `rt.pacing`: `timer` (the loop's own 8 ms deadline) or `robot` (each cycle
     /// starts when the controller's state package arrives).
     #[arg(long, value_enum)]
-    pub pacing: Option<PacingArg>,
+    pub pacing: Option<Pacing>,
     /// Do not lock memory.
     #[arg(long)]
     pub no_mlock: bool,
@@ -111,7 +111,7 @@ impl Cli {
             c.rt.cpu = v;
         }
         if let Some(v) = self.pacing {
-            c.rt.pacing = v.into();
+            c.rt.pacing = v;
         }
         if self.no_mlock {
             c.rt.lock_memory = false;
@@ -124,24 +124,6 @@ impl Cli {
         }
         c.validate()?;
         Ok(c)
-    }
-}
-
-/// `--pacing`'s values (`rt.pacing` in the file).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum PacingArg {
-    /// The loop's own CLOCK_MONOTONIC deadline.
-    Timer,
-    /// The controller's state package.
-    Robot,
-}
-
-impl From<PacingArg> for Pacing {
-    fn from(p: PacingArg) -> Self {
-        match p {
-            PacingArg::Timer => Pacing::Timer,
-            PacingArg::Robot => Pacing::Robot,
-        }
     }
 }
 

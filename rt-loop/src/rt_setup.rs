@@ -3,7 +3,17 @@
 //! clear warning and the loop runs on without it (normal scheduling, unlocked memory).
 
 /// What starts a cycle of the loop.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Deserialize,
+    serde::Serialize,
+    clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Pacing {
     /// The loop's own CLOCK_MONOTONIC deadline every 8 ms; the robot's state is polled.

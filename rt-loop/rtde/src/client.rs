@@ -9,6 +9,7 @@
 //! half is [`ClientCodec`], usable without sockets.
 
 mod codec;
+mod rx_stamp;
 mod session;
 
 pub use codec::{

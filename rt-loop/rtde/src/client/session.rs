@@ -10,6 +10,7 @@ use super::codec::{
     ClientCodec, INPUT_TYPES, OUTPUT_TYPES, RobotStateSample, ServoCommand, input_names,
     output_names,
 };
+use super::rx_stamp::{clock_ns, enable_rx_timestamps, rx_stamp_of};
 use crate::RtdeError;
 use crate::messages::{ControllerVersion, PROTOCOL_VERSION, Reply, encode};
 use crate::recipe::Recipe;
@@ -74,33 +75,6 @@ pub struct RtdeClient {
     /// CLOCK_MONOTONIC (from `SO_TIMESTAMPNS`); `None` until one arrived or where the socket
     /// gives none.
     rx_stamp_ns: Option<u64>,
-}
-
-/// Nanoseconds on `clock` (CLOCK_MONOTONIC or CLOCK_REALTIME).
-fn clock_ns(clock: libc::clockid_t) -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; both clocks exist on every Linux.
-    unsafe { libc::clock_gettime(clock, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// Asks the kernel to stamp every received segment (`SO_TIMESTAMPNS`, CLOCK_REALTIME); the
-/// stamps come with `recvmsg` as control messages. Refused, reads simply carry none.
-fn enable_rx_timestamps(fd: libc::c_int) {
-    let on: libc::c_int = 1;
-    // SAFETY: `fd` is an open socket and `on` a valid c_int of the size passed.
-    unsafe {
-        libc::setsockopt(
-            fd,
-            libc::SOL_SOCKET,
-            libc::SO_TIMESTAMPNS,
-            (&on as *const libc::c_int).cast::<libc::c_void>(),
-            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
-        )
-    };
 }
 
 fn resolve(host: &str, port: u16) -> Result<SocketAddr, RtdeError> {
@@ -483,21 +457,4 @@ impl RtdeClient {
     pub fn last_text_level(&self) -> Option<u8> {
         self.last_text_level
     }
-}
-
-/// The `SCM_TIMESTAMPNS` stamp (CLOCK_REALTIME, ns) among `msg`'s control messages, if any.
-fn rx_stamp_of(msg: &libc::msghdr) -> Option<u64> {
-    // SAFETY: `msg` was filled by a successful recvmsg, so its control buffer holds
-    // `msg_controllen` bytes of well-formed control messages that CMSG_FIRSTHDR/NXTHDR walk.
-    unsafe {
-        let mut c = libc::CMSG_FIRSTHDR(msg);
-        while !c.is_null() {
-            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
-                let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::timespec>());
-                return Some(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64);
-            }
-            c = libc::CMSG_NXTHDR(msg, c);
-        }
-    }
-    None
 }

@@ -18,14 +18,13 @@ use bench::jitter::{
     serve_chunks, spawn_cyclictest,
 };
 use clap::Parser;
-use rt_loop::app::PacingArg;
 use rt_loop::control_core::CoreConfig;
 use rt_loop::control_loop::ControlLoop;
 use rt_loop::nudge_input::NudgeInput;
 use rt_loop::ports::LoopPorts;
 use rt_loop::recorder::{RecordSink, new_queue};
 use rt_loop::robot_link::RobotLink;
-use rt_loop::rt_setup::{RtConfig, apply};
+use rt_loop::rt_setup::{Pacing, RtConfig, apply};
 use rt_loop::rtde_link::RtdeLink;
 use rtde::{RtdeClient, RtdeConfig};
 use shm_types::dims::CONTROL_PERIOD_NS;
@@ -59,7 +58,7 @@ struct Cli {
     /// What starts a cycle (`robot` needs `--sim`: the loop waits for the simulator's state
     /// package).
     #[arg(long, value_enum, default_value = "timer")]
-    pacing: PacingArg,
+    pacing: Pacing,
     /// CPU of the simulator's controller thread (SCHED_FIFO, 10 below the loop); with
     /// `--sim`. Default: the load's CPU, the other core.
     #[arg(long)]
@@ -167,7 +166,7 @@ fn measure<L: RobotLink>(
         2_000_000_000,
     )
     .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let pacing = lp.set_pacing(cli.pacing.into());
+    let pacing = lp.set_pacing(cli.pacing);
     eprintln!("bench-jitter: pacing {pacing:?}");
     let _load =
         (cli.load_threads > 0).then(|| CpuLoad::start(cli.load_threads, Some(cli.load_cpu)));
@@ -231,7 +230,7 @@ fn measure<L: RobotLink>(
 /// What a run counted besides its latencies.
 struct RunFigures {
     counters: rt_loop::control_loop::LoopCounters,
-    pacing: rt_loop::rt_setup::Pacing,
+    pacing: Pacing,
     clamps: u64,
     answered: u64,
     records: u64,
