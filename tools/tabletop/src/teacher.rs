@@ -1,15 +1,19 @@
 //! Scripted teachers, standing in for the person with the VR controller. A teacher watches the
-//! robot and the true object pose; when the robot heads for a near-miss (the grasp point or
-//! the placement off by more than half the task's tolerance) it reacts after a delay, holds
-//! the button and moves its hand (the device pose) in the direction of the true error, closing
-//! the loop on what it sees like a person would (limited precision, hand tremor), then lets go
-//! once the critical moment has passed.
+//! robot, the object and the target; when the robot heads for a near-miss (the gripper low
+//! within a hand's reach of the object but not over it, or the held object over the target
+//! but off its place) it reacts after a delay, holds the button and moves its hand (the
+//! device pose) against the error it sees, closing the loop on the robot's motion like a
+//! person would (limited precision, hand tremor). Off by more than the fingers' clearance,
+//! it keeps the gripper above the object's top (a finger would strike the object and push it
+//! away); over the object but hovering above the depth it could close at, it pushes down.
+//! Optionally it also works the controller's trigger ([`TeacherConfig::use_trigger`]). It
+//! lets go once the critical moment has passed.
 //!
 //! Its output is the device sample a real controller streams, encoded as the 84-byte nudge
 //! packet; it never writes actions. The packet goes through the same nudge filter as a
 //! person's.
 
-use super::contact::{object_centre, pour_lip};
+use super::contact::{MAX_PAD_OFFSET, object_centre, pour_lip};
 use super::scene::Scene;
 use super::task::{TARGET_POSITION, TaskKind};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -82,12 +86,23 @@ pub struct TeacherConfig {
     pub gain: f64,
     /// Fastest hand motion, m/s.
     pub max_hand_speed: f64,
-    /// Longest press, s.
+    /// Longest press while aligning the gripper or the object, s.
     pub max_press_s: f64,
     /// Device stream rate, Hz.
     pub rate_hz: f64,
     /// Where the hand rests, device frame, m.
     pub rest: Vector3<f64>,
+    /// How far (horizontally) the gripper may be from the object for the teacher to take it
+    /// for a near-miss of the grasp and correct it, m. (A held object is watched within
+    /// [`PLACE_RADIUS`] of its target: farther, it is still on its way.)
+    pub watch_radius: f64,
+    /// Whether the teacher also uses the controller's gripper trigger while it corrects: it
+    /// keeps the gripper open until the fingers are around the object and closes it then,
+    /// and keeps it closed over the target until the object is over its place. Off by
+    /// default, as the paper's nudges are pose corrections: with it the teacher rescues about
+    /// as often (pick-and-place's far row and OOD: 44/80 against 42/80 without), but the
+    /// adapter learns less from such rollouts (cell 3: 0/10 → 3/10 against 0/10 → 8/10).
+    pub use_trigger: bool,
 }
 
 impl Default for TeacherConfig {
@@ -102,8 +117,21 @@ impl Default for TeacherConfig {
             max_press_s: 4.0,
             rate_hz: 60.0,
             rest: Vector3::new(0.3, -0.3, 1.0),
+            watch_radius: 0.12,
+            use_trigger: false,
         }
     }
+}
+
+/// Where a corrected grasp is in its course.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum GraspStage {
+    /// Moving the gripper over the object (and down to it), the gripper held open.
+    Aligning,
+    /// The trigger pulled: the fingers closing on the object.
+    Closing { since_ns: u64 },
+    /// The object held: the button kept until the lift has begun.
+    Lifting { since_ns: u64, from_z: f64 },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -116,6 +144,7 @@ enum Phase {
         since_ns: u64,
         grasping: bool,
         bias: Vector3<f64>,
+        stage: GraspStage,
     },
     Letting {
         since_ns: u64,
@@ -129,15 +158,84 @@ pub struct Teacher {
     rng: StdRng,
     phase: Phase,
     hand: Vector3<f64>,
+    trigger: Option<f64>,
     sequence: u32,
     next_ns: u64,
     last_ns: u64,
     presses: u32,
+    last_tcp_z: Option<f64>,
+    descent: f64,
 }
 
-/// The error the teacher sees: where the robot should be minus where it is heading (x, y),
-/// and whether it concerns the grasp (true) or the placement.
-pub fn near_miss(scene: &Scene) -> Option<(Vector3<f64>, f64, bool)> {
+/// What the teacher sees at one moment of a task.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Seen {
+    /// Where the gripper (grasp) or the held object (placement) should be minus where it is,
+    /// horizontally (z = 0), m.
+    pub error: Vector3<f64>,
+    /// Errors below this are no near-miss: half the task's tolerance, m.
+    pub tolerance: f64,
+    /// Whether it concerns the grasp (true) or the placement.
+    pub grasping: bool,
+    /// Grasp: the height the fingertips should reach minus where they are, m (negative: go
+    /// down); 0 for a placement.
+    pub height_error: f64,
+    /// Grasp: the fingertips are deep enough around the object to close on it.
+    pub deep_enough: bool,
+    /// Grasp: how far the fingertips are above the object's top, m (negative: below it).
+    pub above_top: f64,
+    /// Grasp: the sideways error along the closing axis beyond which the fingers, down
+    /// beside the object, would strike it, m.
+    pub clearance: f64,
+    /// Grasp: the gripper's closing axis in the table plane (unit, z = 0).
+    pub closing_axis: Vector3<f64>,
+}
+
+impl Seen {
+    /// Whether an error `e` (as the teacher sees it) is small enough to go on: before a grasp,
+    /// under half the clearance along the closing axis and under half the pads' centring
+    /// limit along them; before a release, under the tolerance.
+    pub fn aligned(&self, e: &Vector3<f64>) -> bool {
+        if !self.grasping {
+            return e.norm() <= self.tolerance;
+        }
+        let along = e.dot(&self.closing_axis).abs();
+        let across = (e - self.closing_axis * e.dot(&self.closing_axis)).norm();
+        along <= 0.5 * self.clearance && across <= 0.5 * MAX_PAD_OFFSET
+    }
+
+    /// Whether, down beside the object, moving by `e` would strike it with a finger.
+    pub fn strikes(&self, e: &Vector3<f64>) -> bool {
+        self.grasping && e.dot(&self.closing_axis).abs() > self.clearance
+    }
+}
+
+/// Height of the top of the task's object where it starts, m.
+fn object_top(g: &super::task::TaskGeometry) -> f64 {
+    match g.kind {
+        TaskKind::PickPlace => g.cube,
+        TaskKind::Pouring => g.cup_height,
+        TaskKind::CupUpright => 2.0 * g.cup_radius,
+        TaskKind::Insertion => g.part_height,
+    }
+}
+
+/// A held object this close to its target (horizontally) is watched for a near-miss of the
+/// placement, m.
+pub const PLACE_RADIUS: f64 = 0.08;
+
+/// An object this close to the target (horizontally) has been placed, m.
+const PLACED_RADIUS: f64 = 0.10;
+
+/// How deep a person aims the fingertips below the object's top, m.
+const AIM_DEPTH: f64 = 0.032;
+/// Fingertips this far below the object's top are deep enough to close, m.
+const CLOSE_DEPTH: f64 = 0.020;
+
+/// The near-miss the teacher sees, if any: before a grasp, the gripper low over the table
+/// within `watch_radius` of the object with its fingers open; while holding, the object
+/// within [`PLACE_RADIUS`] of the target.
+pub fn near_miss(scene: &Scene, watch_radius: f64) -> Option<Seen> {
     let g = scene.geometry();
     let tcp = scene.tcp().position;
     let obj = scene.object();
@@ -147,16 +245,34 @@ pub fn near_miss(scene: &Scene) -> Option<(Vector3<f64>, f64, bool)> {
             return None;
         }
         let c = object_centre(obj);
+        if (c.xy() - nalgebra::Vector2::new(tx, ty)).norm() < PLACED_RADIUS {
+            // The object is at its target already: placed, nothing to grasp.
+            return None;
+        }
         let e = Vector3::new(c.x - tcp.x, c.y - tcp.y, 0.0);
-        let low = tcp.z < obj.shape.bounding_radius() * 2.0 + 0.12;
-        let close = e.norm() < 0.06;
+        let top = object_top(g);
+        let low = tcp.z < top + 0.15;
+        let close = e.norm() < watch_radius;
         let clearance = (g.open_width - super::contact::width(&obj.shape)) / 2.0;
+        let x = scene.tcp().rotation * Vector3::x();
+        let closing_axis = Vector3::new(x.x, x.y, 0.0)
+            .try_normalize(1e-9)
+            .unwrap_or_else(Vector3::x);
         let tol = if g.kind == TaskKind::CupUpright {
             clearance
         } else {
             clearance.min(0.012)
         };
-        (low && close).then_some((e, 0.5 * tol, true))
+        (low && close).then_some(Seen {
+            error: e,
+            tolerance: 0.5 * tol,
+            grasping: true,
+            height_error: (top - AIM_DEPTH) - tcp.z,
+            deep_enough: tcp.z <= top - CLOSE_DEPTH,
+            above_top: tcp.z - top,
+            clearance,
+            closing_axis,
+        })
     } else {
         let (at, tol) = match g.kind {
             TaskKind::PickPlace => (object_centre(obj), (g.box_inner - g.cube) / 2.0),
@@ -165,9 +281,25 @@ pub fn near_miss(scene: &Scene) -> Option<(Vector3<f64>, f64, bool)> {
             TaskKind::Pouring => (pour_lip(obj, g.cup_radius).0, g.target_cup_radius - 0.01),
         };
         let e = Vector3::new(tx - at.x, ty - at.y, 0.0);
-        (e.norm() < 0.08).then_some((e, 0.5 * tol, false))
+        (e.norm() < PLACE_RADIUS).then_some(Seen {
+            error: e,
+            tolerance: 0.5 * tol,
+            grasping: false,
+            height_error: 0.0,
+            deep_enough: false,
+            above_top: 0.0,
+            clearance: tol,
+            closing_axis: Vector3::x(),
+        })
     }
 }
+
+/// Fingertips lower than this above the object's top strike it when moved sideways by more
+/// than the clearance, m.
+const LIFT_OVER: f64 = 0.01;
+
+/// The gripper is stopped or nearly so vertically (a person sees it hover), m/s.
+const HOVER_SPEED: f64 = 0.02;
 
 impl Teacher {
     /// A teacher; its imprecision and tremor draw from `seed`.
@@ -176,10 +308,13 @@ impl Teacher {
             rng: StdRng::seed_from_u64(seed),
             phase: Phase::Watching,
             hand: cfg.rest,
+            trigger: None,
             sequence: 0,
             next_ns: 0,
             last_ns: 0,
             presses: 0,
+            last_tcp_z: None,
+            descent: 0.0,
             cfg,
         }
     }
@@ -194,27 +329,50 @@ impl Teacher {
         matches!(self.phase, Phase::Pressing { .. })
     }
 
+    /// Whether what it sees calls for a correction: an error beyond the tolerance, or (before
+    /// a grasp) the gripper hovering above the depth it could close at.
+    fn wants(&self, seen: &Seen) -> bool {
+        let hovering_high = seen.grasping
+            && !seen.deep_enough
+            && seen.height_error < 0.0
+            && seen.height_error > -0.03
+            && self.descent < HOVER_SPEED;
+        !seen.aligned(&seen.error) || hovering_high
+    }
+
     /// Watch the scene at `now_ns`; returns a device sample when one is due (at the stream rate).
     pub fn step(&mut self, now_ns: u64, scene: &Scene) -> Option<DeviceSample> {
         let dt = now_ns.saturating_sub(self.last_ns) as f64 * 1e-9;
         self.last_ns = now_ns;
-        let seen = near_miss(scene);
+        let z = scene.tcp().position.z;
+        if let Some(z0) = self.last_tcp_z
+            && dt > 0.0
+        {
+            // The descent speed a person perceives: smoothed over about 0.1 s.
+            let k = (dt / 0.1).min(1.0);
+            self.descent += ((z0 - z) / dt - self.descent) * k;
+        }
+        self.last_tcp_z = Some(z);
+        let seen = near_miss(scene, self.cfg.watch_radius);
         let s = |ns: u64| ns as f64 * 1e-9;
         self.phase = match self.phase {
             Phase::Watching => match seen {
-                Some((e, tol, _)) if e.norm() > tol => Phase::Reacting { since_ns: now_ns },
+                Some(v) if self.wants(&v) => Phase::Reacting { since_ns: now_ns },
                 _ => Phase::Watching,
             },
             Phase::Reacting { since_ns } => match seen {
-                Some((e, tol, grasping)) if e.norm() > tol => {
+                Some(v) if self.wants(&v) => {
                     if s(now_ns - since_ns) >= self.cfg.reaction_s {
                         self.presses += 1;
                         let bias =
                             Vector3::new(self.noise(), self.noise(), 0.0) * self.cfg.precision;
+                        // The trigger from the first sample of a grasp correction: open.
+                        self.trigger = (self.cfg.use_trigger && v.grasping).then_some(1.0);
                         Phase::Pressing {
                             since_ns: now_ns,
-                            grasping,
+                            grasping: v.grasping,
                             bias,
+                            stage: GraspStage::Aligning,
                         }
                     } else {
                         Phase::Reacting { since_ns }
@@ -226,28 +384,8 @@ impl Teacher {
                 since_ns,
                 grasping,
                 bias,
-            } => {
-                let over = s(now_ns - since_ns) > self.cfg.max_press_s;
-                // Hold while the same critical moment lasts: until the grasp closes or the
-                // object is released.
-                let moment = matches!(seen, Some((_, _, g)) if g == grasping);
-                if over || !moment {
-                    Phase::Letting { since_ns: now_ns }
-                } else {
-                    if let Some((e, _, _)) = seen {
-                        let mut v = (e + bias) * self.cfg.gain;
-                        if v.norm() > self.cfg.max_hand_speed {
-                            v *= self.cfg.max_hand_speed / v.norm();
-                        }
-                        self.hand += v * dt;
-                    }
-                    Phase::Pressing {
-                        since_ns,
-                        grasping,
-                        bias,
-                    }
-                }
-            }
+                stage,
+            } => self.pressing_step(now_ns, dt, scene, seen, since_ns, grasping, bias, stage),
             Phase::Letting { since_ns } => {
                 // The hand drifts back to rest after the release.
                 let k = (dt / 0.5).min(1.0);
@@ -259,6 +397,9 @@ impl Teacher {
                 }
             }
         };
+        if !self.pressing() {
+            self.trigger = None;
+        }
         if now_ns < self.next_ns {
             return None;
         }
@@ -275,8 +416,115 @@ impl Teacher {
             stamp_ns: now_ns,
             position: self.hand + tremor,
             rotation: UnitQuaternion::from_scaled_axis(wobble),
-            gripper: None,
+            gripper: self.trigger,
         })
+    }
+
+    /// One step with the button held: move the hand against the seen error (grasp: also down
+    /// to the object once over it and hovering), work the trigger, and decide when to let go.
+    #[allow(clippy::too_many_arguments)] // the pressing phase's fields, taken apart
+    fn pressing_step(
+        &mut self,
+        now_ns: u64,
+        dt: f64,
+        scene: &Scene,
+        seen: Option<Seen>,
+        since_ns: u64,
+        grasping: bool,
+        bias: Vector3<f64>,
+        stage: GraspStage,
+    ) -> Phase {
+        let s = |ns: u64| ns as f64 * 1e-9;
+        let letting = Phase::Letting { since_ns: now_ns };
+        let keep = |stage| Phase::Pressing {
+            since_ns,
+            grasping,
+            bias,
+            stage,
+        };
+        let trigger = self.cfg.use_trigger;
+        if !grasping {
+            // Placement: steer the object over its place; keep the gripper closed until it is.
+            let Some(v) = seen.filter(|v| !v.grasping) else {
+                return letting;
+            };
+            if s(now_ns - since_ns) > self.cfg.max_press_s {
+                return letting;
+            }
+            let seen_e = v.error + bias;
+            self.steer(seen_e, dt);
+            let aligned = v.aligned(&seen_e);
+            self.trigger = (trigger && !aligned).then_some(0.0);
+            return keep(GraspStage::Aligning);
+        }
+        match stage {
+            GraspStage::Aligning => {
+                let Some(v) = seen.filter(|v| v.grasping) else {
+                    return letting;
+                };
+                if s(now_ns - since_ns) > self.cfg.max_press_s {
+                    return letting;
+                }
+                let mut seen_e = v.error + bias;
+                let over = v.aligned(&seen_e);
+                if v.above_top < LIFT_OVER && v.strikes(&seen_e) {
+                    // Off by more than the fingers' clearance: not down beside the object
+                    // (a finger would strike it and push it away) but over its top until
+                    // the gripper is over it, as a person would hold it.
+                    seen_e.z = 2.0 * LIFT_OVER - v.above_top;
+                } else if over && !v.deep_enough && self.descent < HOVER_SPEED {
+                    // Over the object and hovering above the depth it could close at: down.
+                    seen_e.z = v.height_error;
+                }
+                self.steer(seen_e, dt);
+                if !trigger {
+                    return keep(GraspStage::Aligning);
+                }
+                if over && v.deep_enough {
+                    self.trigger = Some(0.0);
+                    keep(GraspStage::Closing { since_ns: now_ns })
+                } else {
+                    self.trigger = Some(1.0);
+                    keep(GraspStage::Aligning)
+                }
+            }
+            GraspStage::Closing { since_ns: closing } => {
+                self.trigger = Some(0.0);
+                if scene.holding() {
+                    let from_z = scene.tcp().position.z;
+                    keep(GraspStage::Lifting {
+                        since_ns: now_ns,
+                        from_z,
+                    })
+                } else if s(now_ns - closing) > 1.0 {
+                    letting
+                } else {
+                    keep(stage)
+                }
+            }
+            GraspStage::Lifting {
+                since_ns: lifting,
+                from_z,
+            } => {
+                self.trigger = Some(0.0);
+                let lifted = scene.tcp().position.z > from_z + 0.04;
+                if lifted || s(now_ns - lifting) > 1.5 || !scene.holding() {
+                    letting
+                } else {
+                    keep(stage)
+                }
+            }
+        }
+    }
+
+    /// Moves the hand at the configured gain against the seen error `seen_e`, no faster
+    /// than the fastest hand motion.
+    fn steer(&mut self, seen_e: Vector3<f64>, dt: f64) {
+        let mut v = seen_e * self.cfg.gain;
+        if v.norm() > self.cfg.max_hand_speed {
+            v *= self.cfg.max_hand_speed / v.norm();
+        }
+        self.hand += v * dt;
     }
 
     fn noise(&mut self) -> f64 {

@@ -19,6 +19,11 @@ struct Watched {
 /// Run the expert with a grasp error and watch it with a teacher (the teacher's output is
 /// only observed here, not applied).
 fn watch(kind: TaskKind, grasp_error: [f64; 2]) -> Watched {
+    watch_with(kind, grasp_error, TeacherConfig::default())
+}
+
+/// [`watch`] with a teacher configured as `cfg`.
+fn watch_with(kind: TaskKind, grasp_error: [f64; 2], teacher_cfg: TeacherConfig) -> Watched {
     let g = TaskGeometry::paper(kind);
     let p = Placement::at(0.0, -0.7);
     let mut cfg = WorldConfig::new(g, p, 11);
@@ -27,7 +32,7 @@ fn watch(kind: TaskKind, grasp_error: [f64; 2]) -> Watched {
     s.grasp_error = grasp_error;
     let traj = plan(&g, &p, &home_pose(), &s);
     let mut world = SimWorld::new(cfg);
-    let mut teacher = Teacher::new(TeacherConfig::default(), 3);
+    let mut teacher = Teacher::new(teacher_cfg, 3);
     let mut w = Watched {
         presses: 0,
         first_press_ns: None,
@@ -40,8 +45,9 @@ fn watch(kind: TaskKind, grasp_error: [f64; 2]) -> Watched {
     while (world.now_ns() as f64) < traj.duration() * 1e9 {
         let cmd = traj.sample((world.now_ns() + 8_000_000) as f64 * 1e-9);
         world.step(&cmd);
-        if let Some((e, tol, _)) = tabletop::teacher::near_miss(world.scene())
-            && e.norm() > tol
+        let radius = teacher_cfg.watch_radius;
+        if let Some(seen) = tabletop::teacher::near_miss(world.scene(), radius)
+            && seen.error.norm() > seen.tolerance
             && w.first_error_ns.is_none()
         {
             w.first_error_ns = Some(world.now_ns());
@@ -107,4 +113,53 @@ fn near_miss_gets_a_delayed_press_towards_the_true_error() {
     );
     // It lets go again: the last packets have the button released.
     assert_eq!(w.packets.last().unwrap()[6] & 1, 0);
+}
+
+#[test]
+fn while_the_grasp_is_off_the_trigger_holds_the_gripper_open_and_only_then() {
+    // 4 mm off along the closing axis of the insertion part (5 mm clearance): the teacher
+    // holds the button and works the trigger (flags bit 1, the value at bytes 76..84); with
+    // the button released it sends no gripper command.
+    let trigger = TeacherConfig {
+        use_trigger: true,
+        ..TeacherConfig::default()
+    };
+    let w = watch_with(TaskKind::Insertion, [0.004, 0.0], trigger);
+    let gripper = |p: &[u8; NUDGE_PACKET_LEN]| {
+        (p[6] & 2 == 2).then(|| f64::from_le_bytes(p[76..84].try_into().unwrap()))
+    };
+    // The first press (the grasp's): it begins with the gripper held open; the trigger
+    // closes it only once the teacher sees the gripper over the object, and for good.
+    let first: Vec<Option<f64>> = w
+        .packets
+        .iter()
+        .skip_while(|p| p[6] & 1 == 0)
+        .take_while(|p| p[6] & 1 == 1)
+        .map(gripper)
+        .collect();
+    assert!(first.len() > 5, "{} packets", first.len());
+    assert!(first[..5].iter().all(|g| *g == Some(1.0)), "{first:?}");
+    let closed_at = first
+        .iter()
+        .position(|g| *g == Some(0.0))
+        .unwrap_or(first.len());
+    assert!(
+        first[..closed_at].iter().all(|g| *g == Some(1.0)),
+        "{first:?}"
+    );
+    assert!(
+        first[closed_at..].iter().all(|g| *g == Some(0.0)),
+        "{first:?}"
+    );
+    assert!(
+        w.packets
+            .iter()
+            .filter(|p| p[6] & 1 == 0)
+            .all(|p| gripper(p).is_none()),
+        "no gripper command without the button"
+    );
+    // Without the trigger (the default), a press commands no gripper either.
+    let w = watch(TaskKind::Insertion, [0.004, 0.0]);
+    assert!(w.presses >= 1);
+    assert!(w.packets.iter().all(|p| gripper(p).is_none()));
 }
