@@ -195,7 +195,7 @@ pub fn run_task(task: TaskKind, policy: &Path, opts: &RunOptions) -> anyhow::Res
         });
         cache.stage(&format!("eval-{}", v.slug()), &key, || {
             let b = bar(eval_jobs.len(), task, &format!("eval {}", v.name()));
-            let r = run_trials(task, spec, &eval_jobs, opts.workers, &b);
+            let r = run_trials(task, spec, &eval_jobs, opts.workers, None, &b);
             b.finish_and_clear();
             r
         })
@@ -282,7 +282,7 @@ fn select(
         jobs.extend(condition_jobs(c, &format!("OOD{k}"), s.trials, sel));
     }
     let b = bar(jobs.len(), task, "select");
-    let rec = run_trials(task, base, &jobs, workers, &b)?;
+    let rec = run_trials(task, base, &jobs, workers, None, &b)?;
     b.finish_and_clear();
     let cells = by_cell(&rec);
     let ood: Vec<(Condition, usize)> = candidates

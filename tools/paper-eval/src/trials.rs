@@ -5,12 +5,13 @@
 use anyhow::Context;
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
-use sim_eval::evaluation::{PolicyChunkSource, RolloutConfig, run_rollout};
-use sim_eval::sim_world::WorldConfig;
+use sim_eval::evaluation::{PolicyChunkSource, RolloutConfig, RolloutResult, run_rollout};
+use sim_eval::sim_world::{WorldConfig, sub_seed};
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use tabletop::task::{Placement, TaskGeometry, TaskKind};
+use tabletop::teacher::{Teacher, TeacherConfig};
 
 /// One rollout to run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -45,6 +46,13 @@ pub struct TrialRecord {
     pub clamped_cycles: u64,
     /// 125 Hz servo cycles.
     pub servo_cycles: u64,
+    /// Teacher button presses (0 without a teacher).
+    #[serde(default)]
+    pub presses: u32,
+    /// How it failed, in words (the judgement, why the object was never held, why the loop
+    /// stopped); empty on success.
+    #[serde(default)]
+    pub failure: String,
 }
 
 /// A policy to evaluate: a package and optionally an adapter over it.
@@ -56,13 +64,15 @@ pub struct PolicySpec {
     pub adapter: Option<PathBuf>,
 }
 
-/// Runs `jobs` with `spec` on `workers` threads; `bar` advances per finished rollout. The
-/// records come back in the jobs' order.
+/// Runs `jobs` with `spec` on `workers` threads, corrected by the scripted teacher when
+/// `teacher` is given (seeded from each world's seed, as recorded rollouts are); `bar`
+/// advances per finished rollout. The records come back in the jobs' order.
 pub fn run_trials(
     task: TaskKind,
     spec: &PolicySpec,
     jobs: &[TrialJob],
     workers: usize,
+    teacher: Option<TeacherConfig>,
     bar: &ProgressBar,
 ) -> anyhow::Result<Vec<TrialRecord>> {
     let next = AtomicUsize::new(0);
@@ -80,7 +90,7 @@ pub fn run_trials(
                         loop {
                             let i = next.fetch_add(1, Ordering::Relaxed);
                             let Some(job) = jobs.get(i) else { break };
-                            let rec = run_one(task, job, &mut src)?;
+                            let rec = run_one(task, job, teacher, &mut src)?;
                             out.lock().expect("no worker panicked")[i] = Some(rec);
                             bar.inc(1);
                         }
@@ -110,6 +120,7 @@ fn geometry(task: TaskKind, short_cup: bool) -> TaskGeometry {
 fn run_one(
     task: TaskKind,
     job: &TrialJob,
+    teacher: Option<TeacherConfig>,
     src: &mut PolicyChunkSource,
 ) -> anyhow::Result<TrialRecord> {
     let world = WorldConfig::new(
@@ -117,7 +128,8 @@ fn run_one(
         Placement::at(job.xy[0], job.xy[1]),
         job.seed,
     );
-    let r = run_rollout(&RolloutConfig::new(world), src, None, None)
+    let mut t = teacher.map(|c| Teacher::new(c, sub_seed(job.seed, 9)));
+    let r = run_rollout(&RolloutConfig::new(world), src, t.as_mut(), None)
         .with_context(|| format!("{} trial {} (seed {})", job.condition, job.trial, job.seed))?;
     Ok(TrialRecord {
         job: job.clone(),
@@ -126,7 +138,27 @@ fn run_one(
         duration_s: r.duration_ns as f64 * 1e-9,
         clamped_cycles: r.command.clamped_cycles,
         servo_cycles: r.command.servo_cycles,
+        presses: r.presses,
+        failure: failure(&r),
     })
+}
+
+/// How a rollout failed, in words (empty when it succeeded).
+pub fn failure(r: &RolloutResult) -> String {
+    if r.success() {
+        return String::new();
+    }
+    let mut why = r.judgement.reason.to_string();
+    if r.events.grasps == 0 {
+        match r.events.last_grasp_failure {
+            Some(f) => why.push_str(&format!(" (never held: grasp {f:?})")),
+            None => why.push_str(" (never held: no grasp tried)"),
+        }
+    }
+    if let Some(stop) = r.stop_reason {
+        why.push_str(&format!(" (loop stopped: {stop:?})"));
+    }
+    why
 }
 
 /// Successes and trials of the records whose condition is `condition` (and, for ID, whose
