@@ -7,7 +7,8 @@
 //! Chunk latency uses a real policy package and adapter package when given (`--policy`,
 //! `--adapter`), otherwise fixture packages of the design brief's starting size (M = 64,
 //! D_c = 64, d = 96, a trunk of 3 cross-attention + MLP blocks); delivery and swap times always
-//! use the fixture.
+//! use the fixture. `--json` prints every figure as one JSON object on stdout (for scripts such
+//! as `tools/peers/pytorch`), the readable lines on stderr.
 
 use clap::Parser;
 use inference::loader::{LoadJob, Loader, LoaderConfig, LoaderEvent};
@@ -26,6 +27,7 @@ use shm_types::inference_to_rt::ActionChunk;
 use shm_types::rt_to_inference::{ChunkRequest, RobotState};
 use std::io::{Read, Write};
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
@@ -51,6 +53,19 @@ struct Args {
     /// Adapter package for `--policy` (default: a fixture adapter when no policy is given).
     #[arg(long, requires = "policy")]
     adapter: Option<std::path::PathBuf>,
+    /// Print every figure as one JSON object on stdout (the readable lines go to stderr).
+    #[arg(long)]
+    json: bool,
+}
+
+/// Set by `--json`: stdout then holds only the JSON object.
+static JSON: AtomicBool = AtomicBool::new(false);
+
+/// `println!`, or `eprintln!` under `--json`.
+macro_rules! out {
+    ($($arg:tt)*) => {
+        if JSON.load(Ordering::Relaxed) { eprintln!($($arg)*) } else { println!($($arg)*) }
+    };
 }
 
 fn percentiles(mut v: Vec<u32>) -> (u32, u32) {
@@ -244,8 +259,36 @@ fn swap_times(
     Ok(out)
 }
 
+/// Times and prints the chunk latency of the base policy and of the adapted one; returns the
+/// p50 and p99 of each, µs (base p50, base p99, adapted p50, adapted p99).
+fn report_chunks(
+    pkg: &PolicyPackage,
+    apkg: &AdapterPackage,
+    threads: usize,
+    chunks: usize,
+) -> anyhow::Result<(u32, u32, u32, u32)> {
+    let mut base = PolicyRunner::new(pkg, threads)?;
+    let mut adapted = PolicyRunner::new(pkg, threads)?;
+    adapted.swap_adapter(Some(Adapter::new(apkg, &pkg.manifest.dims, threads)?));
+    let (lb, la) = chunk_latencies(&mut base, &mut adapted, pkg, chunks)?;
+    let (b50, b99) = percentiles(lb);
+    let (a50, a99) = percentiles(la);
+    out!("chunk latency, base only:        p50 {b50} us  p99 {b99} us");
+    out!(
+        "chunk latency, base + adapter:   p50 {a50} us  p99 {a99} us (gate open: merged head every step, gate once)"
+    );
+    out!(
+        "adapter overhead: p50 {:+} us = {:+.1} %  p99 {:+.1} %  (target: under 5 %)",
+        a50 as i64 - b50 as i64,
+        100.0 * (a50 as f64 / b50 as f64 - 1.0),
+        100.0 * (a99 as f64 / b99 as f64 - 1.0)
+    );
+    Ok((b50, b99, a50, a99))
+}
+
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    JSON.store(args.json, Ordering::Relaxed);
     let tmp = tempfile::tempdir()?;
     let root = tmp.path();
     let fx = write_policy(&root.join("policy"), 1, FixtureSize::default())?;
@@ -269,7 +312,7 @@ fn main() -> anyhow::Result<()> {
         ),
     };
     let d = pkg.manifest.dims;
-    println!(
+    out!(
         "{what}: M={} T={} D_c={} d={} N={} threads={}",
         d.points_per_frame,
         d.cond_tokens,
@@ -279,31 +322,16 @@ fn main() -> anyhow::Result<()> {
         args.threads
     );
 
-    let mut base = PolicyRunner::new(&pkg, args.threads)?;
-    let mut adapted = PolicyRunner::new(&pkg, args.threads)?;
-    adapted.swap_adapter(Some(Adapter::new(&apkg, &d, args.threads)?));
-    let (lb, la) = chunk_latencies(&mut base, &mut adapted, &pkg, args.chunks)?;
-    let (b50, b99) = percentiles(lb);
-    let (a50, a99) = percentiles(la);
-    println!("chunk latency, base only:        p50 {b50} us  p99 {b99} us");
-    println!(
-        "chunk latency, base + adapter:   p50 {a50} us  p99 {a99} us (gate open: merged head every step, gate once)"
-    );
-    println!(
-        "adapter overhead: p50 {:+} us = {:+.1} %  p99 {:+.1} %  (target: under 5 %)",
-        a50 as i64 - b50 as i64,
-        100.0 * (a50 as f64 / b50 as f64 - 1.0),
-        100.0 * (a99 as f64 / b99 as f64 - 1.0)
-    );
+    let (b50, b99, a50, a99) = report_chunks(&pkg, &apkg, args.threads, args.chunks)?;
 
     let (i50, i99) = percentiles(iceoryx2_one_way_ns(args.round_trips)?);
     let (u50, u99) = percentiles(unix_one_way_ns(args.round_trips)?);
-    println!(
+    out!(
         "ActionChunk ({} B) one-way delivery, iceoryx2:    p50 {i50} ns  p99 {i99} ns",
         std::mem::size_of::<ActionChunk>()
     );
-    println!("ActionChunk one-way delivery, Unix socket pair:  p50 {u50} ns  p99 {u99} ns");
-    println!(
+    out!("ActionChunk one-way delivery, Unix socket pair:  p50 {u50} ns  p99 {u99} ns");
+    out!(
         "iceoryx2 / Unix socket: p50 {:.2}x  p99 {:.2}x",
         i50 as f64 / u50 as f64,
         i99 as f64 / u99 as f64
@@ -311,11 +339,25 @@ fn main() -> anyhow::Result<()> {
 
     let swaps = swap_times(root, &fixture_pkg, &fx, args.threads, args.swaps)?;
     let (s50, _) = percentiles(swaps.clone());
-    println!(
+    let s_max = swaps.iter().max().copied().unwrap_or(0);
+    out!(
         "adapter announcement -> first chunk using it (validation incl. probe run, chunks every 10 ms): median {:.1} ms  max {:.1} ms over {} swaps",
         s50 as f64 / 1000.0,
-        swaps.iter().max().copied().unwrap_or(0) as f64 / 1000.0,
+        s_max as f64 / 1000.0,
         swaps.len()
     );
+    if args.json {
+        println!(
+            "{{\"source\":\"{what}\",\"points_per_frame\":{},\"cond_tokens\":{},\"cond_dim\":{},\"hidden_dim\":{},\"ode_steps\":{},\"threads\":{},\"chunks\":{},\"base_p50_us\":{b50},\"base_p99_us\":{b99},\"adapter_p50_us\":{a50},\"adapter_p99_us\":{a99},\"iceoryx2_one_way_p50_ns\":{i50},\"iceoryx2_one_way_p99_ns\":{i99},\"unix_one_way_p50_ns\":{u50},\"unix_one_way_p99_ns\":{u99},\"swaps\":{},\"swap_median_us\":{s50},\"swap_max_us\":{s_max}}}",
+            d.points_per_frame,
+            d.cond_tokens,
+            d.cond_dim,
+            d.hidden_dim,
+            pkg.manifest.ode_steps,
+            args.threads,
+            args.chunks,
+            swaps.len()
+        );
+    }
     Ok(())
 }
