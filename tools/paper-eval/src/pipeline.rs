@@ -205,12 +205,15 @@ pub fn run_task(task: TaskKind, policy: &Path, opts: &RunOptions) -> anyhow::Res
         evaluate(&mut cache, Variant::Base, &base, &policy_id)?,
     )];
     let episodes = dir.join("episodes");
+    // The teacher's settings are part of the key: another teacher, other corrections.
+    let teacher = format!("{:?}", TeacherConfig::default());
     let collect_key = (
         &policy_id,
         s.seed,
         s.corrections,
         s.anchors,
         &selection.conditions,
+        &teacher,
     );
     let data: Vec<ConditionData> = cache.stage("collect", &collect_key, || {
         collect(task, policy, &selection.conditions, s, &episodes)
