@@ -19,6 +19,10 @@ pub struct SceneDemosArgs {
     /// Output folder (one sub-folder per task).
     #[arg(long, default_value = "data/demos")]
     pub out: PathBuf,
+    /// Where the demonstrations are placed: `random` (each uniformly in the workspace) or
+    /// `lattice` (one per cell of a lattice over the workspace, at a random point of it).
+    #[arg(long, default_value = "random", value_parser = ["random", "lattice"])]
+    pub spread: String,
 }
 
 /// Record successful uncorrected rollouts of a policy (FlowCorrect's anchors).

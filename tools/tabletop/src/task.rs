@@ -168,6 +168,54 @@ pub fn random_placement(rng: &mut impl Rng, max_yaw: f64) -> Placement {
     }
 }
 
+/// Where demonstrations are placed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Spread {
+    /// Uniformly at random in the workspace, each independently.
+    Random,
+    /// One in each cell of a lattice over the workspace (cols × rows with about square
+    /// cells; 8 demonstrations: 2 along x × 4 along y), at a random point of the middle half
+    /// of its cell (along each side): spread over the whole workspace, as a person
+    /// demonstrating would spread them.
+    Lattice,
+}
+
+impl Spread {
+    /// Both, in the order `--spread` lists them.
+    pub const ALL: [Spread; 2] = [Spread::Random, Spread::Lattice];
+
+    /// The name on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            Spread::Random => "random",
+            Spread::Lattice => "lattice",
+        }
+    }
+
+    /// Parse a name from [`Spread::name`].
+    pub fn from_name(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|v| v.name() == s)
+    }
+}
+
+/// The placement of demonstration `k` of `count` under `spread`, drawing from `rng`.
+pub fn demo_placement(spread: Spread, k: usize, count: usize, rng: &mut impl Rng) -> Placement {
+    match spread {
+        Spread::Random => random_placement(rng, 0.0),
+        Spread::Lattice => {
+            let n = count.max(1) as f64;
+            let cols = (n * WORKSPACE_X / WORKSPACE_Y).sqrt().round().max(1.0) as usize;
+            let rows = count.max(1).div_ceil(cols);
+            let (row, col) = ((k % count.max(1)) / cols, k % cols);
+            let x = WORKSPACE_CENTRE[0] - WORKSPACE_X / 2.0
+                + (col as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_X / cols as f64;
+            let y = WORKSPACE_CENTRE[1] - WORKSPACE_Y / 2.0
+                + (row as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_Y / rows as f64;
+            Placement::at(x, y)
+        }
+    }
+}
+
 /// The paper's evaluation grid: 6 × 5 = 30 positions spanning the workspace (6 along y, the
 /// 20 cm side; 5 along x), row by row.
 pub fn grid_placements() -> Vec<Placement> {

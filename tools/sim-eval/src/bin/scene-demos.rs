@@ -2,8 +2,8 @@
 
 use clap::Parser;
 use sim_eval::cli::SceneDemosArgs;
-use sim_eval::sim_world::record_demonstrations;
-use tabletop::task::{TaskGeometry, TaskKind};
+use sim_eval::sim_world::record_spread_demonstrations;
+use tabletop::task::{Spread, TaskGeometry, TaskKind};
 
 fn main() -> anyhow::Result<()> {
     let args = SceneDemosArgs::parse();
@@ -17,7 +17,15 @@ fn main() -> anyhow::Result<()> {
     };
     for kind in tasks {
         let dir = args.out.join(kind.name());
-        let files = record_demonstrations(TaskGeometry::paper(kind), args.count, args.seed, &dir)?;
+        let spread = Spread::from_name(&args.spread)
+            .ok_or_else(|| anyhow::anyhow!("unknown spread {:?}", args.spread))?;
+        let files = record_spread_demonstrations(
+            TaskGeometry::paper(kind),
+            args.count,
+            args.seed,
+            spread,
+            &dir,
+        )?;
         println!(
             "{}: {} demonstrations in {}",
             kind.name(),

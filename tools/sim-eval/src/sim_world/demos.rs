@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use tabletop::expert::{Style, home_pose, plan};
 use tabletop::judge::Judgement;
 use tabletop::scene::SceneEvents;
-use tabletop::task::{TaskGeometry, random_placement};
+use tabletop::task::{Spread, TaskGeometry, demo_placement};
 
 /// How long the world runs on after the expert's last keyframe, so released objects settle, ns.
 pub const SETTLE_NS: u64 = 500_000_000;
@@ -120,6 +120,18 @@ pub fn record_demonstrations(
     seed: u64,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, EpisodeError> {
+    record_spread_demonstrations(geometry, count, seed, Spread::Random, dir)
+}
+
+/// [`record_demonstrations`] with the placements spread as `spread` says (a failed run is
+/// tried again at another point of the same lattice cell).
+pub fn record_spread_demonstrations(
+    geometry: TaskGeometry,
+    count: usize,
+    seed: u64,
+    spread: Spread,
+    dir: &Path,
+) -> Result<Vec<PathBuf>, EpisodeError> {
     std::fs::create_dir_all(dir).map_err(|source| EpisodeError::Io {
         path: dir.into(),
         source,
@@ -128,7 +140,7 @@ pub fn record_demonstrations(
     let mut files = Vec::new();
     let mut attempt = 0u64;
     while files.len() < count && attempt < 3 * count as u64 {
-        let placement = random_placement(&mut rng, 0.0);
+        let placement = demo_placement(spread, files.len(), count, &mut rng);
         let episode_seed = sub_seed(seed, 100 + attempt);
         attempt += 1;
         let cfg = WorldConfig::new(geometry, placement, episode_seed);

@@ -12,7 +12,10 @@ mod arm;
 mod demos;
 
 pub use arm::{ArmSettings, ArmStartError, WorldArm, start_joints};
-pub use demos::{DemoRun, SETTLE_NS, config_hash, record_demonstrations, run_expert};
+pub use demos::{
+    DemoRun, SETTLE_NS, config_hash, record_demonstrations, record_spread_demonstrations,
+    run_expert,
+};
 
 use shm_types::action::Action;
 use shm_types::camera_to_inference::PointCloud;

@@ -4,3 +4,4 @@
 #![allow(clippy::too_many_lines)]
 
 mod camera;
+mod placements;
