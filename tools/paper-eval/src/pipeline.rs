@@ -205,16 +205,7 @@ pub fn run_task(task: TaskKind, policy: &Path, opts: &RunOptions) -> anyhow::Res
         evaluate(&mut cache, Variant::Base, &base, &policy_id)?,
     )];
     let episodes = dir.join("episodes");
-    // The teacher's settings are part of the key: another teacher, other corrections.
-    let teacher = format!("{:?}", TeacherConfig::default());
-    let collect_key = (
-        &policy_id,
-        s.seed,
-        s.corrections,
-        s.anchors,
-        &selection.conditions,
-        &teacher,
-    );
+    let collect_key = collect_key(&policy_id, s, &selection.conditions);
     let data: Vec<ConditionData> = cache.stage("collect", &collect_key, || {
         collect(task, policy, &selection.conditions, s, &episodes)
     })?;
@@ -251,6 +242,16 @@ pub fn run_task(task: TaskKind, policy: &Path, opts: &RunOptions) -> anyhow::Res
         training,
         evaluations,
         stages: cache.times().to_vec(),
+    })
+}
+
+/// The collect stage's key: the policy, the seed, the counts, the conditions and the teacher's
+/// settings (another teacher makes other corrections).
+fn collect_key(policy_id: &str, s: &Settings, conditions: &[Condition]) -> serde_json::Value {
+    serde_json::json!({
+        "policy": policy_id, "seed": s.seed, "corrections": s.corrections,
+        "anchors": s.anchors, "conditions": conditions,
+        "teacher": format!("{:?}", TeacherConfig::default()),
     })
 }
 
