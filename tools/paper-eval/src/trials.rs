@@ -5,7 +5,7 @@
 use anyhow::Context;
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
-use sim_eval::evaluation::{PolicyChunkSource, RolloutConfig, RolloutResult, run_rollout};
+use sim_eval::evaluation::{PolicyChunkSource, RolloutConfig, run_rollout};
 use sim_eval::sim_world::{WorldConfig, sub_seed};
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -139,26 +139,8 @@ fn run_one(
         clamped_cycles: r.command.clamped_cycles,
         servo_cycles: r.command.servo_cycles,
         presses: r.presses,
-        failure: failure(&r),
+        failure: r.failure(),
     })
-}
-
-/// How a rollout failed, in words (empty when it succeeded).
-pub fn failure(r: &RolloutResult) -> String {
-    if r.success() {
-        return String::new();
-    }
-    let mut why = r.judgement.reason.to_string();
-    if r.events.grasps == 0 {
-        match r.events.last_grasp_failure {
-            Some(f) => why.push_str(&format!(" (never held: grasp {f:?})")),
-            None => why.push_str(" (never held: no grasp tried)"),
-        }
-    }
-    if let Some(stop) = r.stop_reason {
-        why.push_str(&format!(" (loop stopped: {stop:?})"));
-    }
-    why
 }
 
 /// Successes and trials of the records whose condition is `condition` (and, for ID, whose

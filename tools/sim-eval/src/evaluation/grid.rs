@@ -81,16 +81,7 @@ impl GridResult {
             if r.success() {
                 continue;
             }
-            let mut why = r.judgement.reason.to_string();
-            if r.events.grasps == 0 {
-                match r.events.last_grasp_failure {
-                    Some(f) => why.push_str(&format!(" (never held: grasp {f:?})")),
-                    None => why.push_str(" (never held: no grasp tried)"),
-                }
-            }
-            if let Some(stop) = r.stop_reason {
-                why.push_str(&format!(" (loop stopped: {stop:?})"));
-            }
+            let why = r.failure();
             match out.iter_mut().find(|(w, _)| *w == why) {
                 Some((_, n)) => *n += 1,
                 None => out.push((why, 1)),

@@ -89,6 +89,25 @@ impl RolloutResult {
     pub fn success(&self) -> bool {
         self.judgement.success
     }
+
+    /// How it failed, in words: the judgement, and where the object was never held why the
+    /// last grasp failed, and why the loop stopped if it did; empty on success.
+    pub fn failure(&self) -> String {
+        if self.success() {
+            return String::new();
+        }
+        let mut why = self.judgement.reason.to_string();
+        if self.events.grasps == 0 {
+            match self.events.last_grasp_failure {
+                Some(f) => why.push_str(&format!(" (never held: grasp {f:?})")),
+                None => why.push_str(" (never held: no grasp tried)"),
+            }
+        }
+        if let Some(stop) = self.stop_reason {
+            why.push_str(&format!(" (loop stopped: {stop:?})"));
+        }
+        why
+    }
 }
 
 /// The robot state rt-loop would publish for the arm's current measurement.
