@@ -13,63 +13,17 @@
 //! packet; it never writes actions. The packet goes through the same nudge filter as a
 //! person's.
 
-use super::contact::{MAX_PAD_OFFSET, object_centre, pour_lip};
+mod device;
+mod seen;
+
+pub use device::{DeviceSample, NUDGE_PACKET_LEN};
+pub use seen::{PLACE_RADIUS, Seen, near_miss};
+
 use super::scene::Scene;
-use super::task::{TARGET_POSITION, TaskKind};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
-
-/// Size of a nudge packet, bytes.
-pub const NUDGE_PACKET_LEN: usize = 84;
-
-/// A device sample: what a VR controller streams.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct DeviceSample {
-    /// The correction button is held.
-    pub button: bool,
-    /// Sender's sequence number.
-    pub sequence: u32,
-    /// Sender's stamp, ns.
-    pub stamp_ns: u64,
-    /// Device position, m (the device frame is calibrated to the robot base frame).
-    pub position: Vector3<f64>,
-    /// Device orientation.
-    pub rotation: UnitQuaternion<f64>,
-    /// Gripper override, if any.
-    pub gripper: Option<f64>,
-}
-
-impl DeviceSample {
-    /// The nudge packet (little-endian: magic `FCNG`, u16 version 1, u16 flags (bit 0 button,
-    /// bit 1 gripper valid), u32 sequence, u64 stamp, f64×3 position, f64×4 quaternion w x y z,
-    /// f64 gripper).
-    pub fn to_packet(&self) -> [u8; NUDGE_PACKET_LEN] {
-        let mut out = [0u8; NUDGE_PACKET_LEN];
-        let flags = u16::from(self.button) | (u16::from(self.gripper.is_some()) << 1);
-        out[0..4].copy_from_slice(b"FCNG");
-        out[4..6].copy_from_slice(&1u16.to_le_bytes());
-        out[6..8].copy_from_slice(&flags.to_le_bytes());
-        out[8..12].copy_from_slice(&self.sequence.to_le_bytes());
-        out[12..20].copy_from_slice(&self.stamp_ns.to_le_bytes());
-        let q = self.rotation.quaternion();
-        let floats = [
-            self.position.x,
-            self.position.y,
-            self.position.z,
-            q.w,
-            q.i,
-            q.j,
-            q.k,
-            self.gripper.unwrap_or(1.0),
-        ];
-        for (i, v) in floats.iter().enumerate() {
-            out[20 + 8 * i..28 + 8 * i].copy_from_slice(&v.to_le_bytes());
-        }
-        out
-    }
-}
 
 /// How the teacher behaves.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -134,21 +88,22 @@ enum GraspStage {
     Lifting { since_ns: u64, from_z: f64 },
 }
 
+/// One press of the button: when it began, which moment it corrects, the teacher's aiming
+/// error for it, and where a corrected grasp is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Press {
+    since_ns: u64,
+    grasping: bool,
+    bias: Vector3<f64>,
+    stage: GraspStage,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Phase {
     Watching,
-    Reacting {
-        since_ns: u64,
-    },
-    Pressing {
-        since_ns: u64,
-        grasping: bool,
-        bias: Vector3<f64>,
-        stage: GraspStage,
-    },
-    Letting {
-        since_ns: u64,
-    },
+    Reacting { since_ns: u64 },
+    Pressing(Press),
+    Letting { since_ns: u64 },
 }
 
 /// A scripted teacher for one task.
@@ -165,133 +120,6 @@ pub struct Teacher {
     presses: u32,
     last_tcp_z: Option<f64>,
     descent: f64,
-}
-
-/// What the teacher sees at one moment of a task.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Seen {
-    /// Where the gripper (grasp) or the held object (placement) should be minus where it is,
-    /// horizontally (z = 0), m.
-    pub error: Vector3<f64>,
-    /// Errors below this are no near-miss: half the task's tolerance, m.
-    pub tolerance: f64,
-    /// Whether it concerns the grasp (true) or the placement.
-    pub grasping: bool,
-    /// Grasp: the height the fingertips should reach minus where they are, m (negative: go
-    /// down); 0 for a placement.
-    pub height_error: f64,
-    /// Grasp: the fingertips are deep enough around the object to close on it.
-    pub deep_enough: bool,
-    /// Grasp: how far the fingertips are above the object's top, m (negative: below it).
-    pub above_top: f64,
-    /// Grasp: the sideways error along the closing axis beyond which the fingers, down
-    /// beside the object, would strike it, m.
-    pub clearance: f64,
-    /// Grasp: the gripper's closing axis in the table plane (unit, z = 0).
-    pub closing_axis: Vector3<f64>,
-}
-
-impl Seen {
-    /// Whether an error `e` (as the teacher sees it) is small enough to go on: before a grasp,
-    /// under half the clearance along the closing axis and under half the pads' centring
-    /// limit along them; before a release, under the tolerance.
-    pub fn aligned(&self, e: &Vector3<f64>) -> bool {
-        if !self.grasping {
-            return e.norm() <= self.tolerance;
-        }
-        let along = e.dot(&self.closing_axis).abs();
-        let across = (e - self.closing_axis * e.dot(&self.closing_axis)).norm();
-        along <= 0.5 * self.clearance && across <= 0.5 * MAX_PAD_OFFSET
-    }
-
-    /// Whether, down beside the object, moving by `e` would strike it with a finger.
-    pub fn strikes(&self, e: &Vector3<f64>) -> bool {
-        self.grasping && e.dot(&self.closing_axis).abs() > self.clearance
-    }
-}
-
-/// Height of the top of the task's object where it starts, m.
-fn object_top(g: &super::task::TaskGeometry) -> f64 {
-    match g.kind {
-        TaskKind::PickPlace => g.cube,
-        TaskKind::Pouring => g.cup_height,
-        TaskKind::CupUpright => 2.0 * g.cup_radius,
-        TaskKind::Insertion => g.part_height,
-    }
-}
-
-/// A held object this close to its target (horizontally) is watched for a near-miss of the
-/// placement, m.
-pub const PLACE_RADIUS: f64 = 0.08;
-
-/// An object this close to the target (horizontally) has been placed, m.
-const PLACED_RADIUS: f64 = 0.10;
-
-/// How deep a person aims the fingertips below the object's top, m.
-const AIM_DEPTH: f64 = 0.032;
-/// Fingertips this far below the object's top are deep enough to close, m.
-const CLOSE_DEPTH: f64 = 0.020;
-
-/// The near-miss the teacher sees, if any: before a grasp, the gripper low over the table
-/// within `watch_radius` of the object with its fingers open; while holding, the object
-/// within [`PLACE_RADIUS`] of the target.
-pub fn near_miss(scene: &Scene, watch_radius: f64) -> Option<Seen> {
-    let g = scene.geometry();
-    let tcp = scene.tcp().position;
-    let obj = scene.object();
-    let [tx, ty] = TARGET_POSITION;
-    if !scene.holding() {
-        if scene.pad_width() < 0.6 * g.open_width {
-            return None;
-        }
-        let c = object_centre(obj);
-        if (c.xy() - nalgebra::Vector2::new(tx, ty)).norm() < PLACED_RADIUS {
-            // The object is at its target already: placed, nothing to grasp.
-            return None;
-        }
-        let e = Vector3::new(c.x - tcp.x, c.y - tcp.y, 0.0);
-        let top = object_top(g);
-        let low = tcp.z < top + 0.15;
-        let close = e.norm() < watch_radius;
-        let clearance = (g.open_width - super::contact::width(&obj.shape)) / 2.0;
-        let x = scene.tcp().rotation * Vector3::x();
-        let closing_axis = Vector3::new(x.x, x.y, 0.0)
-            .try_normalize(1e-9)
-            .unwrap_or_else(Vector3::x);
-        let tol = if g.kind == TaskKind::CupUpright {
-            clearance
-        } else {
-            clearance.min(0.012)
-        };
-        (low && close).then_some(Seen {
-            error: e,
-            tolerance: 0.5 * tol,
-            grasping: true,
-            height_error: (top - AIM_DEPTH) - tcp.z,
-            deep_enough: tcp.z <= top - CLOSE_DEPTH,
-            above_top: tcp.z - top,
-            clearance,
-            closing_axis,
-        })
-    } else {
-        let (at, tol) = match g.kind {
-            TaskKind::PickPlace => (object_centre(obj), (g.box_inner - g.cube) / 2.0),
-            TaskKind::Insertion => (object_centre(obj), g.bore_radius - g.part_radius),
-            TaskKind::CupUpright => (obj.pose.position, g.spot_radius),
-            TaskKind::Pouring => (pour_lip(obj, g.cup_radius).0, g.target_cup_radius - 0.01),
-        };
-        let e = Vector3::new(tx - at.x, ty - at.y, 0.0);
-        (e.norm() < PLACE_RADIUS).then_some(Seen {
-            error: e,
-            tolerance: 0.5 * tol,
-            grasping: false,
-            height_error: 0.0,
-            deep_enough: false,
-            above_top: 0.0,
-            clearance: tol,
-            closing_axis: Vector3::x(),
-        })
-    }
 }
 
 /// Fingertips lower than this above the object's top strike it when moved sideways by more
@@ -326,7 +154,7 @@ impl Teacher {
 
     /// Whether the button is held now.
     pub fn pressing(&self) -> bool {
-        matches!(self.phase, Phase::Pressing { .. })
+        matches!(self.phase, Phase::Pressing(_))
     }
 
     /// Whether what it sees calls for a correction: an error beyond the tolerance, or (before
@@ -368,24 +196,19 @@ impl Teacher {
                             Vector3::new(self.noise(), self.noise(), 0.0) * self.cfg.precision;
                         // The trigger from the first sample of a grasp correction: open.
                         self.trigger = (self.cfg.use_trigger && v.grasping).then_some(1.0);
-                        Phase::Pressing {
+                        Phase::Pressing(Press {
                             since_ns: now_ns,
                             grasping: v.grasping,
                             bias,
                             stage: GraspStage::Aligning,
-                        }
+                        })
                     } else {
                         Phase::Reacting { since_ns }
                     }
                 }
                 _ => Phase::Watching,
             },
-            Phase::Pressing {
-                since_ns,
-                grasping,
-                bias,
-                stage,
-            } => self.pressing_step(now_ns, dt, scene, seen, since_ns, grasping, bias, stage),
+            Phase::Pressing(press) => self.pressing_step(now_ns, dt, scene, seen, press),
             Phase::Letting { since_ns } => {
                 // The hand drifts back to rest after the release.
                 let k = (dt / 0.5).min(1.0);
@@ -422,26 +245,23 @@ impl Teacher {
 
     /// One step with the button held: move the hand against the seen error (grasp: also down
     /// to the object once over it and hovering), work the trigger, and decide when to let go.
-    #[allow(clippy::too_many_arguments)] // the pressing phase's fields, taken apart
     fn pressing_step(
         &mut self,
         now_ns: u64,
         dt: f64,
         scene: &Scene,
         seen: Option<Seen>,
-        since_ns: u64,
-        grasping: bool,
-        bias: Vector3<f64>,
-        stage: GraspStage,
+        press: Press,
     ) -> Phase {
         let s = |ns: u64| ns as f64 * 1e-9;
-        let letting = Phase::Letting { since_ns: now_ns };
-        let keep = |stage| Phase::Pressing {
+        let Press {
             since_ns,
             grasping,
             bias,
             stage,
-        };
+        } = press;
+        let letting = Phase::Letting { since_ns: now_ns };
+        let keep = |stage| Phase::Pressing(Press { stage, ..press });
         let trigger = self.cfg.use_trigger;
         if !grasping {
             // Placement: steer the object over its place; keep the gripper closed until it is.
