@@ -101,6 +101,12 @@ pub struct Condition {
     pub seed_cell: usize,
 }
 
+/// The paper's geometry of `task`, with pouring's shorter cup when `short_cup`.
+pub fn task_geometry(task: TaskKind, short_cup: bool) -> TaskGeometry {
+    let g = TaskGeometry::paper(task);
+    if short_cup { g.with_short_cup() } else { g }
+}
+
 /// The cell index whose trial seeds evaluate the OOD condition (beyond the grid's 0–29).
 pub const OOD_SEED_CELL: usize = 40;
 
@@ -120,12 +126,7 @@ impl Condition {
 
     /// The task's geometry under this condition.
     pub fn geometry(&self, task: TaskKind) -> TaskGeometry {
-        let g = TaskGeometry::paper(task);
-        if self.short_cup {
-            g.with_short_cup()
-        } else {
-            g
-        }
+        task_geometry(task, self.short_cup)
     }
 }
 

@@ -2,6 +2,7 @@
 //! with its own policy source. Every rollout reseeds its source from its world seed, so the
 //! results do not depend on which worker ran which trial, nor on how many workers there are.
 
+use crate::protocol::task_geometry;
 use anyhow::Context;
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
@@ -10,7 +11,7 @@ use sim_eval::sim_world::{WorldConfig, sub_seed};
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use tabletop::task::{Placement, TaskGeometry, TaskKind};
+use tabletop::task::{Placement, TaskKind};
 use tabletop::teacher::{Teacher, TeacherConfig};
 
 /// One rollout to run.
@@ -28,6 +29,14 @@ pub struct TrialJob {
     pub trial: usize,
     /// The world seed (placement noise, camera noise, x0).
     pub seed: u64,
+}
+
+impl TrialJob {
+    /// The world this job's rollout runs in.
+    pub fn world(&self, task: TaskKind) -> WorldConfig {
+        let place = Placement::at(self.xy[0], self.xy[1]);
+        WorldConfig::new(task_geometry(task, self.short_cup), place, self.seed)
+    }
 }
 
 /// What one rollout did.
@@ -112,22 +121,13 @@ pub fn run_trials(
         .collect()
 }
 
-fn geometry(task: TaskKind, short_cup: bool) -> TaskGeometry {
-    let g = TaskGeometry::paper(task);
-    if short_cup { g.with_short_cup() } else { g }
-}
-
 fn run_one(
     task: TaskKind,
     job: &TrialJob,
     teacher: Option<TeacherConfig>,
     src: &mut PolicyChunkSource,
 ) -> anyhow::Result<TrialRecord> {
-    let world = WorldConfig::new(
-        geometry(task, job.short_cup),
-        Placement::at(job.xy[0], job.xy[1]),
-        job.seed,
-    );
+    let world = job.world(task);
     let mut t = teacher.map(|c| Teacher::new(c, sub_seed(job.seed, 9)));
     let r = run_rollout(&RolloutConfig::new(world), src, t.as_mut(), None)
         .with_context(|| format!("{} trial {} (seed {})", job.condition, job.trial, job.seed))?;

@@ -136,12 +136,7 @@ fn record_failures(
     std::fs::create_dir_all(dir)?;
     let mut src = PolicyChunkSource::load(&spec.policy, None, 1)?;
     for (job, r) in jobs.iter().zip(taught).filter(|(_, r)| !r.success) {
-        let mut g = tabletop::task::TaskGeometry::paper(task);
-        if job.short_cup {
-            g = g.with_short_cup();
-        }
-        let place = tabletop::task::Placement::at(job.xy[0], job.xy[1]);
-        let w = sim_eval::sim_world::WorldConfig::new(g, place, job.seed);
+        let w = job.world(task);
         let path = dir.join(format!("c{}-t{:02}.mcap", job.condition, job.trial));
         let (again, file) = record_rollout(
             &RolloutConfig::new(w),
