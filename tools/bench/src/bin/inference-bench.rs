@@ -347,17 +347,16 @@ fn main() -> anyhow::Result<()> {
         swaps.len()
     );
     if args.json {
-        println!(
-            "{{\"source\":\"{what}\",\"points_per_frame\":{},\"cond_tokens\":{},\"cond_dim\":{},\"hidden_dim\":{},\"ode_steps\":{},\"threads\":{},\"chunks\":{},\"base_p50_us\":{b50},\"base_p99_us\":{b99},\"adapter_p50_us\":{a50},\"adapter_p99_us\":{a99},\"iceoryx2_one_way_p50_ns\":{i50},\"iceoryx2_one_way_p99_ns\":{i99},\"unix_one_way_p50_ns\":{u50},\"unix_one_way_p99_ns\":{u99},\"swaps\":{},\"swap_median_us\":{s50},\"swap_max_us\":{s_max}}}",
-            d.points_per_frame,
-            d.cond_tokens,
-            d.cond_dim,
-            d.hidden_dim,
-            pkg.manifest.ode_steps,
-            args.threads,
-            args.chunks,
-            swaps.len()
-        );
+        let figures = serde_json::json!({
+            "source": what, "points_per_frame": d.points_per_frame,
+            "cond_tokens": d.cond_tokens, "cond_dim": d.cond_dim, "hidden_dim": d.hidden_dim,
+            "ode_steps": pkg.manifest.ode_steps, "threads": args.threads, "chunks": args.chunks,
+            "base_p50_us": b50, "base_p99_us": b99, "adapter_p50_us": a50, "adapter_p99_us": a99,
+            "iceoryx2_one_way_p50_ns": i50, "iceoryx2_one_way_p99_ns": i99,
+            "unix_one_way_p50_ns": u50, "unix_one_way_p99_ns": u99,
+            "swaps": swaps.len(), "swap_median_us": s50, "swap_max_us": s_max,
+        });
+        println!("{figures}");
     }
     Ok(())
 }
