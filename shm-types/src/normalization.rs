@@ -1,7 +1,16 @@
 //! Per-dimension min/max normalisation to [−1, 1], as ManiFlow fits it on the demonstrations.
 
-/// Ranges below this are treated as constant dimensions (mapped to 0, restored to the min).
+/// Ranges below this are treated as constant dimensions: shifted by the min, not scaled (a
+/// value at the min maps to 0 and back).
 pub const MIN_RANGE: f32 = 1e-4;
+
+/// The narrowest range a fit keeps ([`Normalizer::widened`]), in the data's units (metres,
+/// rotation-matrix entries, gripper command). A dimension that barely moves in the
+/// demonstrations — a wrist turned about one axis leaves the other rotation entries within
+/// 10⁻³ of constant — would otherwise be scaled by thousands, so the robot's ordinary tracking
+/// error of a few 10⁻³ lands far outside [−1, 1] and the policy sees inputs it was never trained
+/// on. With this floor a dimension is amplified at most 2/0.1 = 20×.
+pub const FIT_MIN_RANGE: f32 = 0.1;
 
 /// Per-dimension affine map of `[min, max]` onto `[−1, 1]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -35,6 +44,21 @@ impl<const D: usize> Normalizer<D> {
             n += 1;
         }
         if n == 0 { None } else { Self::new(min, max) }
+    }
+
+    /// Every dimension whose range is below `floor` widened to `floor`, centred where it was;
+    /// wider dimensions unchanged. What a fit on data should use ([`FIT_MIN_RANGE`]): see there.
+    #[must_use]
+    pub fn widened(mut self, floor: f32) -> Self {
+        for i in 0..D {
+            let range = self.max[i] - self.min[i];
+            if range < floor {
+                let centre = 0.5 * (self.min[i] + self.max[i]);
+                self.min[i] = centre - 0.5 * floor;
+                self.max[i] = centre + 0.5 * floor;
+            }
+        }
+        self
     }
 
     fn scale(&self, i: usize) -> Option<f32> {

@@ -234,3 +234,25 @@ fn constant_dimension_normalises_without_division_by_zero() {
     assert!(Normalizer::<1>::fit([[f32::NAN]].iter()).is_none());
     assert!(Normalizer::<1>::fit(std::iter::empty()).is_none());
 }
+
+#[test]
+fn widened_fit_bounds_the_amplification_of_a_dimension_that_barely_moves() {
+    use shm_types::normalization::FIT_MIN_RANGE;
+    // A wrist turned about x: the rotation entry r1 stays within 1.3e-3 of 0 in the data, the
+    // position moves 0.2 m.
+    let rows = [[0.0f32, -0.0013], [0.2, 0.0]];
+    let raw = Normalizer::<2>::fit(rows.iter()).unwrap();
+    let wide = raw.widened(FIT_MIN_RANGE);
+    // The wide dimension is untouched.
+    assert_eq!((wide.min[0], wide.max[0]), (raw.min[0], raw.max[0]));
+    // The narrow one is FIT_MIN_RANGE wide, centred where the data was.
+    assert!((wide.max[1] - wide.min[1] - FIT_MIN_RANGE).abs() < 1e-6);
+    assert!((0.5 * (wide.min[1] + wide.max[1]) + 0.00065).abs() < 1e-6);
+    // A tracking error of 0.01 in r1: far outside [−1, 1] before, 0.2 from the centre after.
+    let off = [0.1, -0.00065 + 0.01];
+    assert!(raw.normalize(&off)[1] > 10.0);
+    assert!((wide.normalize(&off)[1] - 0.2).abs() < 1e-4);
+    // And the widened map still round-trips.
+    let back = wide.denormalize(&wide.normalize(&off));
+    assert!((back[1] - off[1]).abs() < 1e-6);
+}

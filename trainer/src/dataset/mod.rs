@@ -15,7 +15,7 @@ pub mod downsample;
 use downsample::farthest_point_sample;
 use policy::package::NormalizationStats;
 use shm_types::dims::{ACTION_DIM, H_PRED, K_OBS, PROPRIO_DIM};
-use shm_types::normalization::Normalizer;
+use shm_types::normalization::{FIT_MIN_RANGE, Normalizer};
 
 /// One observation frame in physical units.
 #[derive(Clone, Debug, PartialEq)]
@@ -117,14 +117,19 @@ pub struct Normalization {
 
 impl Normalization {
     /// Fitted on (downsampled) samples; `None` when there are none or values are not finite.
+    /// Action and proprio ranges narrower than [`FIT_MIN_RANGE`] are widened to it, so a
+    /// dimension that barely moves in the demonstrations does not turn tracking noise into
+    /// inputs far outside [−1, 1] (nor pass the network's residual noise through unscaled).
     pub fn fit(samples: &[RawSample]) -> Option<Self> {
         Some(Self {
-            action: Normalizer::fit(samples.iter().flat_map(|s| s.actions.iter()))?,
+            action: Normalizer::fit(samples.iter().flat_map(|s| s.actions.iter()))?
+                .widened(FIT_MIN_RANGE),
             proprio: Normalizer::fit(
                 samples
                     .iter()
                     .flat_map(|s| s.frames.iter().map(|f| &f.proprio)),
-            )?,
+            )?
+            .widened(FIT_MIN_RANGE),
             point: Normalizer::fit(
                 samples
                     .iter()

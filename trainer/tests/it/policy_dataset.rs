@@ -85,6 +85,17 @@ fn windows_follow_maniflow_cutting() {
     let norm = Normalization::fit(&w).unwrap();
     assert_eq!(norm.action.min[0], 0.0);
     assert_eq!(norm.action.max[0], 19.0);
+    // Dimensions the episode keeps constant are widened, never scaled by thousands.
+    let floor = shm_types::normalization::FIT_MIN_RANGE;
+    for (min, max) in norm
+        .action
+        .min
+        .iter()
+        .zip(&norm.action.max)
+        .chain(norm.proprio.min.iter().zip(&norm.proprio.max))
+    {
+        assert!(max - min >= floor - 1e-6, "range {min} … {max}");
+    }
     let set = TrainingSet::from_samples(&w, &norm, 8).unwrap();
     assert_eq!(set.len(), 20);
     assert!(

@@ -16,19 +16,23 @@ struct Args {
     /// Print every n-th step.
     #[arg(long, default_value_t = 1)]
     every: usize,
+    /// Also print the 6D rotation (the first two columns of the rotation matrix) executed and
+    /// measured: for tasks that turn the wrist.
+    #[arg(long)]
+    rotation: bool,
 }
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let ep = Episode::read(&a.episode)?;
-    match print(&ep, a.every.max(1)) {
+    match print(&ep, a.every.max(1), a.rotation) {
         // A reader that stops early (`| head`) is not an error.
         Err(e) if e.kind() == ErrorKind::BrokenPipe => Ok(()),
         r => Ok(r?),
     }
 }
 
-fn print(ep: &Episode, every: usize) -> std::io::Result<()> {
+fn print(ep: &Episode, every: usize, rotation: bool) -> std::io::Result<()> {
     let mut out = BufWriter::new(std::io::stdout().lock());
     writeln!(
         out,
@@ -73,6 +77,13 @@ fn print(ep: &Episode, every: usize) -> std::io::Result<()> {
         "chunk",
         "idx"
     )?;
+    if rotation {
+        writeln!(
+            out,
+            "{:>7} rotation executed (r0..r5) / measured (r0..r5)",
+            ""
+        )?;
+    }
     for s in ep.steps.iter().step_by(every) {
         let e = s.executed;
         let m = s.measured.unwrap_or([f32::NAN; 10]);
@@ -92,6 +103,16 @@ fn print(ep: &Episode, every: usize) -> std::io::Result<()> {
             s.index_in_chunk,
             if s.mask { " corrected" } else { "" }
         )?;
+        if rotation {
+            let r = |v: &[f32; 10]| {
+                v[3..9]
+                    .iter()
+                    .map(|x| format!("{x:7.4}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            writeln!(out, "{:>7} {} / {}", "", r(&e), r(&m))?;
+        }
     }
     out.flush()
 }
