@@ -16,15 +16,96 @@ use policy::graphs::RMS_EPS;
 const GELU_C: f64 = 0.797_884_560_802_865_4; // sqrt(2/π)
 const GELU_K: f64 = 0.044715;
 
+/// `e^x` without a libm call, so loops over slices of it vectorise: `x = n·ln 2 + r` with
+/// `|r| ≤ ln 2 / 2`, a degree-13 Taylor polynomial for `e^r` (truncation below 2e-17 relative),
+/// `2^n` put into the exponent bits. Rounding uses the 1.5·2⁵² trick and the integer `n` is read
+/// from the same bits, so no float→int conversion (which SSE2 lacks for f64) is needed.
+/// Inputs are clamped to ±700 (the result stays finite and normal); within 4 ulp of `f64::exp`.
+#[inline(always)]
+fn exp_vectorisable(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
+    const LN2_HI: f64 = 6.931_471_803_691_238_164_9e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_700_0e-10;
+    let x = x.clamp(-700.0, 700.0);
+    let k = x * std::f64::consts::LOG2_E + MAGIC;
+    let n = k - MAGIC;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    // Horner from the 13th coefficient down.
+    let mut p = 1.0 / 6_227_020_800.0;
+    for c in [
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + c;
+    }
+    let ni = (k.to_bits() as i64).wrapping_sub(MAGIC.to_bits() as i64);
+    let pow2 = f64::from_bits((ni.wrapping_add(1023) << 52) as u64);
+    p * pow2
+}
+
+/// `tanh y = 1 − 2 / (e^{2y} + 1)` on [`exp_vectorisable`]; `|y|` beyond 20 is ±1 to f64
+/// precision. The absolute error is a few 1e-16 everywhere (relative near 0 it is worse, but
+/// GELU only uses `1 ± t` and `1 − t²`).
+#[inline(always)]
+fn tanh_vectorisable(y: f64) -> f64 {
+    let y = y.clamp(-20.0, 20.0);
+    1.0 - 2.0 / (exp_vectorisable(2.0 * y) + 1.0)
+}
+
+#[inline(always)]
+fn gelu_inner(x: f64) -> f64 {
+    GELU_C * (x + GELU_K * x * x * x)
+}
+
 /// GELU with the tanh approximation, f64.
 pub fn gelu(x: f64) -> f64 {
-    0.5 * x * (1.0 + (GELU_C * (x + GELU_K * x * x * x)).tanh())
+    0.5 * x * (1.0 + tanh_vectorisable(gelu_inner(x)))
 }
 
 /// d GELU / dx.
 pub fn gelu_grad(x: f64) -> f64 {
-    let t = (GELU_C * (x + GELU_K * x * x * x)).tanh();
+    let t = tanh_vectorisable(gelu_inner(x));
     0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * GELU_C * (1.0 + 3.0 * GELU_K * x * x)
+}
+
+/// `out[i] = gelu(z[i])` over a slice (a loop the compiler vectorises).
+fn gelu_slice(z: &[f64], out: &mut [f64]) {
+    for (o, &x) in out.iter_mut().zip(z) {
+        *o = gelu(x);
+    }
+}
+
+/// `dz[i] = dh[i] · gelu_grad(z[i])` over slices.
+fn gelu_grad_slice(dh: &[f64], z: &[f64], dz: &mut [f64]) {
+    for ((o, &g), &x) in dz.iter_mut().zip(dh).zip(z) {
+        *o = g * gelu_grad(x);
+    }
+}
+
+/// `f` over each column of equally shaped matrices (faer stores columns contiguously).
+fn by_columns(a: &Mat<f64>, out: &mut Mat<f64>, f: impl Fn(&[f64], &mut [f64])) {
+    for j in 0..a.ncols() {
+        let src = a
+            .col(j)
+            .try_as_col_major()
+            .expect("an owned column is contiguous");
+        let dst = out
+            .col_mut(j)
+            .try_as_col_major_mut()
+            .expect("an owned column is contiguous");
+        f(src.as_slice(), dst.as_slice_mut());
+    }
 }
 
 /// Intermediate values of a forward pass, kept for the backward pass.
@@ -78,7 +159,8 @@ pub fn forward(head: &HeadMats, lora: Option<&Lora>, x: &Mat<f64>) -> (Mat<f64>,
         }
         None => Mat::zeros(x.nrows(), 0),
     };
-    let h = Mat::from_fn(z1.nrows(), z1.ncols(), |i, j| gelu(z1[(i, j)]));
+    let mut h = Mat::zeros(z1.nrows(), z1.ncols());
+    by_columns(&z1, &mut h, gelu_slice);
     let mut v = &h * head.w2.transpose();
     add_bias(&mut v, &head.b2);
     let u2 = match lora {
@@ -107,9 +189,23 @@ pub fn backward(
     let du2 = (dv * &lora.b2) * Scale(s);
     grads.a2 += du2.transpose() * &cache.h;
     let dh = dv * &head.w2 + &du2 * &lora.a2;
-    let dz1 = Mat::from_fn(dh.nrows(), dh.ncols(), |i, j| {
-        dh[(i, j)] * gelu_grad(cache.z1[(i, j)])
-    });
+    let mut dz1 = Mat::zeros(dh.nrows(), dh.ncols());
+    for j in 0..dh.ncols() {
+        let g = dh
+            .col(j)
+            .try_as_col_major()
+            .expect("an owned column is contiguous");
+        let z = cache
+            .z1
+            .col(j)
+            .try_as_col_major()
+            .expect("an owned column is contiguous");
+        let o = dz1
+            .col_mut(j)
+            .try_as_col_major_mut()
+            .expect("an owned column is contiguous");
+        gelu_grad_slice(g.as_slice(), z.as_slice(), o.as_slice_mut());
+    }
     // First layer: z1 += s · u1 B1ᵀ, u1 = r A1ᵀ.
     grads.b1 += (dz1.transpose() * &cache.u1) * Scale(s);
     let du1 = (&dz1 * &lora.b1) * Scale(s);

@@ -232,3 +232,38 @@ fn gate_backward_matches_finite_differences() {
     }
     assert_eq!(checked, gate.parameter_count());
 }
+
+/// The head's GELU (a polynomial `exp`, so its loops vectorise) against the formula on libm's
+/// `tanh`: within 1e-15 absolute (relative to |x| beyond 1) over −40 … 40, at the extremes and
+/// at 0; its derivative within 1e-15 · max(1, |x|)³ (where `1 − t²` is a rounding residue, the
+/// factor `x · (1 + 3K x²)` multiplies it).
+#[test]
+fn gelu_matches_libm_tanh() {
+    use trainer::flowcorrect::head::{gelu, gelu_grad};
+    const C: f64 = 0.797_884_560_802_865_4;
+    const K: f64 = 0.044715;
+    let reference = |x: f64| 0.5 * x * (1.0 + (C * (x + K * x * x * x)).tanh());
+    let reference_grad = |x: f64| {
+        let t = (C * (x + K * x * x * x)).tanh();
+        0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * C * (1.0 + 3.0 * K * x * x)
+    };
+    let mut rng = StdRng::seed_from_u64(5);
+    let xs = (0..=80_000)
+        .map(|i| -40.0 + i as f64 * 1e-3)
+        .chain((0..10_000).map(|_| rng.random_range(-6.0..6.0)))
+        .chain([0.0, -0.0, 1e-300, -1e-12, 1e3, -1e3, 1e30, -1e30]);
+    let mut worst = (0.0f64, 0.0f64);
+    for x in xs {
+        let e = (gelu(x) - reference(x)).abs() / x.abs().max(1.0);
+        let eg = (gelu_grad(x) - reference_grad(x)).abs() / x.abs().max(1.0).powi(3);
+        assert!(e <= 1e-15, "gelu({x}) = {} vs {}", gelu(x), reference(x));
+        assert!(
+            eg <= 1e-15,
+            "gelu'({x}) = {} vs {}",
+            gelu_grad(x),
+            reference_grad(x)
+        );
+        worst = (worst.0.max(e), worst.1.max(eg));
+    }
+    println!("worst: gelu {:.2e}, gelu' {:.2e}", worst.0, worst.1);
+}
