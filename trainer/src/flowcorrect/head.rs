@@ -24,8 +24,8 @@ const GELU_K: f64 = 0.044715;
 #[inline(always)]
 fn exp_vectorisable(x: f64) -> f64 {
     const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
-    const LN2_HI: f64 = 6.931_471_803_691_238_164_9e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_700_0e-10;
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     let x = x.clamp(-700.0, 700.0);
     let k = x * std::f64::consts::LOG2_E + MAGIC;
     let n = k - MAGIC;

@@ -32,8 +32,8 @@ fn main() -> anyhow::Result<()> {
     }
 }
 
-fn print(ep: &Episode, every: usize, rotation: bool) -> std::io::Result<()> {
-    let mut out = BufWriter::new(std::io::stdout().lock());
+/// The episode's meta, its sizes and its chunks' gate α.
+fn print_summary(out: &mut impl Write, ep: &Episode) -> std::io::Result<()> {
     writeln!(
         out,
         "{}: {:?}, outcome {:?}, seed {}, labels {:?}",
@@ -61,6 +61,12 @@ fn print(ep: &Episode, every: usize, rotation: bool) -> std::io::Result<()> {
             alphas.join(" ")
         )?;
     }
+    Ok(())
+}
+
+fn print(ep: &Episode, every: usize, rotation: bool) -> std::io::Result<()> {
+    let mut out = BufWriter::new(std::io::stdout().lock());
+    print_summary(&mut out, ep)?;
     let t0 = ep.steps.first().map_or(0, |s| s.stamp_ns);
     writeln!(
         out,
