@@ -79,33 +79,21 @@ pub fn gelu_grad(x: f64) -> f64 {
     0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * GELU_C * (1.0 + 3.0 * GELU_K * x * x)
 }
 
-/// `out[i] = gelu(z[i])` over a slice (a loop the compiler vectorises).
-fn gelu_slice(z: &[f64], out: &mut [f64]) {
-    for (o, &x) in out.iter_mut().zip(z) {
-        *o = gelu(x);
-    }
+/// Column `j` of an owned matrix as a slice (faer stores owned columns contiguously), so the
+/// element-wise loops over it vectorise.
+fn column(m: &Mat<f64>, j: usize) -> &[f64] {
+    m.col(j)
+        .try_as_col_major()
+        .expect("an owned column is contiguous")
+        .as_slice()
 }
 
-/// `dz[i] = dh[i] · gelu_grad(z[i])` over slices.
-fn gelu_grad_slice(dh: &[f64], z: &[f64], dz: &mut [f64]) {
-    for ((o, &g), &x) in dz.iter_mut().zip(dh).zip(z) {
-        *o = g * gelu_grad(x);
-    }
-}
-
-/// `f` over each column of equally shaped matrices (faer stores columns contiguously).
-fn by_columns(a: &Mat<f64>, out: &mut Mat<f64>, f: impl Fn(&[f64], &mut [f64])) {
-    for j in 0..a.ncols() {
-        let src = a
-            .col(j)
-            .try_as_col_major()
-            .expect("an owned column is contiguous");
-        let dst = out
-            .col_mut(j)
-            .try_as_col_major_mut()
-            .expect("an owned column is contiguous");
-        f(src.as_slice(), dst.as_slice_mut());
-    }
+/// [`column`], writable.
+fn column_mut(m: &mut Mat<f64>, j: usize) -> &mut [f64] {
+    m.col_mut(j)
+        .try_as_col_major_mut()
+        .expect("an owned column is contiguous")
+        .as_slice_mut()
 }
 
 /// Intermediate values of a forward pass, kept for the backward pass.
@@ -160,7 +148,11 @@ pub fn forward(head: &HeadMats, lora: Option<&Lora>, x: &Mat<f64>) -> (Mat<f64>,
         None => Mat::zeros(x.nrows(), 0),
     };
     let mut h = Mat::zeros(z1.nrows(), z1.ncols());
-    by_columns(&z1, &mut h, gelu_slice);
+    for j in 0..z1.ncols() {
+        for (o, &z) in column_mut(&mut h, j).iter_mut().zip(column(&z1, j)) {
+            *o = gelu(z);
+        }
+    }
     let mut v = &h * head.w2.transpose();
     add_bias(&mut v, &head.b2);
     let u2 = match lora {
@@ -191,20 +183,10 @@ pub fn backward(
     let dh = dv * &head.w2 + &du2 * &lora.a2;
     let mut dz1 = Mat::zeros(dh.nrows(), dh.ncols());
     for j in 0..dh.ncols() {
-        let g = dh
-            .col(j)
-            .try_as_col_major()
-            .expect("an owned column is contiguous");
-        let z = cache
-            .z1
-            .col(j)
-            .try_as_col_major()
-            .expect("an owned column is contiguous");
-        let o = dz1
-            .col_mut(j)
-            .try_as_col_major_mut()
-            .expect("an owned column is contiguous");
-        gelu_grad_slice(g.as_slice(), z.as_slice(), o.as_slice_mut());
+        let (g, z) = (column(&dh, j), column(&cache.z1, j));
+        for ((o, &g), &z) in column_mut(&mut dz1, j).iter_mut().zip(g).zip(z) {
+            *o = g * gelu_grad(z);
+        }
     }
     // First layer: z1 += s · u1 B1ᵀ, u1 = r A1ᵀ.
     grads.b1 += (dz1.transpose() * &cache.u1) * Scale(s);

@@ -15,10 +15,10 @@ fn main() -> anyhow::Result<()> {
                 .ok_or_else(|| anyhow::anyhow!("unknown task {:?}", args.task))?,
         ]
     };
+    let spread = Spread::from_name(&args.spread)
+        .ok_or_else(|| anyhow::anyhow!("unknown spread {:?}", args.spread))?;
     for kind in tasks {
         let dir = args.out.join(kind.name());
-        let spread = Spread::from_name(&args.spread)
-            .ok_or_else(|| anyhow::anyhow!("unknown spread {:?}", args.spread))?;
         let files = record_spread_demonstrations(
             TaskGeometry::paper(kind),
             args.count,
