@@ -4,31 +4,15 @@
 //! Prints wake-up latency and cycle compute percentiles and deadline misses.
 //!
 //! The robot side is `bench::jitter::ModelRobotLink` (a first-order TCP tracker in
-//! process), or with `--sim` the UR10 simulator (`ur_sim`, started in process on free
-//! loopback ports) over the real RTDE link (`rt_loop::rtde_link::RtdeLink`: non-blocking
-//! receive, decode, encode, send every cycle). Chunks come from an in-process stand-in
-//! answering `chunk_request` over iceoryx2.
+//! process), or with `--sim` the UR10 simulator over the real RTDE link; the run itself is
+//! `bench::loop_run`.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use bench::jitter::{
-    CpuLoad, LatencySummary, ModelRobotLink, TABLE_HEADER, parse_cyclictest, run_chunk_source,
-    serve_chunks, spawn_cyclictest,
-};
+use bench::jitter::TABLE_HEADER;
+use bench::loop_run::{LoopBenchConfig, LoopFigures, run};
 use clap::Parser;
-use rt_loop::control_core::CoreConfig;
-use rt_loop::control_loop::ControlLoop;
-use rt_loop::nudge_input::NudgeInput;
-use rt_loop::ports::LoopPorts;
-use rt_loop::recorder::{RecordSink, new_queue};
-use rt_loop::robot_link::RobotLink;
-use rt_loop::rt_setup::{Pacing, RtConfig, apply};
-use rt_loop::rtde_link::RtdeLink;
-use rtde::{RtdeClient, RtdeConfig};
-use shm_types::dims::CONTROL_PERIOD_NS;
-use ur_sim::{ServerConfig, UrSimServer};
+use rt_loop::rt_setup::Pacing;
 
 /// Measure the loop's wake-up jitter and compute time next to cyclictest.
 #[derive(Parser)]
@@ -71,190 +55,36 @@ struct Cli {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let prefix = format!("bench-jitter-{}", std::process::id());
-    let stop_source = Arc::new(AtomicBool::new(false));
-    let latency = Duration::from_millis(60);
-    if cli.sim {
-        let server = UrSimServer::start(ServerConfig {
-            tick_priority: (cli.priority - 10).max(1),
-            tick_cpu: cli.sim_cpu.unwrap_or(cli.load_cpu) as i32,
-            clock_ppm: cli.sim_clock_ppm,
-            ..ServerConfig::ephemeral()
-        })?;
-        let a = server.addrs();
-        let client = RtdeClient::connect(&RtdeConfig {
-            host: a.rtde.ip().to_string(),
-            rtde_port: a.rtde.port(),
-            script_port: a.primary.port(),
-            ..RtdeConfig::default()
-        })
-        .map_err(|e| anyhow::anyhow!("simulator RTDE set-up: {e}"))?;
-        let link = RtdeLink::new(client).map_err(|e| anyhow::anyhow!("simulator state: {e}"))?;
-        let start = link.sample().actual_tcp_pose;
-        let start = shm_types::Pose::from_rtde(&start);
-        let source = {
-            let (p, s) = (prefix.clone(), stop_source.clone());
-            std::thread::Builder::new()
-                .name("chunk-source".into())
-                .spawn(move || {
-                    let t0 = shm_types::clock::monotonic_now_ns();
-                    let answer = AtomicBool::new(true);
-                    serve_chunks(&p, latency, &s, &answer, |t_ns| {
-                        let t = t_ns.saturating_sub(t0) as f64 * 1e-9;
-                        let w = 0.3;
-                        let d = nalgebra::Vector3::new(
-                            0.05 * (w * t).sin(),
-                            0.05 * ((w * t).cos() - 1.0),
-                            0.0,
-                        );
-                        shm_types::Action::new(
-                            shm_types::Pose::new(start.position + d, start.rotation),
-                            1.0,
-                        )
-                    })
-                })?
-        };
-        eprintln!(
-            "bench-jitter: robot = UR10 simulator over RTDE at {}",
-            a.rtde
-        );
-        measure(&cli, &prefix, link, source, stop_source, Some(&server))
-    } else {
-        let source = {
-            let (p, s) = (prefix.clone(), stop_source.clone());
-            std::thread::Builder::new()
-                .name("chunk-source".into())
-                .spawn(move || run_chunk_source(&p, [0.45, -0.15, 0.35], latency, s))?
-        };
-        let start_pose = [0.45, -0.15, 0.35, std::f64::consts::PI, 0.0, 0.0];
-        eprintln!("bench-jitter: robot = in-process first-order model");
-        measure(
-            &cli,
-            &prefix,
-            ModelRobotLink::new(start_pose, 0.03),
-            source,
-            stop_source,
-            None,
-        )
-    }
-}
-
-/// Runs the loop on `link` for the configured time and prints the figures.
-fn measure<L: RobotLink>(
-    cli: &Cli,
-    prefix: &str,
-    link: L,
-    source: std::thread::JoinHandle<anyhow::Result<u64>>,
-    stop_source: Arc<AtomicBool>,
-    sim: Option<&UrSimServer>,
-) -> anyhow::Result<()> {
-    let ports = LoopPorts::open(prefix)?;
-    let nudge = NudgeInput::bind("127.0.0.1:0".parse()?)?;
-    let mut queue = new_queue();
-    let (producer, mut consumer) = queue.split();
-    let cycles = (cli.duration_s * 1_000_000_000 / CONTROL_PERIOD_NS) as usize + 1_000;
-    let mut wake: Vec<u32> = Vec::with_capacity(cycles);
-    let mut compute: Vec<u32> = Vec::with_capacity(cycles);
-    let mut core_step: Vec<u32> = Vec::with_capacity(cycles);
-    let mut lp = ControlLoop::new(
-        CoreConfig::default(),
-        link,
-        Some(ports),
-        Some(nudge),
-        Some(RecordSink::new(producer)),
-        1,
-        2_000_000_000,
-    )
-    .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let pacing = lp.set_pacing(cli.pacing);
-    eprintln!("bench-jitter: pacing {pacing:?}");
-    let _load =
-        (cli.load_threads > 0).then(|| CpuLoad::start(cli.load_threads, Some(cli.load_cpu)));
-    eprintln!(
-        "bench-jitter: {} s at 125 Hz, priority {}, CPU {}, load {} thread(s) on CPU {}",
-        cli.duration_s, cli.priority, cli.cpu, cli.load_threads, cli.load_cpu
+    anyhow::ensure!(
+        cli.sim || cli.pacing == Pacing::Timer,
+        "--pacing robot needs --sim"
     );
-    let cyclictest = start_cyclictest(cli);
-    let stop = Arc::new(AtomicBool::new(false));
-    let timer = stop_after(stop.clone(), Duration::from_secs(cli.duration_s));
-    let drain = std::thread::scope(|scope| {
-        let done = Arc::new(AtomicBool::new(false));
-        let d = done.clone();
-        let drainer = std::thread::Builder::new()
-            .name("record-drain".into())
-            .spawn_scoped(scope, move || {
-                drain_records(&d, || consumer.dequeue().is_some())
-            })
-            .expect("spawn record-drain thread");
-        apply_rt(cli);
-        let reason = lp.run_observed(&stop, |t| {
-            // The simulator's figures start once the loop's own pacing settled (the set-up
-            // fed the servo program from another phase).
-            if wake.len() == 10
-                && let Some(s) = sim
-            {
-                s.reset_command_timing();
-            }
-            if wake.len() < wake.capacity() {
-                wake.push(t.wake_latency_ns.min(u32::MAX as u64) as u32);
-                compute.push(t.compute_ns.min(u32::MAX as u64) as u32);
-                core_step.push(t.core_step_ns.min(u32::MAX as u64) as u32);
-            }
-        });
-        done.store(true, Ordering::Relaxed);
-        eprintln!("bench-jitter: loop stopped: {reason:?}");
-        drainer.join().unwrap_or(0)
-    });
-    // Before the link ends its session: the timing of the run, not of the stop.
-    let timing = sim.map(UrSimServer::command_timing);
-    timer.join().ok();
-    stop_source.store(true, Ordering::Relaxed);
-    let answered = source
-        .join()
-        .map_err(|_| anyhow::anyhow!("chunk source panicked"))??;
-    let figures = RunFigures {
-        counters: lp.counters,
-        pacing: lp.pacing(),
-        clamps: lp.core().envelope().clamps,
-        answered,
-        records: drain,
-        timing,
-    };
-    print_figures(
-        [&mut wake, &mut compute, &mut core_step],
-        &figures,
-        cyclictest,
-    )
-}
-
-/// What a run counted besides its latencies.
-struct RunFigures {
-    counters: rt_loop::control_loop::LoopCounters,
-    pacing: Pacing,
-    clamps: u64,
-    answered: u64,
-    records: u64,
-    timing: Option<ur_sim::command_timing::CommandTimingStats>,
+    let f = run(&LoopBenchConfig {
+        duration: Duration::from_secs(cli.duration_s),
+        priority: cli.priority,
+        cpu: cli.cpu,
+        load_cpu: cli.load_cpu,
+        load_threads: cli.load_threads,
+        cyclictest: !cli.no_cyclictest,
+        sim: cli.sim,
+        pacing: cli.pacing,
+        sim_cpu: cli.sim_cpu,
+        sim_clock_ppm: cli.sim_clock_ppm,
+    })?;
+    print_figures(&f, !cli.no_cyclictest);
+    Ok(())
 }
 
 /// Prints the run's table, its counters, the simulator's command timing and cyclictest's
-/// figures beside the loop's.
-fn print_figures(
-    [wake, compute, core_step]: [&mut [u32]; 3],
-    f: &RunFigures,
-    cyclictest: Option<std::process::Child>,
-) -> anyhow::Result<()> {
-    let period = CONTROL_PERIOD_NS;
-    let wake_s = LatencySummary::from_ns(wake, period);
-    let compute_s = LatencySummary::from_ns(compute, period);
-    let core_s = LatencySummary::from_ns(core_step, period);
+/// figures beside the loop's, with the targets.
+fn print_figures(f: &LoopFigures, cyclictest_asked: bool) {
     println!("{TABLE_HEADER}");
-    println!("{}", wake_s.row("rt-loop wake-up latency"));
-    println!("{}", compute_s.row("rt-loop whole cycle (core + IO)"));
-    println!("{}", core_s.row("rt-loop core step (no IO)"));
+    println!("{}", f.wake.row("rt-loop wake-up latency"));
+    println!("{}", f.cycle.row("rt-loop whole cycle (core + IO)"));
+    println!("{}", f.core_step.row("rt-loop core step (no IO)"));
     println!(
         "IO and bookkeeping around the core: p50 {:.1} µs",
-        (compute_s.p50_us - core_s.p50_us).max(0.0)
+        (f.cycle.p50_us - f.core_step.p50_us).max(0.0)
     );
     let c = &f.counters;
     println!(
@@ -268,103 +98,26 @@ fn print_figures(
             t.line()
         );
     }
-    if let Some(child) = cyclictest {
-        compare_with_cyclictest(child, &wake_s, &compute_s, c.deadline_misses)?;
-    }
-    Ok(())
-}
-
-/// cyclictest at the loop's priority, CPU and period for the run's length; `None` (with a
-/// warning) when it is not wanted or could not start.
-fn start_cyclictest(cli: &Cli) -> Option<std::process::Child> {
-    if cli.no_cyclictest {
-        return None;
-    }
-    match spawn_cyclictest(
-        cli.priority,
-        Some(cli.cpu),
-        CONTROL_PERIOD_NS / 1000,
-        cli.duration_s,
-        10_000,
-    ) {
-        Ok(c) => Some(c),
-        Err(e) => {
-            eprintln!("bench-jitter: WARNING: cyclictest not started ({e}); install rt-tests");
-            None
-        }
-    }
-}
-
-/// A thread that sets `stop` after `d`.
-fn stop_after(stop: Arc<AtomicBool>, d: Duration) -> std::thread::JoinHandle<()> {
-    std::thread::Builder::new()
-        .name("stop-timer".into())
-        .spawn(move || {
-            std::thread::sleep(d);
-            stop.store(true, Ordering::Relaxed);
-        })
-        .expect("spawn stop-timer thread")
-}
-
-/// Empties the record queue (`take_one` takes one item out, false when it is empty) every
-/// 20 ms until `done`; the number of records taken.
-fn drain_records(done: &AtomicBool, mut take_one: impl FnMut() -> bool) -> u64 {
-    let mut n = 0u64;
-    while !done.load(Ordering::Relaxed) {
-        while take_one() {
-            n += 1;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    n
-}
-
-/// Puts this thread at the loop's priority and CPU, memory locked and stack prefaulted; prints
-/// what was set.
-fn apply_rt(cli: &Cli) {
-    let rt = apply(&RtConfig {
-        priority: cli.priority,
-        cpu: cli.cpu as i32,
-        lock_memory: true,
-        prefault_stack_kib: 256,
-        ..RtConfig::default()
-    });
-    for line in rt.lines() {
-        eprintln!("{line}");
-    }
-}
-
-/// Waits for cyclictest and prints its latency next to the loop's, with the targets.
-fn compare_with_cyclictest(
-    child: std::process::Child,
-    wake_s: &LatencySummary,
-    compute_s: &LatencySummary,
-    deadline_misses: u64,
-) -> anyhow::Result<()> {
-    let out = child.wait_with_output()?;
-    match parse_cyclictest(
-        &String::from_utf8_lossy(&out.stdout),
-        CONTROL_PERIOD_NS / 1000,
-    ) {
+    match &f.cyclictest {
         Ok(ct) => {
             println!("{TABLE_HEADER}");
             println!("{}", ct.row("cyclictest latency"));
             if ct.p99_us > 0.0 {
                 println!(
-                    "\nwake-up p99 ratio rt-loop / cyclictest: {:.2} (target ≤ 1.5)",
-                    wake_s.p99_us / ct.p99_us
+                    "\nwake-up p99 ratio rt-loop / cyclictest: {:.2} (target ≤ 1.1)",
+                    f.wake.p99_us / ct.p99_us
                 );
             }
-            println!("compute p99: {:.1} µs (target < 50 µs)", compute_s.p99_us);
+            println!(
+                "whole cycle p99: {:.1} µs (target < 30 µs); core step p99 {:.1} µs (target < 10 µs)",
+                f.cycle.p99_us, f.core_step.p99_us
+            );
             println!(
                 "deadline misses: rt-loop {}, cyclictest samples over 8 ms {}",
-                deadline_misses, ct.misses
+                c.deadline_misses, ct.misses
             );
         }
-        Err(e) => eprintln!(
-            "bench-jitter: cyclictest output unreadable: {e}\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        ),
+        Err(e) if cyclictest_asked => eprintln!("bench-jitter: WARNING: {e}"),
+        Err(_) => {}
     }
-    Ok(())
 }

@@ -25,7 +25,6 @@ use shm_types::clock::MonotonicClock;
 use shm_types::header::Header;
 use shm_types::inference_to_rt::ActionChunk;
 use shm_types::rt_to_inference::{ChunkRequest, RobotState};
-use std::io::{Read, Write};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -102,86 +101,6 @@ fn chunk_latencies(
         }
     }
     Ok((lb, la))
-}
-
-fn iceoryx2_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
-    use shm_types::bus::{self, Signals, Topic};
-    const PING: Topic<ActionChunk> = Topic::new("ping");
-    const PONG: Topic<ActionChunk> = Topic::new("pong");
-    let prefix = format!("fc-bench-{}", std::process::id());
-    let p2 = prefix.clone();
-    let ready = std::sync::Arc::new(std::sync::Barrier::new(2));
-    let r2 = ready.clone();
-    let echo = std::thread::Builder::new()
-        .name("iceoryx2-echo".into())
-        .spawn(move || -> anyhow::Result<()> {
-            let node = bus::node(Signals::Handled)?;
-            let ping = PING.subscriber(&node, &p2)?;
-            let pong = PONG.publisher(&node, &p2)?;
-            r2.wait();
-            let mut left = n + 100;
-            while left > 0 {
-                if let Some(s) = ping.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
-                    pong.send_copy(*s).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-                    left -= 1;
-                }
-            }
-            Ok(())
-        })?;
-    let node = bus::node(Signals::Handled)?;
-    let ping = PING.publisher(&node, &prefix)?;
-    let pong = PONG.subscriber(&node, &prefix)?;
-    ready.wait();
-    let chunk = ActionChunk::default();
-    let mut out = Vec::with_capacity(n);
-    for i in 0..n + 100 {
-        let t = Instant::now();
-        ping.send_copy(chunk)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        loop {
-            if pong
-                .receive()
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?
-                .is_some()
-            {
-                break;
-            }
-        }
-        if i >= 100 {
-            out.push((t.elapsed().as_nanos() / 2) as u32);
-        }
-    }
-    echo.join()
-        .map_err(|_| anyhow::anyhow!("echo thread panicked"))??;
-    Ok(out)
-}
-
-fn unix_one_way_ns(n: usize) -> anyhow::Result<Vec<u32>> {
-    let (mut a, mut b) = std::os::unix::net::UnixStream::pair()?;
-    let size = std::mem::size_of::<ActionChunk>();
-    let echo = std::thread::Builder::new().name("unix-echo".into()).spawn(
-        move || -> std::io::Result<()> {
-            let mut buf = vec![0u8; size];
-            for _ in 0..n + 100 {
-                b.read_exact(&mut buf)?;
-                b.write_all(&buf)?;
-            }
-            Ok(())
-        },
-    )?;
-    let mut buf = vec![0u8; size];
-    let mut out = Vec::with_capacity(n);
-    for i in 0..n + 100 {
-        let t = Instant::now();
-        a.write_all(&buf)?;
-        a.read_exact(&mut buf)?;
-        if i >= 100 {
-            out.push((t.elapsed().as_nanos() / 2) as u32);
-        }
-    }
-    echo.join()
-        .map_err(|_| anyhow::anyhow!("echo thread panicked"))??;
-    Ok(out)
 }
 
 fn swap_times(
@@ -324,8 +243,8 @@ fn main() -> anyhow::Result<()> {
 
     let (b50, b99, a50, a99) = report_chunks(&pkg, &apkg, args.threads, args.chunks)?;
 
-    let (i50, i99) = percentiles(iceoryx2_one_way_ns(args.round_trips)?);
-    let (u50, u99) = percentiles(unix_one_way_ns(args.round_trips)?);
+    let (i50, i99) = percentiles(bench::delivery::iceoryx2_one_way_ns(args.round_trips)?);
+    let (u50, u99) = percentiles(bench::delivery::unix_one_way_ns(args.round_trips)?);
     out!(
         "ActionChunk ({} B) one-way delivery, iceoryx2:    p50 {i50} ns  p99 {i99} ns",
         std::mem::size_of::<ActionChunk>()

@@ -19,67 +19,6 @@ fn percentiles(mut v: Vec<f64>) -> (f64, f64) {
     (p(0.5), p(0.99))
 }
 
-/// Peak single-core f32 throughput, FLOP/s, of fused multiply-adds in registers: the best of
-/// many short trials, so a trial the scheduler interrupted does not lower it.
-fn measured_peak() -> f64 {
-    (0..40).map(|_| measured_peak_once()).fold(0.0, f64::max)
-}
-
-fn measured_peak_once() -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-        return unsafe { peak_avx2_fma() };
-    }
-    peak_portable()
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn peak_avx2_fma() -> f64 {
-    use std::arch::x86_64::*;
-    const ACC: usize = 12;
-    let iters = 500_000u64;
-    let a = _mm256_set1_ps(0.999_999);
-    let b = _mm256_set1_ps(1e-7);
-    let mut acc = [_mm256_set1_ps(1.0); ACC];
-    let start = Instant::now();
-    for _ in 0..iters {
-        for x in acc.iter_mut() {
-            *x = _mm256_fmadd_ps(*x, a, b);
-        }
-    }
-    let s = start.elapsed().as_secs_f64();
-    let mut sum = _mm256_setzero_ps();
-    for x in acc {
-        sum = _mm256_add_ps(sum, x);
-    }
-    let mut out = [0f32; 8];
-    // SAFETY: `out` holds 8 f32, the unaligned store writes exactly 8.
-    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum) };
-    std::hint::black_box(out);
-    (iters * ACC as u64 * 8 * 2) as f64 / s
-}
-
-fn peak_portable() -> f64 {
-    const ACC: usize = 32;
-    let iters = 500_000u64;
-    let mut acc = [1.0f32; ACC];
-    let (a, b) = (
-        std::hint::black_box(0.999_999f32),
-        std::hint::black_box(1e-7f32),
-    );
-    let start = Instant::now();
-    for _ in 0..iters {
-        for x in acc.iter_mut() {
-            *x = *x * a + b;
-        }
-    }
-    let s = start.elapsed().as_secs_f64();
-    std::hint::black_box(acc);
-    (iters * ACC as u64 * 2) as f64 / s
-}
-
 /// Euler steps per chunk.
 const STEPS: usize = 4;
 
@@ -264,7 +203,7 @@ fn print_report(model: &PolicyModel, figures: &Figures) {
         candle: (c50, c99),
         diff,
     } = *figures;
-    let peak = measured_peak();
+    let peak = bench::graphs::measured_peak();
     let flops = chunk_flops(cfg, STEPS);
     let bound_ms = flops as f64 / peak * 1e3;
     println!(
