@@ -34,8 +34,8 @@ struct Args {
     /// The policy package whose chunk is timed.
     #[arg(long, default_value = "policies/pick-place/base")]
     policy: PathBuf,
-    /// Retrain epochs (the retrain baseline's default; the paper's RT ran 500).
-    #[arg(long, default_value_t = MethodOptions::default().rt_epochs)]
+    /// Retrain epochs (the paper's RT budget; `trainer retrain` defaults to fewer).
+    #[arg(long, default_value_t = 500)]
     rt_epochs: usize,
     /// ONNX Runtime threads for FlowCorrect's trunk (faer and candle use every core).
     #[arg(long, default_value_t = 2)]
