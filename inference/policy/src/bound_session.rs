@@ -150,6 +150,11 @@ impl BoundSession {
         self.outputs[i].extract_tensor().1
     }
 
+    /// Output `i` of the last run, `None` past the last output.
+    pub fn try_output(&self, i: usize) -> Option<&[f32]> {
+        self.outputs.get(i).map(|t| t.extract_tensor().1)
+    }
+
     /// Runs the graph on the bound inputs into the bound outputs. Calls ONNX Runtime's
     /// `RunWithBinding` directly: the outputs already live in the bound tensors, so the output
     /// handles `Session::run_binding` would wrap (two heap allocations per output) are not needed.

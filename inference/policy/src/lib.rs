@@ -6,7 +6,8 @@
 //! - [`onnx_graph`], [`graphs`]: building ONNX graphs (the LoRA-merged head, the gate).
 //! - [`runtime`]: finding and loading ONNX Runtime's shared library.
 //! - [`bound_session`], [`runner`]: the in-process runner (encoder, trunk, heads, gate, the
-//!   N-step ODE).
+//!   N-step ODE); [`trunk_split`]: the trunk split into the part run once per chunk (the
+//!   condition's keys and values) and the part run at every step.
 //! - [`adapter_check`]: validating an adapter package before it may serve.
 //! - [`signing`]: ed25519 signatures over adapter manifests (trainer signs, inference checks).
 //! - [`downsample`]: farthest-point sampling of a point cloud to the policy's M points.
@@ -25,5 +26,6 @@ pub mod package;
 pub mod runner;
 pub mod runtime;
 pub mod signing;
+pub mod trunk_split;
 
 pub use runner::{Adapter, ChunkMatrix, GateMode, Observation, PolicyRunner, Sample};

@@ -47,7 +47,7 @@ pub struct GraphBuilder {
     counter: usize,
 }
 
-fn value_info(name: &str, dims: &[Dim<'_>]) -> ValueInfoProto {
+pub(crate) fn value_info(name: &str, dims: &[Dim<'_>]) -> ValueInfoProto {
     let mut shape = TensorShapeProto::new();
     for d in dims {
         let mut dim = Dimension::new();

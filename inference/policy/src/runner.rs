@@ -137,9 +137,101 @@ pub struct PolicyRunner {
     proprio_norm: Normalizer<PROPRIO_DIM>,
     point_norm: Normalizer<3>,
     encoder: BoundSession,
-    trunk: BoundSession,
+    trunk: TrunkSessions,
     head: BoundSession,
     adapter: Option<Adapter>,
+}
+
+/// The trunk as the runner runs it: split ([`crate::trunk_split`]), its context run once per
+/// chunk and its step graph at every Euler step, or whole where nothing splits off. One per
+/// runner, built once: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
+enum TrunkSessions {
+    /// `trunk.onnx` itself; input 3 is the condition.
+    Whole(BoundSession),
+    /// The context (`cond` → `ctx…`) and the step graph (`x`, `t`, `dt`, `ctx…` → `hidden`).
+    Split {
+        context: BoundSession,
+        step: BoundSession,
+    },
+}
+
+impl TrunkSessions {
+    fn new(bytes: &[u8], d: &PolicyDims, threads: usize, split: bool) -> anyhow::Result<Self> {
+        let state = [
+            Port::new("x", &[1, d.horizon, d.action_dim]),
+            Port::new("t", &[1]),
+            Port::new("dt", &[1]),
+        ];
+        let cond = Port::new("cond", &[1, d.cond_tokens, d.cond_dim]);
+        let hidden = [Port::new("hidden", &[1, d.horizon, d.hidden_dim])];
+        let split = if split {
+            crate::trunk_split::split_trunk(bytes, d.cond_tokens, d.cond_dim)
+                .context("trunk.onnx: splitting off the condition's part")?
+        } else {
+            None
+        };
+        let Some(split) = split else {
+            let mut inputs = state.to_vec();
+            inputs.push(cond);
+            return Ok(Self::Whole(BoundSession::new(
+                "trunk.onnx",
+                bytes,
+                threads,
+                &inputs,
+                &hidden,
+            )?));
+        };
+        let ctx: Vec<Port> = split
+            .shapes
+            .iter()
+            .zip(crate::trunk_split::CONTEXT_NAMES)
+            .map(|(s, name)| Port::new(name, s))
+            .collect();
+        let context = BoundSession::new(
+            "trunk.onnx (its condition part)",
+            &split.context,
+            threads,
+            &[cond],
+            &ctx,
+        )?;
+        let mut inputs = state.to_vec();
+        inputs.extend(ctx);
+        let step = BoundSession::new(
+            "trunk.onnx (its step part)",
+            &split.step,
+            threads,
+            &inputs,
+            &hidden,
+        )?;
+        Ok(Self::Split { context, step })
+    }
+
+    /// Takes the condition tokens for the steps that follow (split: runs the context once).
+    fn set_cond(&mut self, cond: &[f32]) -> anyhow::Result<()> {
+        match self {
+            Self::Whole(s) => s.input_mut(3).copy_from_slice(cond),
+            Self::Split { context, step } => {
+                context.input_mut(0).copy_from_slice(cond);
+                context.run()?;
+                for k in 0..crate::trunk_split::CONTEXT_NAMES.len() {
+                    let Some(out) = context.try_output(k) else {
+                        break;
+                    };
+                    step.input_mut(3 + k).copy_from_slice(out);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The session run at every step (inputs 0–2 are `x`, `t`, `dt`; output 0 `hidden`).
+    fn step(&mut self) -> &mut BoundSession {
+        match self {
+            Self::Whole(s) => s,
+            Self::Split { step, .. } => step,
+        }
+    }
 }
 
 fn normalizer<const D: usize>(
@@ -156,8 +248,15 @@ fn normalizer<const D: usize>(
 
 impl PolicyRunner {
     /// Sessions over a verified policy package, each graph's inputs and outputs checked against
-    /// the manifest's dimensions; `threads` intra-op threads per session.
+    /// the manifest's dimensions; `threads` intra-op threads per session. The trunk runs split
+    /// ([`crate::trunk_split`]): the condition's part once per chunk.
     pub fn new(pkg: &PolicyPackage, threads: usize) -> anyhow::Result<Self> {
+        Self::with_trunk(pkg, threads, true)
+    }
+
+    /// As [`PolicyRunner::new`], with the whole trunk run at every step (`split` false): the
+    /// baseline the split is measured and checked against.
+    pub fn with_trunk(pkg: &PolicyPackage, threads: usize, split: bool) -> anyhow::Result<Self> {
         let m = &pkg.manifest;
         let d = m.dims;
         ensure!(
@@ -176,18 +275,7 @@ impl PolicyRunner {
             ],
             &[Port::new("cond", &[1, d.cond_tokens, d.cond_dim])],
         )?;
-        let trunk = BoundSession::new(
-            "trunk.onnx",
-            &pkg.trunk,
-            threads,
-            &[
-                Port::new("x", &[1, d.horizon, d.action_dim]),
-                Port::new("t", &[1]),
-                Port::new("dt", &[1]),
-                Port::new("cond", &[1, d.cond_tokens, d.cond_dim]),
-            ],
-            &[Port::new("hidden", &[1, d.horizon, d.hidden_dim])],
-        )?;
+        let trunk = TrunkSessions::new(&pkg.trunk, &d, threads, split)?;
         let (hi, ho) = head_ports(&d);
         let head = BoundSession::new("head.onnx", &pkg.head, threads, &hi, &ho)?;
         Ok(Self {
@@ -282,23 +370,19 @@ impl PolicyRunner {
         dt: f32,
         cond: &[f32],
     ) -> anyhow::Result<&[f32]> {
-        self.trunk.input_mut(3).copy_from_slice(cond);
+        self.trunk.set_cond(cond)?;
         self.trunk_with_bound_cond(x, t, dt)?;
-        Ok(self.trunk.output(0))
+        Ok(self.trunk.step().output(0))
     }
 
     fn trunk_with_bound_cond(&mut self, x: &ChunkMatrix, t: f32, dt: f32) -> anyhow::Result<()> {
-        for (dst, row) in self
-            .trunk
-            .input_mut(0)
-            .chunks_exact_mut(ACTION_DIM)
-            .zip(x.iter())
-        {
+        let step = self.trunk.step();
+        for (dst, row) in step.input_mut(0).chunks_exact_mut(ACTION_DIM).zip(x.iter()) {
             dst.copy_from_slice(row);
         }
-        self.trunk.input_mut(1)[0] = t;
-        self.trunk.input_mut(2)[0] = dt;
-        self.trunk.run()
+        step.input_mut(1)[0] = t;
+        step.input_mut(2)[0] = dt;
+        step.run()
     }
 
     /// The base head's velocity `v[H · A]` for hidden states `hidden[H · d]`.
@@ -352,8 +436,7 @@ impl PolicyRunner {
             "x0 is not finite"
         );
         self.encode(obs)?;
-        let (cond_src, cond_dst) = (self.encoder.output(0), self.trunk.input_mut(3));
-        cond_dst.copy_from_slice(cond_src);
+        self.trunk.set_cond(self.encoder.output(0))?;
         let (mut alpha, mut open) = (0.0f32, false);
         if let Some(a) = self.adapter.as_mut() {
             a.gate.input_mut(0).copy_from_slice(self.encoder.output(0));
@@ -373,7 +456,7 @@ impl PolicyRunner {
         for step in 0..n {
             let t = step as f32 * dt;
             self.trunk_with_bound_cond(&out.x_final, t, dt)?;
-            let hidden = self.trunk.output(0);
+            let hidden = self.trunk.step().output(0);
             let head = match (open, self.adapter.as_mut()) {
                 (true, Some(a)) => &mut a.head,
                 _ => &mut self.head,

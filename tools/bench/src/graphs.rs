@@ -9,7 +9,7 @@ use policy::{PolicyRunner, Sample};
 use rand::SeedableRng;
 use std::path::Path;
 use std::time::Instant;
-use trainer::policy::flops::chunk_flops;
+use trainer::policy::flops::{chunk_flops, split_chunk_flops};
 
 /// A policy's chunk, timed, beside the FLOP bound of this core.
 #[derive(Clone, Copy, Debug)]
@@ -20,8 +20,12 @@ pub struct ChunkFigures {
     pub p50_us: f64,
     /// 99th percentile, µs.
     pub p99_us: f64,
+    /// The same with the whole trunk at every step, the baseline, interleaved chunk by chunk.
+    pub whole_p50_us: f64,
     /// FLOPs of one chunk (encoder and N trunk and head steps).
     pub flops: u64,
+    /// FLOPs of one chunk with the trunk's condition part computed once.
+    pub split_flops: u64,
     /// This core's measured peak, FLOP/s.
     pub peak_flops: f64,
 }
@@ -31,43 +35,60 @@ impl ChunkFigures {
     pub fn bound_us(&self) -> f64 {
         self.flops as f64 / self.peak_flops * 1e6
     }
+
+    /// The same bound for the FLOPs the split trunk leaves, µs.
+    pub fn split_bound_us(&self) -> f64 {
+        self.split_flops as f64 / self.peak_flops * 1e6
+    }
 }
 
 /// Times `chunks` chunks of the package at `dir` in the production runner on one thread
-/// (after 20 unmeasured ones; a fresh x0 each), and measures this core's peak.
+/// (after 20 unmeasured ones; a fresh x0 each), alternating chunk by chunk with a runner that
+/// runs the whole trunk at every step, and measures this core's peak.
 pub fn chunk_vs_bound(dir: &Path, chunks: usize) -> anyhow::Result<ChunkFigures> {
     let (model, _, pkg) = trainer::export::load_policy_model(dir)?;
-    let flops = chunk_flops(&model.config, pkg.manifest.ode_steps);
+    let steps = pkg.manifest.ode_steps;
+    let flops = chunk_flops(&model.config, steps);
+    let split_flops = split_chunk_flops(&model.config, steps);
     drop(model);
-    let times = chunk_times(&pkg, chunks)?;
-    let q = |f: f64| shm_types::stats::nearest_rank(&times, f).unwrap_or(f64::NAN);
+    let (split, whole) = chunk_times(&pkg, chunks)?;
+    let q = |v: &[f64], f: f64| shm_types::stats::nearest_rank(v, f).unwrap_or(f64::NAN);
     Ok(ChunkFigures {
         chunks,
-        p50_us: q(0.5),
-        p99_us: q(0.99),
+        p50_us: q(&split, 0.5),
+        p99_us: q(&split, 0.99),
+        whole_p50_us: q(&whole, 0.5),
         flops,
+        split_flops,
         peak_flops: measured_peak(),
     })
 }
 
-/// Sorted chunk times, µs.
-fn chunk_times(pkg: &PolicyPackage, n: usize) -> anyhow::Result<Vec<f64>> {
-    let mut runner = PolicyRunner::new(pkg, 1)?;
+/// Sorted chunk times of the split runner and of the whole-trunk one, µs.
+fn chunk_times(pkg: &PolicyPackage, n: usize) -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
+    let mut split = PolicyRunner::new(pkg, 1)?;
+    let mut whole = PolicyRunner::with_trunk(pkg, 1, false)?;
     let obs = probe_observation(pkg);
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let mut x0 = probe_x0();
     let mut s = Sample::default();
-    let mut out = Vec::with_capacity(n);
+    let (mut a, mut b) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for i in 0..n + 20 {
         inference::server::draw_x0(&mut rng, &mut x0);
         let t = Instant::now();
-        runner.sample_with(&obs, &x0, GateMode::Auto, &mut s)?;
+        split.sample_with(&obs, &x0, GateMode::Auto, &mut s)?;
+        let ts = t.elapsed().as_secs_f64() * 1e6;
+        let t = Instant::now();
+        whole.sample_with(&obs, &x0, GateMode::Auto, &mut s)?;
+        let tw = t.elapsed().as_secs_f64() * 1e6;
         if i >= 20 {
-            out.push(t.elapsed().as_secs_f64() * 1e6);
+            a.push(ts);
+            b.push(tw);
         }
     }
-    out.sort_by(f64::total_cmp);
-    Ok(out)
+    a.sort_by(f64::total_cmp);
+    b.sort_by(f64::total_cmp);
+    Ok((a, b))
 }
 
 /// Peak single-core f32 throughput, FLOP/s, of fused multiply-adds in registers: the best of

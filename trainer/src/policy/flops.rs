@@ -1,5 +1,5 @@
 //! Floating-point operation counts of one action chunk (encoder once, then N trunk + head
-//! steps), counting every multiply-add of the Linears and attention products as 2 FLOPs;
+//! steps; or with the trunk's condition part once, as the runner splits it), counting every multiply-add of the Linears and attention products as 2 FLOPs;
 //! element-wise operations, norms and softmax are left out (they are a few per cent here).
 
 use super::config::PolicyConfig;
@@ -46,4 +46,21 @@ pub fn head_flops(cfg: &PolicyConfig) -> u64 {
 /// FLOPs of one chunk: encoder once, `steps` × (trunk + head).
 pub fn chunk_flops(cfg: &PolicyConfig, steps: usize) -> u64 {
     encoder_flops(cfg) + steps as u64 * (trunk_flops(cfg) + head_flops(cfg))
+}
+
+/// FLOPs of the part of the trunk that depends on the condition tokens alone: their
+/// projection and every block's cross-attention keys and values (what the runner's split
+/// trunk computes once per chunk).
+pub fn trunk_condition_flops(cfg: &PolicyConfig) -> u64 {
+    let (d, t) = (cfg.hidden_dim as u64, cfg.cond_tokens() as u64);
+    let projection = t * cfg.cond_dim() as u64 * d;
+    let keys_values = 2 * t * d * d;
+    2 * (projection + cfg.blocks as u64 * keys_values)
+}
+
+/// FLOPs of one chunk as the runner computes it: the encoder and the trunk's condition part
+/// once, `steps` × (the rest of the trunk + head).
+pub fn split_chunk_flops(cfg: &PolicyConfig, steps: usize) -> u64 {
+    let once = trunk_condition_flops(cfg);
+    chunk_flops(cfg, steps) - (steps as u64).saturating_sub(1) * once
 }

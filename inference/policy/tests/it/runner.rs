@@ -195,3 +195,48 @@ fn the_bundled_policy_package_verifies_and_samples() {
         }
     }
 }
+
+#[test]
+fn the_split_trunk_reproduces_the_whole_trunk() {
+    // The runner computes the condition's part of the trunk once per chunk; the chunk must be
+    // the one the whole trunk gives at every step, for a fixture and for the bundled policy
+    // (whose condition part is the token projection and each block's keys and values).
+    let (_dir, _fx, fixture) = policy("split");
+    let bundled = PolicyPackage::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/pick-place/base"),
+    )
+    .unwrap();
+    for (what, pkg, values) in [("fixture", &fixture, None), ("bundled", &bundled, Some(4))] {
+        let d = pkg.manifest.dims;
+        let split = policy::trunk_split::split_trunk(&pkg.trunk, d.cond_tokens, d.cond_dim)
+            .unwrap()
+            .expect("the condition has a part of its own");
+        if let Some(n) = values {
+            assert_eq!(split.shapes.len(), n, "{what}: {:?}", split.shapes);
+        }
+        assert!(split.shapes.iter().all(|s| s[0] == 1), "{what}");
+        let mut a = PolicyRunner::new(pkg, 1).unwrap();
+        let mut b = PolicyRunner::with_trunk(pkg, 1, false).unwrap();
+        let obs = probe_observation(pkg);
+        let (mut sa, mut sb) = (Sample::default(), Sample::default());
+        let mut worst = 0.0f32;
+        for k in 0..5 {
+            let mut x0 = probe_x0();
+            x0.iter_mut()
+                .flatten()
+                .enumerate()
+                .for_each(|(i, v)| *v = ((i * 7 + k * 13) % 17) as f32 / 8.5 - 1.0);
+            a.sample_with(&obs, &x0, GateMode::Auto, &mut sa).unwrap();
+            b.sample_with(&obs, &x0, GateMode::Auto, &mut sb).unwrap();
+            for (ra, rb) in sa.x_final.iter().zip(&sb.x_final) {
+                for (va, vb) in ra.iter().zip(rb) {
+                    worst = worst.max((va - vb).abs());
+                }
+            }
+        }
+        assert!(
+            worst <= 1e-5,
+            "{what}: split and whole trunk differ by {worst}"
+        );
+    }
+}

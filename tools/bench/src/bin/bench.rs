@@ -40,6 +40,22 @@ struct Args {
     /// ONNX Runtime threads for FlowCorrect's trunk (faer and candle use every core).
     #[arg(long, default_value_t = 2)]
     threads: usize,
+    /// Only these groups of rows (default: all).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    only: Vec<Group>,
+}
+
+/// A group of the table's rows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Group {
+    /// The loop: robot-paced, timer-paced, the ur_rtde-style peer.
+    Loop,
+    /// Chunk delivery.
+    Delivery,
+    /// Chunk inference.
+    Chunk,
+    /// FlowCorrect against retraining.
+    Training,
 }
 
 /// One row of the table.
@@ -54,10 +70,19 @@ struct Row {
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let mut rows = Vec::new();
-    loop_rows(&a, &mut rows)?;
-    delivery_rows(&a, &mut rows)?;
-    chunk_rows(&a, &mut rows)?;
-    training_rows(&a, &mut rows)?;
+    let on = |g: Group| a.only.is_empty() || a.only.contains(&g);
+    if on(Group::Loop) {
+        loop_rows(&a, &mut rows)?;
+    }
+    if on(Group::Delivery) {
+        delivery_rows(&a, &mut rows)?;
+    }
+    if on(Group::Chunk) {
+        chunk_rows(&a, &mut rows)?;
+    }
+    if on(Group::Training) {
+        training_rows(&a, &mut rows)?;
+    }
     print_table(&rows);
     Ok(())
 }
@@ -164,7 +189,20 @@ fn chunk_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
         ratio: chunk.p50_us / chunk.bound_us(),
         target: "≤ 3",
     });
-
+    rows.push(Row {
+        what: "the same vs the FLOPs left with the condition's keys and values once a chunk".into(),
+        ours: us(chunk.p50_us),
+        other: us(chunk.split_bound_us()),
+        ratio: chunk.p50_us / chunk.split_bound_us(),
+        target: "",
+    });
+    rows.push(Row {
+        what: "the same vs the whole trunk at every step, alternating chunk by chunk".into(),
+        ours: us(chunk.p50_us),
+        other: us(chunk.whole_p50_us),
+        ratio: chunk.p50_us / chunk.whole_p50_us,
+        target: "< 1",
+    });
     Ok(())
 }
 
