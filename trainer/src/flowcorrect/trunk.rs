@@ -1,8 +1,12 @@
 //! The frozen trunk as FlowCorrect sees it: `(x_n, t, Δt, cond) → hidden`, batched. The real
-//! one is the policy package's `trunk.onnx` run in ONNX Runtime ([`OrtTrunk`]).
+//! one is the policy package's `trunk.onnx` run in ONNX Runtime ([`OrtTrunk`]), split as the
+//! inference runner splits it (`policy::trunk_split`): the condition's part (its projection,
+//! every block's keys and values) is computed once per sample and kept, found again by the
+//! sample's condition tokens, and gathered into the step graph's inputs for each call.
 
 use ort::session::Session;
-use ort::value::Tensor;
+use ort::value::{Tensor, TensorRef};
+use std::collections::HashMap;
 
 /// A frozen trunk giving hidden states for the head.
 pub trait Trunk {
@@ -58,6 +62,7 @@ pub fn auto_rows(dims: &policy::package::PolicyDims) -> usize {
 /// working memory is set by the slice and not by the number of samples.
 pub struct OrtTrunk {
     session: Session,
+    split: Option<SplitSessions>,
     max_rows: usize,
     horizon: usize,
     action_dim: usize,
@@ -66,17 +71,152 @@ pub struct OrtTrunk {
     hidden_dim: usize,
 }
 
+/// Most context values kept (256 MiB of f32); past it the kept contexts are dropped and made
+/// again as samples come.
+pub const CONTEXT_STORE_VALUES: usize = 1 << 26;
+
+/// The split trunk's sessions and every sample's context made so far.
+struct SplitSessions {
+    context: Session,
+    step: Session,
+    /// Each context output's shape at batch 1 (the first entry is the batch).
+    shapes: Vec<Vec<usize>>,
+    /// Each context output's values per sample.
+    per_sample: Vec<usize>,
+    /// Condition tokens of every kept sample, in slot order.
+    conds: Vec<f32>,
+    /// Per context output, every kept sample's values in slot order.
+    store: Vec<Vec<f32>>,
+    /// Slots by a hash of the condition tokens.
+    slots: HashMap<u64, Vec<usize>>,
+    /// Per context output, the current slice's samples gathered.
+    gathered: Vec<Vec<f32>>,
+}
+
+/// FNV-1a over the bits of `values`.
+fn hash_values(values: &[f32]) -> u64 {
+    values.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, v| {
+        (h ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+impl SplitSessions {
+    fn new(s: policy::trunk_split::SplitTrunk, threads: usize) -> anyhow::Result<Self> {
+        let per_sample: Vec<usize> = s.shapes.iter().map(|v| v[1..].iter().product()).collect();
+        Ok(Self {
+            context: policy::runtime::session_from_memory(&s.context, threads)?,
+            step: policy::runtime::session_from_memory(&s.step, threads)?,
+            gathered: vec![Vec::new(); per_sample.len()],
+            store: vec![Vec::new(); per_sample.len()],
+            per_sample,
+            shapes: s.shapes,
+            conds: Vec::new(),
+            slots: HashMap::new(),
+        })
+    }
+
+    /// The slot of the sample whose condition tokens are `cond`, if kept.
+    fn slot_of(&self, cond: &[f32]) -> Option<usize> {
+        let n = cond.len();
+        self.slots
+            .get(&hash_values(cond))?
+            .iter()
+            .copied()
+            .find(|&i| &self.conds[i * n..(i + 1) * n] == cond)
+    }
+
+    /// Every sample's slot (`batch` samples of `tk × c` condition tokens in `cond`), making
+    /// the context of those not kept yet, `max_rows` at a time.
+    fn slots_for(
+        &mut self,
+        cond: &[f32],
+        batch: usize,
+        max_rows: usize,
+        (tk, c): (usize, usize),
+    ) -> anyhow::Result<Vec<usize>> {
+        let per = tk * c;
+        let mut slots: Vec<Option<usize>> = (0..batch)
+            .map(|i| self.slot_of(&cond[i * per..(i + 1) * per]))
+            .collect();
+        let mut missing: Vec<usize> = (0..batch).filter(|&i| slots[i].is_none()).collect();
+        // The same sample twice in one batch is made once.
+        missing.dedup_by(|a, b| cond[*a * per..(*a + 1) * per] == cond[*b * per..(*b + 1) * per]);
+        let kept: usize = self.store.iter().map(Vec::len).sum();
+        let adding: usize = missing.len() * self.per_sample.iter().sum::<usize>();
+        if kept + adding > CONTEXT_STORE_VALUES {
+            self.conds.clear();
+            self.store.iter_mut().for_each(Vec::clear);
+            self.slots.clear();
+            slots.iter_mut().for_each(|s| *s = None);
+            missing = (0..batch).collect();
+        }
+        for part in missing.chunks(max_rows) {
+            let n = part.len();
+            let gathered: Vec<f32> = part
+                .iter()
+                .flat_map(|&i| cond[i * per..(i + 1) * per].iter().copied())
+                .collect();
+            let out = self.context.run(
+                ort::inputs!["cond" => TensorRef::from_array_view(([n, tk, c], &*gathered))?],
+            )?;
+            for (k, store) in self.store.iter_mut().enumerate() {
+                let mut want: Vec<i64> = self.shapes[k].iter().map(|&d| d as i64).collect();
+                want[0] = n as i64;
+                let name = policy::trunk_split::CONTEXT_NAMES[k];
+                store.extend_from_slice(checked_output(&out, name, &want, "trunk context")?);
+            }
+            for &i in part {
+                let slot = self.conds.len() / per;
+                let values = &cond[i * per..(i + 1) * per];
+                self.conds.extend_from_slice(values);
+                self.slots
+                    .entry(hash_values(values))
+                    .or_default()
+                    .push(slot);
+            }
+        }
+        Ok((0..batch)
+            .map(|i| {
+                slots[i]
+                    .or_else(|| self.slot_of(&cond[i * per..(i + 1) * per]))
+                    .expect("every sample's context was just made")
+            })
+            .collect())
+    }
+}
+
 impl OrtTrunk {
     /// A session over the trunk graph's bytes with `threads` intra-op threads, running at most
-    /// `max_rows` rows per call (0 is taken as 1).
+    /// `max_rows` rows per call (0 is taken as 1), split where the condition ends (see the
+    /// module's documentation) when the graph has a part of the condition's own.
     pub fn new(
         onnx: &[u8],
         dims: &policy::package::PolicyDims,
         threads: usize,
         max_rows: usize,
     ) -> anyhow::Result<Self> {
+        Self::with_split(onnx, dims, threads, max_rows, true)
+    }
+
+    /// As [`OrtTrunk::new`]; with `split` false the whole trunk runs at every call (the
+    /// baseline the split is checked against).
+    pub fn with_split(
+        onnx: &[u8],
+        dims: &policy::package::PolicyDims,
+        threads: usize,
+        max_rows: usize,
+        split: bool,
+    ) -> anyhow::Result<Self> {
+        let split = if split {
+            policy::trunk_split::split_trunk(onnx, dims.cond_tokens, dims.cond_dim)?
+                .map(|s| SplitSessions::new(s, threads))
+                .transpose()?
+        } else {
+            None
+        };
         Ok(Self {
             session: policy::runtime::session_from_memory(onnx, threads)?,
+            split,
             max_rows: max_rows.max(1),
             horizon: dims.horizon,
             action_dim: dims.action_dim,
@@ -119,6 +259,40 @@ impl Trunk for OrtTrunk {
             batch * tk * c
         );
         let mut all = Vec::with_capacity(batch * h * self.hidden_dim);
+        if let Some(split) = self.split.as_mut() {
+            let max_rows = self.max_rows;
+            let slots = split.slots_for(cond, batch, max_rows, (tk, c))?;
+            let mut start = 0;
+            while start < batch {
+                let n = max_rows.min(batch - start);
+                for (k, g) in split.gathered.iter_mut().enumerate() {
+                    let per = split.per_sample[k];
+                    g.clear();
+                    for &slot in &slots[start..start + n] {
+                        g.extend_from_slice(&split.store[k][slot * per..(slot + 1) * per]);
+                    }
+                }
+                let (tv, dtv) = (vec![t; n], vec![dt; n]);
+                let mut inputs = ort::inputs![
+                    "x" => TensorRef::from_array_view(([n, h, a], &x[start * h * a..(start + n) * h * a]))?,
+                    "t" => TensorRef::from_array_view(([n], &*tv))?,
+                    "dt" => TensorRef::from_array_view(([n], &*dtv))?,
+                ];
+                for (k, g) in split.gathered.iter().enumerate() {
+                    let mut shape = split.shapes[k].clone();
+                    shape[0] = n;
+                    inputs.push((
+                        policy::trunk_split::CONTEXT_NAMES[k].into(),
+                        TensorRef::from_array_view((shape, &g[..]))?.into(),
+                    ));
+                }
+                let out = split.step.run(inputs)?;
+                let want = [n as i64, h as i64, self.hidden_dim as i64];
+                all.extend_from_slice(checked_output(&out, "hidden", &want, "trunk")?);
+                start += n;
+            }
+            return Ok(all);
+        }
         let mut start = 0;
         while start < batch {
             let n = self.max_rows.min(batch - start);

@@ -70,3 +70,51 @@ fn automatic_rows_follow_the_policy_size() {
     dims.cond_tokens = 0;
     assert!(auto_rows(&dims) >= 1);
 }
+
+#[test]
+fn the_split_trunk_with_kept_contexts_gives_the_whole_trunks_hidden_states() {
+    // The bundled policy's trunk, split: each sample's keys and values made once and found
+    // again by its condition tokens, whatever the order of the batch, a sample twice in one
+    // batch, or slices of a few rows.
+    use trainer::flowcorrect::trunk::OrtTrunk;
+    policy::runtime::init().unwrap();
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/pick-place/base");
+    let pkg = policy::package::PolicyPackage::load(&dir).unwrap();
+    let d = pkg.manifest.dims;
+    let (h, a, per) = (d.horizon, d.action_dim, d.cond_tokens * d.cond_dim);
+    let batch = 6;
+    let value = |i: usize, k: usize| ((i * 31 + k * 7) % 23) as f32 / 11.5 - 1.0;
+    let x: Vec<f32> = (0..batch * h * a).map(|i| value(i, 1)).collect();
+    let mut cond: Vec<f32> = (0..batch * per).map(|i| value(i, 3) * 0.5).collect();
+    // Sample 5 is sample 1 again.
+    cond.copy_within(per..2 * per, 5 * per);
+    let mut whole = OrtTrunk::with_split(&pkg.trunk, &d, 1, 512, false).unwrap();
+    for rows in [512, 2] {
+        let mut split = OrtTrunk::new(&pkg.trunk, &d, 1, rows).unwrap();
+        for (round, order) in [[0, 1, 2, 3, 4, 5], [5, 3, 1, 0, 4, 2], [2, 2, 4, 0, 1, 3]]
+            .iter()
+            .enumerate()
+        {
+            let xo: Vec<f32> = order
+                .iter()
+                .flat_map(|&i| x[i * h * a..(i + 1) * h * a].iter().copied())
+                .collect();
+            let co: Vec<f32> = order
+                .iter()
+                .flat_map(|&i| cond[i * per..(i + 1) * per].iter().copied())
+                .collect();
+            let t = 0.25 * round as f32;
+            let want = whole.hidden(&xo, t, 0.25, &co, batch).unwrap();
+            let got = split.hidden(&xo, t, 0.25, &co, batch).unwrap();
+            let worst = got
+                .iter()
+                .zip(&want)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f32::max);
+            assert!(
+                worst < 1e-5,
+                "rows {rows}, order {order:?}: split and whole differ by {worst}"
+            );
+        }
+    }
+}
