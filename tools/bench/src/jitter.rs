@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 
 pub use rt_loop::cyclictest::{LatencySummary, TABLE_HEADER, parse_cyclictest, spawn_cyclictest};
+pub use shm_types::clock::thread_cpu_ns;
 
 /// A busy load: `threads` spinning threads (floating point and memory traffic), pinned to
 /// `cpu` when given, until dropped.
@@ -198,15 +199,4 @@ pub fn serve_chunks(
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
     Ok(answered)
-}
-
-/// CPU time of the calling thread, ns.
-pub fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant the kernel knows.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }

@@ -346,7 +346,7 @@ fn drain_records(done: &AtomicBool, mut take_one: impl FnMut() -> bool) -> u64 {
 
 /// Puts this thread at the loop's priority and CPU, memory locked and stack prefaulted; prints
 /// what was set.
-fn apply_rt(cfg: &LoopBenchConfig) {
+pub(crate) fn apply_rt(cfg: &LoopBenchConfig) {
     let rt = apply(&RtConfig {
         priority: cfg.priority,
         cpu: cfg.cpu as i32,

@@ -12,7 +12,6 @@ use std::time::Duration;
 
 use crate::jitter::{CpuLoad, LatencySummary, thread_cpu_ns};
 use crate::loop_run::LoopBenchConfig;
-use rt_loop::rt_setup::{RtConfig, apply};
 use shm_types::dims::CONTROL_PERIOD_NS;
 
 /// What the peer loop measured.
@@ -40,16 +39,7 @@ pub fn run(cfg: &LoopBenchConfig) -> anyhow::Result<PeerFigures> {
 fn run_here(cfg: &LoopBenchConfig) -> PeerFigures {
     let _load =
         (cfg.load_threads > 0).then(|| CpuLoad::start(cfg.load_threads, Some(cfg.load_cpu)));
-    let rt = apply(&RtConfig {
-        priority: cfg.priority,
-        cpu: cfg.cpu as i32,
-        lock_memory: true,
-        prefault_stack_kib: 256,
-        ..RtConfig::default()
-    });
-    for line in rt.lines() {
-        eprintln!("{line}");
-    }
+    crate::loop_run::apply_rt(cfg);
     let period = CONTROL_PERIOD_NS;
     let n = (cfg.duration.as_nanos() / u128::from(period)) as usize;
     let mut late: Vec<u32> = Vec::with_capacity(n);
