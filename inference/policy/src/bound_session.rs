@@ -150,9 +150,9 @@ impl BoundSession {
         self.outputs[i].extract_tensor().1
     }
 
-    /// Output `i` of the last run, `None` past the last output.
-    pub fn try_output(&self, i: usize) -> Option<&[f32]> {
-        self.outputs.get(i).map(|t| t.extract_tensor().1)
+    /// How many outputs the graph has.
+    pub fn output_count(&self) -> usize {
+        self.outputs.len()
     }
 
     /// Runs the graph on the bound inputs into the bound outputs. Calls ONNX Runtime's

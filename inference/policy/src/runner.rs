@@ -214,11 +214,8 @@ impl TrunkSessions {
             Self::Split { context, step } => {
                 context.input_mut(0).copy_from_slice(cond);
                 context.run()?;
-                for k in 0..crate::trunk_split::CONTEXT_NAMES.len() {
-                    let Some(out) = context.try_output(k) else {
-                        break;
-                    };
-                    step.input_mut(3 + k).copy_from_slice(out);
+                for k in 0..context.output_count() {
+                    step.input_mut(3 + k).copy_from_slice(context.output(k));
                 }
             }
         }
@@ -362,7 +359,8 @@ impl PolicyRunner {
     }
 
     /// The trunk's hidden states `hidden[H · d]` for a normalised `x`, flow time `t`, step `dt`
-    /// and condition tokens `cond[T · D_c]`.
+    /// and condition tokens `cond[T · D_c]`: one step composed by hand, so the condition's part
+    /// runs at every call ([`PolicyRunner::sample_with`] runs it once per chunk).
     pub fn trunk(
         &mut self,
         x: &ChunkMatrix,

@@ -68,6 +68,26 @@ pub fn chunk_vs_bound(dir: &Path, chunks: usize) -> anyhow::Result<ChunkFigures>
 fn chunk_times(pkg: &PolicyPackage, n: usize) -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
     let mut split = PolicyRunner::new(pkg, 1)?;
     let mut whole = PolicyRunner::with_trunk(pkg, 1, false)?;
+    let (mut a, mut b) = alternating_chunk_times(
+        pkg,
+        n,
+        (&mut split, GateMode::Auto),
+        (&mut whole, GateMode::Auto),
+    )?;
+    a.sort_by(f64::total_cmp);
+    b.sort_by(f64::total_cmp);
+    Ok((a, b))
+}
+
+/// Chunk times, µs, of two runners on `pkg`'s probe observation, alternating chunk by chunk
+/// (the same fresh x0 for both) so that drift on a shared machine hits both alike; 20
+/// unmeasured rounds first, then `n`. Each runner samples with its gate mode.
+pub fn alternating_chunk_times(
+    pkg: &PolicyPackage,
+    n: usize,
+    (first, first_mode): (&mut PolicyRunner, GateMode),
+    (second, second_mode): (&mut PolicyRunner, GateMode),
+) -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
     let obs = probe_observation(pkg);
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let mut x0 = probe_x0();
@@ -76,18 +96,16 @@ fn chunk_times(pkg: &PolicyPackage, n: usize) -> anyhow::Result<(Vec<f64>, Vec<f
     for i in 0..n + 20 {
         inference::server::draw_x0(&mut rng, &mut x0);
         let t = Instant::now();
-        split.sample_with(&obs, &x0, GateMode::Auto, &mut s)?;
-        let ts = t.elapsed().as_secs_f64() * 1e6;
+        first.sample_with(&obs, &x0, first_mode, &mut s)?;
+        let ta = t.elapsed().as_secs_f64() * 1e6;
         let t = Instant::now();
-        whole.sample_with(&obs, &x0, GateMode::Auto, &mut s)?;
-        let tw = t.elapsed().as_secs_f64() * 1e6;
+        second.sample_with(&obs, &x0, second_mode, &mut s)?;
+        let tb = t.elapsed().as_secs_f64() * 1e6;
         if i >= 20 {
-            a.push(ts);
-            b.push(tw);
+            a.push(ta);
+            b.push(tb);
         }
     }
-    a.sort_by(f64::total_cmp);
-    b.sort_by(f64::total_cmp);
     Ok((a, b))
 }
 

@@ -50,7 +50,6 @@ fn run_here(cfg: &LoopBenchConfig) -> PeerFigures {
     for _ in 0..n {
         let start = now_ns(); // initPeriod
         late.push(start.saturating_sub(due).min(u64::from(u32::MAX)) as u32);
-        std::hint::black_box(start);
         // waitPeriod(start): the rest of one period from this cycle's own start.
         let spent = now_ns() - start;
         if spent < period {

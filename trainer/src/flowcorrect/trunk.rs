@@ -5,7 +5,7 @@
 //! sample's condition tokens, and gathered into the step graph's inputs for each call.
 
 use ort::session::Session;
-use ort::value::{Tensor, TensorRef};
+use ort::value::TensorRef;
 use std::collections::HashMap;
 
 /// A frozen trunk giving hidden states for the head.
@@ -61,8 +61,7 @@ pub fn auto_rows(dims: &policy::package::PolicyDims) -> usize {
 /// A batch runs through the graph in slices of at most `max_rows` rows, so the runtime's
 /// working memory is set by the slice and not by the number of samples.
 pub struct OrtTrunk {
-    session: Session,
-    split: Option<SplitSessions>,
+    graph: TrunkGraph,
     max_rows: usize,
     horizon: usize,
     action_dim: usize,
@@ -74,6 +73,12 @@ pub struct OrtTrunk {
 /// Most context values kept (256 MiB of f32); past it the kept contexts are dropped and made
 /// again as samples come.
 pub const CONTEXT_STORE_VALUES: usize = 1 << 26;
+
+/// The trunk's sessions: the whole graph, or its two parts with the contexts kept.
+enum TrunkGraph {
+    Whole(Session),
+    Split(Box<SplitSessions>),
+}
 
 /// The split trunk's sessions and every sample's context made so far.
 struct SplitSessions {
@@ -91,6 +96,9 @@ struct SplitSessions {
     slots: HashMap<u64, Vec<usize>>,
     /// Per context output, the current slice's samples gathered.
     gathered: Vec<Vec<f32>>,
+    /// The condition buffer of the last call and its samples' slots, which the slices of a
+    /// call gather from (the N Euler steps of an epoch pass the same buffer).
+    last: Option<(Vec<f32>, Vec<usize>)>,
 }
 
 /// FNV-1a over the bits of `values`.
@@ -112,6 +120,7 @@ impl SplitSessions {
             shapes: s.shapes,
             conds: Vec::new(),
             slots: HashMap::new(),
+            last: None,
         })
     }
 
@@ -125,36 +134,40 @@ impl SplitSessions {
             .find(|&i| &self.conds[i * n..(i + 1) * n] == cond)
     }
 
-    /// Every sample's slot (`batch` samples of `tk × c` condition tokens in `cond`), making
-    /// the context of those not kept yet, `max_rows` at a time.
-    fn slots_for(
+    /// Finds every sample's slot (`batch` samples of `tk × c` condition tokens in `cond`) for
+    /// the slices that follow, making the context of those not kept yet, `max_rows` at a time;
+    /// nothing to do when `cond` is the last call's buffer again.
+    fn prepare(
         &mut self,
         cond: &[f32],
         batch: usize,
         max_rows: usize,
         (tk, c): (usize, usize),
-    ) -> anyhow::Result<Vec<usize>> {
+    ) -> anyhow::Result<()> {
+        if self
+            .last
+            .as_ref()
+            .is_some_and(|(last, _)| last.as_slice() == cond)
+        {
+            return Ok(());
+        }
+        self.last = None;
         let per = tk * c;
-        let mut slots: Vec<Option<usize>> = (0..batch)
-            .map(|i| self.slot_of(&cond[i * per..(i + 1) * per]))
-            .collect();
-        let mut missing: Vec<usize> = (0..batch).filter(|&i| slots[i].is_none()).collect();
-        // The same sample twice in one batch is made once.
-        missing.dedup_by(|a, b| cond[*a * per..(*a + 1) * per] == cond[*b * per..(*b + 1) * per]);
+        let sample = |i: usize| &cond[i * per..(i + 1) * per];
+        let mut missing = self.missing(cond, batch, per);
         let kept: usize = self.store.iter().map(Vec::len).sum();
         let adding: usize = missing.len() * self.per_sample.iter().sum::<usize>();
         if kept + adding > CONTEXT_STORE_VALUES {
             self.conds.clear();
             self.store.iter_mut().for_each(Vec::clear);
             self.slots.clear();
-            slots.iter_mut().for_each(|s| *s = None);
-            missing = (0..batch).collect();
+            missing = self.missing(cond, batch, per);
         }
         for part in missing.chunks(max_rows) {
             let n = part.len();
             let gathered: Vec<f32> = part
                 .iter()
-                .flat_map(|&i| cond[i * per..(i + 1) * per].iter().copied())
+                .flat_map(|&i| sample(i).iter().copied())
                 .collect();
             let out = self.context.run(
                 ort::inputs!["cond" => TensorRef::from_array_view(([n, tk, c], &*gathered))?],
@@ -167,21 +180,59 @@ impl SplitSessions {
             }
             for &i in part {
                 let slot = self.conds.len() / per;
-                let values = &cond[i * per..(i + 1) * per];
-                self.conds.extend_from_slice(values);
+                self.conds.extend_from_slice(sample(i));
                 self.slots
-                    .entry(hash_values(values))
+                    .entry(hash_values(sample(i)))
                     .or_default()
                     .push(slot);
             }
         }
-        Ok((0..batch)
+        let slots: Vec<usize> = (0..batch)
             .map(|i| {
-                slots[i]
-                    .or_else(|| self.slot_of(&cond[i * per..(i + 1) * per]))
+                self.slot_of(sample(i))
                     .expect("every sample's context was just made")
             })
-            .collect())
+            .collect();
+        self.last = Some((cond.to_vec(), slots));
+        Ok(())
+    }
+
+    /// The kept contexts of the prepared batch's samples `start..start + n`, in order, into
+    /// `gathered`.
+    fn gather(&mut self, start: usize, n: usize) {
+        let slots = match &self.last {
+            Some((_, slots)) => &slots[start..start + n],
+            None => &[],
+        };
+        for ((g, store), &per) in self
+            .gathered
+            .iter_mut()
+            .zip(&self.store)
+            .zip(&self.per_sample)
+        {
+            g.clear();
+            for &slot in slots {
+                g.extend_from_slice(&store[slot * per..(slot + 1) * per]);
+            }
+        }
+    }
+
+    /// The samples of `cond` whose context is not kept, each distinct one once.
+    fn missing(&self, cond: &[f32], batch: usize, per: usize) -> Vec<usize> {
+        let sample = |i: usize| &cond[i * per..(i + 1) * per];
+        let mut seen: HashMap<u64, Vec<usize>> = HashMap::new();
+        let mut missing = Vec::new();
+        for i in 0..batch {
+            if self.slot_of(sample(i)).is_some() {
+                continue;
+            }
+            let twins = seen.entry(hash_values(sample(i))).or_default();
+            if twins.iter().all(|&j| sample(j) != sample(i)) {
+                twins.push(i);
+                missing.push(i);
+            }
+        }
+        missing
     }
 }
 
@@ -209,14 +260,15 @@ impl OrtTrunk {
     ) -> anyhow::Result<Self> {
         let split = if split {
             policy::trunk_split::split_trunk(onnx, dims.cond_tokens, dims.cond_dim)?
-                .map(|s| SplitSessions::new(s, threads))
-                .transpose()?
         } else {
             None
         };
+        let graph = match split {
+            Some(s) => TrunkGraph::Split(Box::new(SplitSessions::new(s, threads)?)),
+            None => TrunkGraph::Whole(policy::runtime::session_from_memory(onnx, threads)?),
+        };
         Ok(Self {
-            session: policy::runtime::session_from_memory(onnx, threads)?,
-            split,
+            graph,
             max_rows: max_rows.max(1),
             horizon: dims.horizon,
             action_dim: dims.action_dim,
@@ -258,50 +310,42 @@ impl Trunk for OrtTrunk {
             cond.len(),
             batch * tk * c
         );
-        let mut all = Vec::with_capacity(batch * h * self.hidden_dim);
-        if let Some(split) = self.split.as_mut() {
-            let max_rows = self.max_rows;
-            let slots = split.slots_for(cond, batch, max_rows, (tk, c))?;
-            let mut start = 0;
-            while start < batch {
-                let n = max_rows.min(batch - start);
-                for (k, g) in split.gathered.iter_mut().enumerate() {
-                    let per = split.per_sample[k];
-                    g.clear();
-                    for &slot in &slots[start..start + n] {
-                        g.extend_from_slice(&split.store[k][slot * per..(slot + 1) * per]);
-                    }
-                }
-                let (tv, dtv) = (vec![t; n], vec![dt; n]);
-                let mut inputs = ort::inputs![
-                    "x" => TensorRef::from_array_view(([n, h, a], &x[start * h * a..(start + n) * h * a]))?,
-                    "t" => TensorRef::from_array_view(([n], &*tv))?,
-                    "dt" => TensorRef::from_array_view(([n], &*dtv))?,
-                ];
-                for (k, g) in split.gathered.iter().enumerate() {
-                    let mut shape = split.shapes[k].clone();
-                    shape[0] = n;
-                    inputs.push((
-                        policy::trunk_split::CONTEXT_NAMES[k].into(),
-                        TensorRef::from_array_view((shape, &g[..]))?.into(),
-                    ));
-                }
-                let out = split.step.run(inputs)?;
-                let want = [n as i64, h as i64, self.hidden_dim as i64];
-                all.extend_from_slice(checked_output(&out, "hidden", &want, "trunk")?);
-                start += n;
-            }
-            return Ok(all);
+        if let TrunkGraph::Split(split) = &mut self.graph {
+            split.prepare(cond, batch, self.max_rows, (tk, c))?;
         }
+        let mut all = Vec::with_capacity(batch * h * self.hidden_dim);
         let mut start = 0;
         while start < batch {
             let n = self.max_rows.min(batch - start);
-            let out = self.session.run(ort::inputs![
-                "x" => Tensor::from_array(([n, h, a], x[start * h * a..(start + n) * h * a].to_vec()))?,
-                "t" => Tensor::from_array(([n], vec![t; n]))?,
-                "dt" => Tensor::from_array(([n], vec![dt; n]))?,
-                "cond" => Tensor::from_array(([n, tk, c], cond[start * tk * c..(start + n) * tk * c].to_vec()))?,
-            ])?;
+            let xs = &x[start * h * a..(start + n) * h * a];
+            let (tv, dtv) = (vec![t; n], vec![dt; n]);
+            let mut inputs = ort::inputs![
+                "x" => TensorRef::from_array_view(([n, h, a], xs))?,
+                "t" => TensorRef::from_array_view(([n], &*tv))?,
+                "dt" => TensorRef::from_array_view(([n], &*dtv))?,
+            ];
+            let out = match &mut self.graph {
+                TrunkGraph::Split(split) => {
+                    split.gather(start, n);
+                    for (k, g) in split.gathered.iter().enumerate() {
+                        let mut shape = split.shapes[k].clone();
+                        shape[0] = n;
+                        inputs.push((
+                            policy::trunk_split::CONTEXT_NAMES[k].into(),
+                            TensorRef::from_array_view((shape, &g[..]))?.into(),
+                        ));
+                    }
+                    split.step.run(inputs)?
+                }
+                TrunkGraph::Whole(session) => {
+                    let cs = &cond[start * tk * c..(start + n) * tk * c];
+                    inputs.push((
+                        "cond".into(),
+                        TensorRef::from_array_view(([n, tk, c], cs))?.into(),
+                    ));
+                    session.run(inputs)?
+                }
+            };
             let want = [n as i64, h as i64, self.hidden_dim as i64];
             all.extend_from_slice(checked_output(&out, "hidden", &want, "trunk")?);
             start += n;

@@ -1,6 +1,7 @@
 //! Floating-point operation counts of one action chunk (encoder once, then N trunk + head
-//! steps; or with the trunk's condition part once, as the runner splits it), counting every multiply-add of the Linears and attention products as 2 FLOPs;
-//! element-wise operations, norms and softmax are left out (they are a few per cent here).
+//! steps; or with the trunk's condition part once, as the runner splits it), counting every
+//! multiply-add of the Linears and attention products as 2 FLOPs; element-wise operations,
+//! norms and softmax are left out (they are a few per cent here).
 
 use super::config::PolicyConfig;
 

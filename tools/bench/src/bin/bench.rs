@@ -110,20 +110,22 @@ fn loop_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
         ratio: robot.wake.p99_us / ct.p99_us,
         target: "≤ 1.1",
     });
-    rows.push(Row {
-        what: "loop whole cycle (core and IO) p99, vs the target".into(),
-        ours: us(robot.cycle.p99_us),
-        other: us(30.0),
-        ratio: robot.cycle.p99_us / 30.0,
-        target: "< 1",
-    });
-    rows.push(Row {
-        what: "loop core step p99, vs the target".into(),
-        ours: us(robot.core_step.p99_us),
-        other: us(10.0),
-        ratio: robot.core_step.p99_us / 10.0,
-        target: "< 1",
-    });
+    for (what, p99_us, target_us) in [
+        (
+            "loop whole cycle (core and IO) p99",
+            robot.cycle.p99_us,
+            30.0,
+        ),
+        ("loop core step p99", robot.core_step.p99_us, 10.0),
+    ] {
+        rows.push(Row {
+            what: format!("{what}, vs the target"),
+            ours: us(p99_us),
+            other: us(target_us),
+            ratio: p99_us / target_us,
+            target: "< 1",
+        });
+    }
     if let Some(t) = &robot.timing {
         eprintln!("bench: simulator, robot pacing: {}", t.line());
     }

@@ -12,14 +12,13 @@
 
 use clap::Parser;
 use inference::loader::{LoadJob, Loader, LoaderConfig, LoaderEvent};
-use inference::server::{Server, draw_x0};
+use inference::server::Server;
 use inference::status::quantile;
-use policy::adapter_check::{probe_observation, probe_x0};
+use policy::adapter_check::probe_observation;
 use policy::fixture::{FixtureSize, adapter_parts, write_policy};
 use policy::package::{AdapterPackage, PolicyPackage};
 use policy::runner::GateMode;
-use policy::{Adapter, PolicyRunner, Sample};
-use rand::SeedableRng;
+use policy::{Adapter, PolicyRunner};
 use shm_types::camera_to_inference::PointCloud;
 use shm_types::clock::MonotonicClock;
 use shm_types::header::Header;
@@ -72,35 +71,23 @@ fn percentiles(mut v: Vec<u32>) -> (u32, u32) {
     (quantile(&v, 0.5), quantile(&v, 0.99))
 }
 
-/// Chunk latencies, µs, of the base runner and the adapted one, alternating chunk by chunk so
-/// drift on a shared machine hits both alike. The adapted runner runs with the gate forced
-/// open (the merged head on every step, as where a correction applies; the gate runs once per
-/// chunk).
+/// Chunk latencies, µs, of the base runner and the adapted one, alternating chunk by chunk.
+/// The adapted runner runs with the gate forced open (the merged head on every step, as where
+/// a correction applies; the gate runs once per chunk).
 fn chunk_latencies(
     base: &mut PolicyRunner,
     adapted: &mut PolicyRunner,
     pkg: &PolicyPackage,
     n: usize,
 ) -> anyhow::Result<(Vec<u32>, Vec<u32>)> {
-    let obs = probe_observation(pkg);
-    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
-    let mut x0 = probe_x0();
-    let mut s = Sample::default();
-    let (mut lb, mut la) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    for i in 0..n + 20 {
-        draw_x0(&mut rng, &mut x0);
-        let t = Instant::now();
-        base.sample_with(&obs, &x0, GateMode::Auto, &mut s)?;
-        let tb = t.elapsed().as_micros() as u32;
-        let t = Instant::now();
-        adapted.sample_with(&obs, &x0, GateMode::ForceOpen, &mut s)?;
-        let ta = t.elapsed().as_micros() as u32;
-        if i >= 20 {
-            lb.push(tb);
-            la.push(ta);
-        }
-    }
-    Ok((lb, la))
+    let (b, a) = bench::graphs::alternating_chunk_times(
+        pkg,
+        n,
+        (base, GateMode::Auto),
+        (adapted, GateMode::ForceOpen),
+    )?;
+    let us = |v: Vec<f64>| v.into_iter().map(|t| t as u32).collect();
+    Ok((us(b), us(a)))
 }
 
 fn swap_times(
