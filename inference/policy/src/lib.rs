@@ -19,6 +19,7 @@ pub mod bound_session;
 pub mod downsample;
 #[cfg(feature = "testing")]
 pub mod fixture;
+pub mod fusion;
 pub mod graphs;
 pub mod kill_point;
 pub mod onnx_graph;
@@ -28,4 +29,4 @@ pub mod runtime;
 pub mod signing;
 pub mod trunk_split;
 
-pub use runner::{Adapter, ChunkMatrix, GateMode, Observation, PolicyRunner, Sample};
+pub use runner::{Adapter, ChunkMatrix, GateMode, GraphForm, Observation, PolicyRunner, Sample};

@@ -12,6 +12,39 @@ use anyhow::{Context, bail, ensure};
 use shm_types::dims::{ACTION_DIM, H_PRED, K_OBS, MAX_ODE_STEPS, PROPRIO_DIM};
 use shm_types::normalization::Normalizer;
 
+/// How the runner runs the package's graphs: as written, or fused ([`crate::fusion`]) and with
+/// the trunk split ([`crate::trunk_split`]). Both are the same functions; the forms differ in
+/// speed and in the last float digits (the split alone is bit for bit the whole trunk).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GraphForm {
+    /// The condition's part of the trunk once per chunk.
+    pub split: bool,
+    /// GELU and attention as ONNX Runtime's fused operators (trunk and heads).
+    pub fuse: bool,
+}
+
+impl GraphForm {
+    /// What the runner uses: fused and split.
+    pub const FAST: Self = Self {
+        split: true,
+        fuse: true,
+    };
+    /// The package's graphs as they are, the whole trunk at every step: the baseline.
+    pub const AS_PACKAGED: Self = Self {
+        split: false,
+        fuse: false,
+    };
+
+    /// `bytes` fused when this form fuses, else as they are.
+    fn graph(self, bytes: &[u8], what: &str) -> anyhow::Result<Vec<u8>> {
+        if self.fuse {
+            Ok(crate::fusion::fuse(bytes, what)?.bytes)
+        } else {
+            Ok(bytes.to_vec())
+        }
+    }
+}
+
 /// One chunk's starting noise or result: H rows of the 10-D policy vector.
 pub type ChunkMatrix = [[f32; ACTION_DIM]; H_PRED];
 
@@ -105,13 +138,26 @@ fn head_ports(d: &PolicyDims) -> (Vec<Port>, Vec<Port>) {
 
 impl Adapter {
     /// Sessions over an (already hash-verified) adapter package, with the graphs' inputs and
-    /// outputs checked against the policy's dimensions.
+    /// outputs checked against the policy's dimensions; in the runner's form
+    /// ([`GraphForm::FAST`]).
     pub fn new(pkg: &AdapterPackage, dims: &PolicyDims, threads: usize) -> anyhow::Result<Self> {
+        Self::with_form(pkg, dims, threads, GraphForm::FAST)
+    }
+
+    /// As [`Adapter::new`], its graphs in `form`.
+    pub fn with_form(
+        pkg: &AdapterPackage,
+        dims: &PolicyDims,
+        threads: usize,
+        form: GraphForm,
+    ) -> anyhow::Result<Self> {
         let (hi, ho) = head_ports(dims);
-        let head = BoundSession::new("adapter head.onnx", &pkg.head, threads, &hi, &ho)?;
+        let head_graph = form.graph(&pkg.head, "adapter head.onnx")?;
+        let head = BoundSession::new("adapter head.onnx", &head_graph, threads, &hi, &ho)?;
+        let gate_graph = form.graph(&pkg.gate, "adapter gate.onnx")?;
         let gate = BoundSession::new(
             "adapter gate.onnx",
-            &pkg.gate,
+            &gate_graph,
             threads,
             &[Port::new("cond", &[1, dims.cond_tokens, dims.cond_dim])],
             &[Port::new("alpha", &[1, 1])],
@@ -149,15 +195,75 @@ pub struct PolicyRunner {
 enum TrunkSessions {
     /// `trunk.onnx` itself; input 3 is the condition.
     Whole(BoundSession),
-    /// The context (`cond` → `ctx…`) and the step graph (`x`, `t`, `dt`, `ctx…` → `hidden`).
+    /// The context (`cond` → `ctx…`), the step graph (`x`, `t`, `dt`, `ctx…`, `tm…` →
+    /// `hidden`) and the time part, if any.
     Split {
         context: BoundSession,
         step: BoundSession,
+        time: Option<TimeSessions>,
     },
 }
 
+/// The trunk's part that depends on `t` and `dt` alone (`t`, `dt` → `tm…`), and its outputs
+/// for the N pairs `(t, dt)` a chunk's steps use, computed when N is set.
+struct TimeSessions {
+    session: BoundSession,
+    /// Index of `tm0` among the step graph's inputs.
+    first: usize,
+    /// `(t, dt)` and the part's outputs there, one entry per step of the current N.
+    at: Vec<(f32, f32, Vec<Vec<f32>>)>,
+}
+
+impl TimeSessions {
+    /// Computes the outputs for the `(t, dt)` of each of `n` steps, as
+    /// [`PolicyRunner::sample_with`] forms them.
+    fn prepare(&mut self, n: usize) -> anyhow::Result<()> {
+        self.at.clear();
+        let dt = 1.0 / n as f32;
+        for step in 0..n {
+            let t = step as f32 * dt;
+            self.run(t, dt)?;
+            let out = (0..self.session.output_count())
+                .map(|k| self.session.output(k).to_vec())
+                .collect();
+            self.at.push((t, dt, out));
+        }
+        Ok(())
+    }
+
+    fn run(&mut self, t: f32, dt: f32) -> anyhow::Result<()> {
+        self.session.input_mut(0)[0] = t;
+        self.session.input_mut(1)[0] = dt;
+        self.session.run()
+    }
+
+    /// Puts the part's outputs for `(t, dt)` into the step graph's inputs: the prepared ones
+    /// for a step of the current N (no run), else computed now.
+    fn bind(&mut self, step: &mut BoundSession, t: f32, dt: f32) -> anyhow::Result<()> {
+        let key = (t.to_bits(), dt.to_bits());
+        if let Some((_, _, out)) = self
+            .at
+            .iter()
+            .find(|(ti, di, _)| (ti.to_bits(), di.to_bits()) == key)
+        {
+            for (k, v) in out.iter().enumerate() {
+                step.input_mut(self.first + k).copy_from_slice(v);
+            }
+            return Ok(());
+        }
+        self.run(t, dt)?;
+        for k in 0..self.session.output_count() {
+            step.input_mut(self.first + k)
+                .copy_from_slice(self.session.output(k));
+        }
+        Ok(())
+    }
+}
+
 impl TrunkSessions {
-    fn new(bytes: &[u8], d: &PolicyDims, threads: usize, split: bool) -> anyhow::Result<Self> {
+    fn new(bytes: &[u8], d: &PolicyDims, threads: usize, form: GraphForm) -> anyhow::Result<Self> {
+        let fused = form.graph(bytes, "trunk.onnx")?;
+        let bytes = fused.as_slice();
         let state = [
             Port::new("x", &[1, d.horizon, d.action_dim]),
             Port::new("t", &[1]),
@@ -165,8 +271,8 @@ impl TrunkSessions {
         ];
         let cond = Port::new("cond", &[1, d.cond_tokens, d.cond_dim]);
         let hidden = [Port::new("hidden", &[1, d.horizon, d.hidden_dim])];
-        let split = if split {
-            crate::trunk_split::split_trunk(bytes, d.cond_tokens, d.cond_dim)
+        let split = if form.split {
+            crate::trunk_split::split_trunk(bytes, d.cond_tokens, d.cond_dim, true)
                 .context("trunk.onnx: splitting off the condition's part")?
         } else {
             None
@@ -197,6 +303,31 @@ impl TrunkSessions {
         )?;
         let mut inputs = state.to_vec();
         inputs.extend(ctx);
+        let first = inputs.len();
+        let time = match &split.time {
+            Some(part) => {
+                let tm: Vec<Port> = part
+                    .shapes
+                    .iter()
+                    .zip(crate::trunk_split::TIME_NAMES)
+                    .map(|(s, name)| Port::new(name, s))
+                    .collect();
+                let session = BoundSession::new(
+                    "trunk.onnx (its time part)",
+                    &part.graph,
+                    threads,
+                    &state[1..],
+                    &tm,
+                )?;
+                inputs.extend(tm);
+                Some(TimeSessions {
+                    session,
+                    first,
+                    at: Vec::with_capacity(MAX_ODE_STEPS),
+                })
+            }
+            None => None,
+        };
         let step = BoundSession::new(
             "trunk.onnx (its step part)",
             &split.step,
@@ -204,14 +335,43 @@ impl TrunkSessions {
             &inputs,
             &hidden,
         )?;
-        Ok(Self::Split { context, step })
+        Ok(Self::Split {
+            context,
+            step,
+            time,
+        })
+    }
+
+    /// Prepares the time part's outputs for chunks of `n` steps.
+    fn set_ode_steps(&mut self, n: usize) -> anyhow::Result<()> {
+        if let Self::Split {
+            time: Some(time), ..
+        } = self
+        {
+            time.prepare(n)?;
+        }
+        Ok(())
+    }
+
+    /// Sets the step graph's `t` and `dt` (and the time part's outputs for them).
+    fn set_time(&mut self, t: f32, dt: f32) -> anyhow::Result<()> {
+        let (step, time) = match self {
+            Self::Whole(s) => (s, None),
+            Self::Split { step, time, .. } => (step, time.as_mut()),
+        };
+        step.input_mut(1)[0] = t;
+        step.input_mut(2)[0] = dt;
+        if let Some(time) = time {
+            time.bind(step, t, dt)?;
+        }
+        Ok(())
     }
 
     /// Takes the condition tokens for the steps that follow (split: runs the context once).
     fn set_cond(&mut self, cond: &[f32]) -> anyhow::Result<()> {
         match self {
             Self::Whole(s) => s.input_mut(3).copy_from_slice(cond),
-            Self::Split { context, step } => {
+            Self::Split { context, step, .. } => {
                 context.input_mut(0).copy_from_slice(cond);
                 context.run()?;
                 for k in 0..context.output_count() {
@@ -246,14 +406,15 @@ fn normalizer<const D: usize>(
 impl PolicyRunner {
     /// Sessions over a verified policy package, each graph's inputs and outputs checked against
     /// the manifest's dimensions; `threads` intra-op threads per session. The trunk runs split
-    /// ([`crate::trunk_split`]): the condition's part once per chunk.
+    /// ([`crate::trunk_split`]): the condition's part once per chunk; GELU and attention run as
+    /// fused operators ([`crate::fusion`]).
     pub fn new(pkg: &PolicyPackage, threads: usize) -> anyhow::Result<Self> {
-        Self::with_trunk(pkg, threads, true)
+        Self::with_form(pkg, threads, GraphForm::FAST)
     }
 
-    /// As [`PolicyRunner::new`], with the whole trunk run at every step (`split` false): the
-    /// baseline the split is measured and checked against.
-    pub fn with_trunk(pkg: &PolicyPackage, threads: usize, split: bool) -> anyhow::Result<Self> {
+    /// As [`PolicyRunner::new`], the graphs in `form`: [`GraphForm::AS_PACKAGED`] is the
+    /// baseline the fast form is measured and checked against.
+    pub fn with_form(pkg: &PolicyPackage, threads: usize, form: GraphForm) -> anyhow::Result<Self> {
         let m = &pkg.manifest;
         let d = m.dims;
         ensure!(
@@ -272,9 +433,11 @@ impl PolicyRunner {
             ],
             &[Port::new("cond", &[1, d.cond_tokens, d.cond_dim])],
         )?;
-        let trunk = TrunkSessions::new(&pkg.trunk, &d, threads, split)?;
+        let mut trunk = TrunkSessions::new(&pkg.trunk, &d, threads, form)?;
+        trunk.set_ode_steps(m.ode_steps)?;
         let (hi, ho) = head_ports(&d);
-        let head = BoundSession::new("head.onnx", &pkg.head, threads, &hi, &ho)?;
+        let head_graph = form.graph(&pkg.head, "head.onnx")?;
+        let head = BoundSession::new("head.onnx", &head_graph, threads, &hi, &ho)?;
         Ok(Self {
             dims: d,
             ode_steps: m.ode_steps,
@@ -316,6 +479,7 @@ impl PolicyRunner {
             (1..=MAX_ODE_STEPS).contains(&n),
             "ode steps {n} outside 1..={MAX_ODE_STEPS}"
         );
+        self.trunk.set_ode_steps(n)?;
         self.ode_steps = n;
         Ok(())
     }
@@ -374,12 +538,11 @@ impl PolicyRunner {
     }
 
     fn trunk_with_bound_cond(&mut self, x: &ChunkMatrix, t: f32, dt: f32) -> anyhow::Result<()> {
+        self.trunk.set_time(t, dt)?;
         let step = self.trunk.step();
         for (dst, row) in step.input_mut(0).chunks_exact_mut(ACTION_DIM).zip(x.iter()) {
             dst.copy_from_slice(row);
         }
-        step.input_mut(1)[0] = t;
-        step.input_mut(2)[0] = dt;
         step.run()
     }
 

@@ -26,70 +26,152 @@ pub const CONTEXT_NAMES: [&str; 32] = [
     "ctx31",
 ];
 
-/// A trunk split into its context and step graphs.
+/// Names of the time part's outputs (the step graph's inputs after the context's), in order.
+pub const TIME_NAMES: [&str; 32] = [
+    "tm0", "tm1", "tm2", "tm3", "tm4", "tm5", "tm6", "tm7", "tm8", "tm9", "tm10", "tm11", "tm12",
+    "tm13", "tm14", "tm15", "tm16", "tm17", "tm18", "tm19", "tm20", "tm21", "tm22", "tm23", "tm24",
+    "tm25", "tm26", "tm27", "tm28", "tm29", "tm30", "tm31",
+];
+
+/// A trunk split into its context and step graphs, and optionally its time part.
 #[derive(Clone, Debug)]
 pub struct SplitTrunk {
     /// `cond` → `ctx0 …`, serialised.
     pub context: Vec<u8>,
-    /// `x`, `t`, `dt`, `ctx0 …` → `hidden`, serialised.
+    /// `x`, `t`, `dt`, `ctx0 …`, then `tm0 …` when there is a time part → `hidden`, serialised.
     pub step: Vec<u8>,
     /// Each context output's shape at batch 1 (the first entry is the batch).
     pub shapes: Vec<Vec<usize>>,
+    /// What depends on the flow time and step alone (time embeddings, each block's
+    /// modulation): `t`, `dt` → `tm0 …`, when asked for and present. The runner's N steps
+    /// use the same N pairs `(t, dt)` in every chunk, so it runs this once per pair.
+    pub time: Option<TimePart>,
 }
 
-/// What a value depends on; a node's class is the largest of its inputs'.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-enum Class {
+/// The time part of a [`SplitTrunk`].
+#[derive(Clone, Debug)]
+pub struct TimePart {
+    /// `t`, `dt` → `tm0 …`, serialised.
+    pub graph: Vec<u8>,
+    /// Each output's shape at batch 1 (the first entry is the batch).
+    pub shapes: Vec<Vec<usize>>,
+}
+
+/// What a value depends on: a set of the trunk's input groups (the empty set: a constant).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Deps(u8);
+
+impl Deps {
+    const CONDITION: Self = Self(1);
+    const TIME: Self = Self(2);
+    const STATE: Self = Self(4);
+
+    fn union(self, other: Self) -> Self {
+        Self(self.0 | other.0)
+    }
+}
+
+/// Where a node goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Part {
+    /// Reads constants only: goes wherever it is read.
     Constant,
-    Condition,
+    /// The condition alone: once per chunk.
+    Context,
+    /// `t`, `dt` alone: once per `(t, dt)` (only when the time part is asked for).
+    Time,
+    /// Everything else: every step.
     Step,
 }
 
-/// Splits `trunk.onnx` (its bytes) for condition tokens of `tokens × cond_dim`; `None` when
-/// no node depends on the condition alone (nothing to compute once).
+fn part_of(d: Deps, time: bool) -> Part {
+    match d {
+        Deps(0) => Part::Constant,
+        Deps::CONDITION => Part::Context,
+        Deps::TIME if time => Part::Time,
+        _ => Part::Step,
+    }
+}
+
+/// Splits `trunk.onnx` (its bytes) for condition tokens of `tokens × cond_dim`, and with `time`
+/// its part that depends on `t` and `dt` alone as well; `None` when no node depends on the
+/// condition alone (nothing to compute once).
 pub fn split_trunk(
     trunk: &[u8],
     tokens: usize,
     cond_dim: usize,
+    time: bool,
 ) -> anyhow::Result<Option<SplitTrunk>> {
     let model = ModelProto::parse_from_bytes(trunk).context("trunk.onnx: not an ONNX model")?;
     let graph = model.graph.as_ref().context("trunk.onnx: no graph")?;
-    let Some(parts) = partition(graph)? else {
+    let Some(parts) = partition(graph, time)? else {
         return Ok(None);
     };
-    let context = build_context(&model, graph, &parts, None);
-    let shapes = probe_shapes(&context, tokens, cond_dim, parts.boundary.len())?;
-    let context = build_context(&model, graph, &parts, Some(&shapes));
-    let step = build_step(&model, graph, &parts, &shapes);
+    let cond_in = |b: usize| -> anyhow::Result<Vec<(&'static str, Vec<usize>)>> {
+        Ok(vec![("cond", vec![b, tokens, cond_dim])])
+    };
+    let ctx = Prefix {
+        name: "trunk_context",
+        nodes: &parts.context,
+        inputs: &["cond"],
+        boundary: &parts.boundary,
+        names: &CONTEXT_NAMES,
+    };
+    let shapes = probe_shapes(&ctx.build(&model, graph, None), &ctx, &cond_in)?;
+    let context = ctx.build(&model, graph, Some(&shapes));
+    let time_part = if parts.time_boundary.is_empty() {
+        None
+    } else {
+        let tm = Prefix {
+            name: "trunk_time",
+            nodes: &parts.time,
+            inputs: &["t", "dt"],
+            boundary: &parts.time_boundary,
+            names: &TIME_NAMES,
+        };
+        let time_in = |b: usize| -> anyhow::Result<Vec<(&'static str, Vec<usize>)>> {
+            Ok(vec![("t", vec![b]), ("dt", vec![b])])
+        };
+        let shapes = probe_shapes(&tm.build(&model, graph, None), &tm, &time_in)?;
+        let g = tm.build(&model, graph, Some(&shapes));
+        Some((crate::onnx_graph::to_bytes(&g), shapes))
+    };
+    let time_shapes = time_part.as_ref().map_or(&[][..], |(_, s)| s.as_slice());
+    let step = build_step(&model, graph, &parts, &shapes, time_shapes);
     Ok(Some(SplitTrunk {
         context: crate::onnx_graph::to_bytes(&context),
         step: crate::onnx_graph::to_bytes(&step),
         shapes,
+        time: time_part.map(|(graph, shapes)| TimePart { graph, shapes }),
     }))
 }
 
-/// The nodes of each part, by index into the graph's nodes, and the boundary values.
+/// The nodes of each part, by index into the graph's nodes, and the boundary values (what the
+/// step graph reads from the context and from the time part).
 struct Parts {
     context: Vec<usize>,
+    time: Vec<usize>,
     step: Vec<usize>,
     boundary: Vec<String>,
+    time_boundary: Vec<String>,
 }
 
-/// Every value's class and every node's, in graph order.
-fn classify(g: &GraphProto) -> anyhow::Result<(HashMap<&str, Class>, Vec<Class>)> {
-    let mut class: HashMap<&str, Class> = HashMap::new();
+/// Every value's dependencies and every node's part, in graph order.
+fn classify(g: &GraphProto, time: bool) -> anyhow::Result<(HashMap<&str, Deps>, Vec<Part>)> {
+    let mut deps: HashMap<&str, Deps> = HashMap::new();
     for init in &g.initializer {
-        class.insert(init.name.as_str(), Class::Constant);
+        deps.insert(init.name.as_str(), Deps::default());
     }
     for input in &g.input {
-        let c = match input.name.as_str() {
-            "cond" => Class::Condition,
-            "x" | "t" | "dt" => Class::Step,
+        let d = match input.name.as_str() {
+            "cond" => Deps::CONDITION,
+            "t" | "dt" => Deps::TIME,
+            "x" => Deps::STATE,
             other => bail!("trunk.onnx: unexpected input {other:?}"),
         };
-        class.insert(input.name.as_str(), c);
+        deps.insert(input.name.as_str(), d);
     }
-    let mut node_class = Vec::with_capacity(g.node.len());
+    let mut parts = Vec::with_capacity(g.node.len());
     for (i, n) in g.node.iter().enumerate() {
         ensure!(
             n.attribute
@@ -98,75 +180,84 @@ fn classify(g: &GraphProto) -> anyhow::Result<(HashMap<&str, Class>, Vec<Class>)
             "trunk.onnx: node {i} ({}) has a subgraph",
             n.op_type
         );
-        let mut c = Class::Constant;
+        let mut d = Deps::default();
         for input in n.input.iter().filter(|s| !s.is_empty()) {
-            let Some(&ci) = class.get(input.as_str()) else {
+            let Some(&di) = deps.get(input.as_str()) else {
                 bail!(
                     "trunk.onnx: node {i} ({}) reads {input:?} before it is made",
                     n.op_type
                 );
             };
-            c = c.max(ci);
+            d = d.union(di);
         }
         for out in &n.output {
-            class.insert(out.as_str(), c);
+            deps.insert(out.as_str(), d);
         }
-        node_class.push(c);
+        parts.push(part_of(d, time));
     }
-    Ok((class, node_class))
+    Ok((deps, parts))
 }
 
-fn partition(g: &GraphProto) -> anyhow::Result<Option<Parts>> {
-    let (class, node_class) = classify(g)?;
-    // Condition values a step node reads (the context's outputs), in first-use order.
+fn partition(g: &GraphProto, time: bool) -> anyhow::Result<Option<Parts>> {
+    let (deps, node_part) = classify(g, time)?;
+    let part = |v: &str| deps.get(v).map(|&d| part_of(d, time));
+    // Context and time values a step node reads, in first-use order.
     let mut boundary: Vec<String> = Vec::new();
+    let mut time_boundary: Vec<String> = Vec::new();
     for (n, _) in g
         .node
         .iter()
-        .zip(&node_class)
-        .filter(|(_, c)| **c == Class::Step)
+        .zip(&node_part)
+        .filter(|(_, p)| **p == Part::Step)
     {
         for input in &n.input {
-            if class.get(input.as_str()) == Some(&Class::Condition)
-                && !boundary.iter().any(|b| b == input)
-            {
-                boundary.push(input.clone());
+            let list = match part(input) {
+                Some(Part::Context) => &mut boundary,
+                Some(Part::Time) => &mut time_boundary,
+                _ => continue,
+            };
+            if !list.iter().any(|b| b == input) {
+                list.push(input.clone());
             }
         }
     }
     for out in &g.output {
         ensure!(
-            class.get(out.name.as_str()) == Some(&Class::Step),
+            part(&out.name) == Some(Part::Step),
             "trunk.onnx: output {:?} does not depend on the step",
             out.name
         );
     }
-    if !node_class.contains(&Class::Condition) {
+    if !node_part.contains(&Part::Context) {
         return Ok(None);
     }
-    ensure!(
-        boundary.len() <= CONTEXT_NAMES.len(),
-        "trunk.onnx: {} context values, at most {} are supported",
-        boundary.len(),
-        CONTEXT_NAMES.len()
-    );
+    for (list, names) in [(&boundary, &CONTEXT_NAMES), (&time_boundary, &TIME_NAMES)] {
+        ensure!(
+            list.len() <= names.len(),
+            "trunk.onnx: {} values cross into the step graph from one part, at most {} are supported",
+            list.len(),
+            names.len()
+        );
+    }
     Ok(Some(Parts {
-        context: part_nodes(g, &node_class, Class::Condition),
-        step: part_nodes(g, &node_class, Class::Step),
+        context: part_nodes(g, &node_part, Part::Context),
+        time: part_nodes(g, &node_part, Part::Time),
+        step: part_nodes(g, &node_part, Part::Step),
         boundary,
+        time_boundary,
     }))
 }
 
-/// The indices of the nodes of class `own` plus the constant nodes they read, directly or
+/// The indices of the nodes of part `own` plus the constant nodes they read, directly or
 /// not, in graph order.
-fn part_nodes(g: &GraphProto, node_class: &[Class], own: Class) -> Vec<usize> {
+fn part_nodes(g: &GraphProto, node_part: &[Part], own: Part) -> Vec<usize> {
     let mut need: HashSet<&str> = HashSet::new();
     let mut keep = vec![false; g.node.len()];
     for i in (0..g.node.len()).rev() {
         let n = &g.node[i];
         let needed_constant =
-            node_class[i] == Class::Constant && n.output.iter().any(|o| need.contains(o.as_str()));
-        if node_class[i] == own || needed_constant {
+            node_part[i] == Part::Constant && n.output.iter().any(|o| need.contains(o.as_str()));
+        if node_part[i] == own || needed_constant {
             keep[i] = true;
             need.extend(n.input.iter().map(String::as_str));
         }
@@ -205,45 +296,58 @@ fn batched(shape: &[usize]) -> Vec<Dim<'static>> {
         .collect()
 }
 
-fn build_context(
-    model: &ModelProto,
-    g: &GraphProto,
-    parts: &Parts,
-    shapes: Option<&[Vec<usize>]>,
-) -> ModelProto {
-    let mut nodes: Vec<NodeProto> = parts.context.iter().map(|&i| g.node[i].clone()).collect();
-    for (k, b) in parts.boundary.iter().enumerate() {
-        let mut id = NodeProto::new();
-        id.op_type = "Identity".into();
-        id.name = format!("context_out_{k}");
-        id.input.push(b.clone());
-        id.output.push(CONTEXT_NAMES[k].into());
-        nodes.push(id);
-    }
-    let mut m = sub_model(model, g, "trunk_context", nodes);
-    let sub = m.graph.as_mut().expect("just set");
-    sub.input = g
-        .input
-        .iter()
-        .filter(|v| v.name == "cond")
-        .cloned()
-        .collect();
-    sub.output = (0..parts.boundary.len())
-        .map(|k| match shapes {
-            Some(s) => value_info(CONTEXT_NAMES[k], &batched(&s[k])),
-            None => {
-                let mut v = value_info(CONTEXT_NAMES[k], &[]);
-                // No shape at all (not rank 0): the probe run finds it.
-                if let Some(onnx_protobuf::type_proto::Value::TensorType(t)) =
-                    v.type_.as_mut().and_then(|t| t.value.as_mut())
-                {
-                    t.shape = None.into();
+/// A part that runs before the step graph (the context, the time part): its nodes, the trunk
+/// inputs it reads, and the values it hands over under `names`.
+struct Prefix<'a> {
+    name: &'static str,
+    nodes: &'a [usize],
+    inputs: &'a [&'a str],
+    boundary: &'a [String],
+    names: &'a [&'static str; 32],
+}
+
+impl Prefix<'_> {
+    /// Its model; without `shapes` its outputs have no shape (the probe run finds them).
+    fn build(
+        &self,
+        model: &ModelProto,
+        g: &GraphProto,
+        shapes: Option<&[Vec<usize>]>,
+    ) -> ModelProto {
+        let mut nodes: Vec<NodeProto> = self.nodes.iter().map(|&i| g.node[i].clone()).collect();
+        for (k, b) in self.boundary.iter().enumerate() {
+            let mut id = NodeProto::new();
+            id.op_type = "Identity".into();
+            id.name = format!("{}_out_{k}", self.name);
+            id.input.push(b.clone());
+            id.output.push(self.names[k].into());
+            nodes.push(id);
+        }
+        let mut m = sub_model(model, g, self.name, nodes);
+        let sub = m.graph.as_mut().expect("just set");
+        sub.input = g
+            .input
+            .iter()
+            .filter(|v| self.inputs.contains(&v.name.as_str()))
+            .cloned()
+            .collect();
+        sub.output = (0..self.boundary.len())
+            .map(|k| match shapes {
+                Some(s) => value_info(self.names[k], &batched(&s[k])),
+                None => {
+                    let mut v = value_info(self.names[k], &[]);
+                    // No shape at all (not rank 0): the probe run finds it.
+                    if let Some(onnx_protobuf::type_proto::Value::TensorType(t)) =
+                        v.type_.as_mut().and_then(|t| t.value.as_mut())
+                    {
+                        t.shape = None.into();
+                    }
+                    v
                 }
-                v
-            }
-        })
-        .collect();
-    m
+            })
+            .collect();
+        m
+    }
 }
 
 fn build_step(
@@ -251,12 +355,14 @@ fn build_step(
     g: &GraphProto,
     parts: &Parts,
     shapes: &[Vec<usize>],
+    time_shapes: &[Vec<usize>],
 ) -> ModelProto {
     let rename: HashMap<&str, &str> = parts
         .boundary
         .iter()
-        .enumerate()
-        .map(|(k, b)| (b.as_str(), CONTEXT_NAMES[k]))
+        .zip(CONTEXT_NAMES)
+        .chain(parts.time_boundary.iter().zip(TIME_NAMES))
+        .map(|(b, name)| (b.as_str(), name))
         .collect();
     let nodes: Vec<NodeProto> = parts
         .step
@@ -273,6 +379,8 @@ fn build_step(
         .collect();
     let mut m = sub_model(model, g, "trunk_step", nodes);
     let sub = m.graph.as_mut().expect("just set");
+    // `x`, `t`, `dt` stay inputs even when only the time part reads `t` and `dt`: the runner
+    // binds the same ports either way.
     sub.input = g
         .input
         .iter()
@@ -282,30 +390,38 @@ fn build_step(
     for (k, s) in shapes.iter().enumerate() {
         sub.input.push(value_info(CONTEXT_NAMES[k], &batched(s)));
     }
+    for (k, s) in time_shapes.iter().enumerate() {
+        sub.input.push(value_info(TIME_NAMES[k], &batched(s)));
+    }
     sub.output = g.output.clone();
     m
 }
 
-/// Runs the context at batch 1 and 2 on zero condition tokens; each output's shape at batch 1,
+/// The shapes of an input for a batch of `b`, by input name.
+type InputShapes<'f> = dyn Fn(usize) -> anyhow::Result<Vec<(&'static str, Vec<usize>)>> + 'f;
+
+/// Runs a prefix part at batch 1 and 2 on zero inputs; each output's shape at batch 1,
 /// checked to have the batch first.
 fn probe_shapes(
-    context: &ModelProto,
-    tokens: usize,
-    cond_dim: usize,
-    outputs: usize,
+    model: &ModelProto,
+    part: &Prefix<'_>,
+    inputs: &InputShapes<'_>,
 ) -> anyhow::Result<Vec<Vec<usize>>> {
-    let bytes = crate::onnx_graph::to_bytes(context);
+    let bytes = crate::onnx_graph::to_bytes(model);
+    let what = part.name;
     let mut session = crate::runtime::session_from_memory(&bytes, 1)
-        .context("trunk context: not a loadable ONNX model")?;
+        .with_context(|| format!("{what}: not a loadable ONNX model"))?;
     let mut at = |b: usize| -> anyhow::Result<Vec<Vec<usize>>> {
-        let cond = ort::value::Tensor::from_array((
-            [b, tokens, cond_dim],
-            vec![0f32; b * tokens * cond_dim],
-        ))?;
-        let out = session.run(ort::inputs!["cond" => cond])?;
-        (0..outputs)
+        let mut feeds: Vec<(String, ort::value::DynValue)> = Vec::new();
+        for (name, shape) in inputs(b)? {
+            let n: usize = shape.iter().product();
+            let t = ort::value::Tensor::from_array((shape, vec![0f32; n]))?;
+            feeds.push((name.to_owned(), t.into_dyn()));
+        }
+        let out = session.run(feeds)?;
+        (0..part.boundary.len())
             .map(|k| {
-                let (shape, _) = out[CONTEXT_NAMES[k]].try_extract_tensor::<f32>()?;
+                let (shape, _) = out[part.names[k]].try_extract_tensor::<f32>()?;
                 Ok(shape.iter().map(|&d| d as usize).collect())
             })
             .collect()
@@ -316,7 +432,7 @@ fn probe_shapes(
         let batch_first = !a.is_empty() && a[0] == 1 && b[0] == 2 && a[1..] == b[1..];
         ensure!(
             batch_first,
-            "trunk context output {k}: shape {a:?} at batch 1, {b:?} at 2: the batch is not its first dimension"
+            "{what} output {k}: shape {a:?} at batch 1, {b:?} at 2: the batch is not its first dimension"
         );
     }
     Ok(one)

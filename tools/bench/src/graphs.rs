@@ -4,7 +4,7 @@
 
 use policy::adapter_check::{probe_observation, probe_x0};
 use policy::package::PolicyPackage;
-use policy::runner::GateMode;
+use policy::runner::{GateMode, GraphForm};
 use policy::{PolicyRunner, Sample};
 use rand::SeedableRng;
 use std::path::Path;
@@ -20,11 +20,13 @@ pub struct ChunkFigures {
     pub p50_us: f64,
     /// 99th percentile, µs.
     pub p99_us: f64,
-    /// The same with the whole trunk at every step, the baseline, interleaved chunk by chunk.
+    /// The same with the package's graphs as written (the whole trunk at every step, nothing
+    /// fused), the baseline, interleaved chunk by chunk.
     pub whole_p50_us: f64,
     /// FLOPs of one chunk (encoder and N trunk and head steps).
     pub flops: u64,
-    /// FLOPs of one chunk with the trunk's condition part computed once.
+    /// FLOPs of one chunk as the runner computes it (the trunk's condition part once, its time
+    /// part kept from chunk to chunk).
     pub split_flops: u64,
     /// This core's measured peak, FLOP/s.
     pub peak_flops: f64,
@@ -43,8 +45,9 @@ impl ChunkFigures {
 }
 
 /// Times `chunks` chunks of the package at `dir` in the production runner on one thread
-/// (after 20 unmeasured ones; a fresh x0 each), alternating chunk by chunk with a runner that
-/// runs the whole trunk at every step, and measures this core's peak.
+/// (after 20 unmeasured ones; a fresh x0 each), alternating chunk by chunk with a runner of
+/// the graphs as packaged (the whole trunk at every step, unfused), and measures this core's
+/// peak.
 pub fn chunk_vs_bound(dir: &Path, chunks: usize) -> anyhow::Result<ChunkFigures> {
     let (model, _, pkg) = trainer::export::load_policy_model(dir)?;
     let steps = pkg.manifest.ode_steps;
@@ -64,10 +67,10 @@ pub fn chunk_vs_bound(dir: &Path, chunks: usize) -> anyhow::Result<ChunkFigures>
     })
 }
 
-/// Sorted chunk times of the split runner and of the whole-trunk one, µs.
+/// Sorted chunk times of the production runner and of the as-packaged one, µs.
 fn chunk_times(pkg: &PolicyPackage, n: usize) -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
     let mut split = PolicyRunner::new(pkg, 1)?;
-    let mut whole = PolicyRunner::with_trunk(pkg, 1, false)?;
+    let mut whole = PolicyRunner::with_form(pkg, 1, GraphForm::AS_PACKAGED)?;
     let (mut a, mut b) = alternating_chunk_times(
         pkg,
         n,

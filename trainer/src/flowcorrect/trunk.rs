@@ -6,6 +6,7 @@
 
 use ort::session::Session;
 use ort::value::TensorRef;
+use policy::runner::GraphForm;
 use std::collections::HashMap;
 
 /// A frozen trunk giving hidden states for the head.
@@ -246,20 +247,29 @@ impl OrtTrunk {
         threads: usize,
         max_rows: usize,
     ) -> anyhow::Result<Self> {
-        Self::with_split(onnx, dims, threads, max_rows, true)
+        Self::with_form(onnx, dims, threads, max_rows, GraphForm::FAST)
     }
 
-    /// As [`OrtTrunk::new`]; with `split` false the whole trunk runs at every call (the
-    /// baseline the split is checked against).
-    pub fn with_split(
+    /// As [`OrtTrunk::new`], the graph in `form` (that of the policy runner, so the hidden
+    /// states the adapter learns on are those inference computes); with
+    /// [`GraphForm::AS_PACKAGED`] the whole trunk as written runs at every call (the baseline
+    /// the fast form is checked against).
+    pub fn with_form(
         onnx: &[u8],
         dims: &policy::package::PolicyDims,
         threads: usize,
         max_rows: usize,
-        split: bool,
+        form: GraphForm,
     ) -> anyhow::Result<Self> {
-        let split = if split {
-            policy::trunk_split::split_trunk(onnx, dims.cond_tokens, dims.cond_dim)?
+        let fused;
+        let onnx = if form.fuse {
+            fused = policy::fusion::fuse(onnx, "trunk.onnx")?.bytes;
+            fused.as_slice()
+        } else {
+            onnx
+        };
+        let split = if form.split {
+            policy::trunk_split::split_trunk(onnx, dims.cond_tokens, dims.cond_dim, false)?
         } else {
             None
         };

@@ -1,5 +1,6 @@
 //! Floating-point operation counts of one action chunk (encoder once, then N trunk + head
-//! steps; or with the trunk's condition part once, as the runner splits it), counting every
+//! steps; or with the trunk's condition part once and its time part kept, as the runner splits
+//! it), counting every
 //! multiply-add of the Linears and attention products as 2 FLOPs; element-wise operations,
 //! norms and softmax are left out (they are a few per cent here).
 
@@ -28,14 +29,26 @@ pub fn trunk_flops(cfg: &PolicyConfig) -> u64 {
         PolicyConfig::HORIZON as u64,
         cfg.cond_tokens() as u64,
     );
-    let e = cfg.time_embed_dim as u64;
-    let time = 2 * (e * 4 * e + 4 * e * d) + 2 * d * d;
+    let time = time_embedding_macs(cfg);
     let tokens = h * PolicyConfig::ACTION_DIM as u64 * d + t * cfg.cond_dim() as u64 * d;
     let self_attn = 4 * h * d * d + 2 * h * h * d;
     let cross_attn = 2 * h * d * d + 2 * t * d * d + 2 * h * t * d;
     let mlp = 2 * h * d * cfg.mlp_ratio as u64 * d;
     let block = 9 * d * d + self_attn + cross_attn + mlp;
     2 * (time + tokens + cfg.blocks as u64 * block)
+}
+
+/// Multiply-adds of the time and step embeddings and their join.
+fn time_embedding_macs(cfg: &PolicyConfig) -> u64 {
+    let (d, e) = (cfg.hidden_dim as u64, cfg.time_embed_dim as u64);
+    2 * (e * 4 * e + 4 * e * d) + 2 * d * d
+}
+
+/// FLOPs of the part of the trunk that depends on `t` and `dt` alone: the embeddings and every
+/// block's modulation (what the runner computes once per step index, not per chunk).
+pub fn trunk_time_flops(cfg: &PolicyConfig) -> u64 {
+    let d = cfg.hidden_dim as u64;
+    2 * (time_embedding_macs(cfg) + cfg.blocks as u64 * 9 * d * d)
 }
 
 /// FLOPs of one head evaluation.
@@ -60,8 +73,11 @@ pub fn trunk_condition_flops(cfg: &PolicyConfig) -> u64 {
 }
 
 /// FLOPs of one chunk as the runner computes it: the encoder and the trunk's condition part
-/// once, `steps` × (the rest of the trunk + head).
+/// once, `steps` × (the rest of the trunk + head), the time part not at all (its results for
+/// the N step indices are kept from one chunk to the next).
 pub fn split_chunk_flops(cfg: &PolicyConfig, steps: usize) -> u64 {
     let once = trunk_condition_flops(cfg);
-    chunk_flops(cfg, steps) - (steps as u64).saturating_sub(1) * once
+    chunk_flops(cfg, steps)
+        - (steps as u64).saturating_sub(1) * once
+        - steps as u64 * trunk_time_flops(cfg)
 }

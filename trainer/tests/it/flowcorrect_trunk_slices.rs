@@ -1,6 +1,7 @@
 //! The trunk runs a batch in slices of at most `max_rows` samples; the hidden states must not
 //! depend on how the batch was sliced (beyond rounding), and a bad batch is still refused whole.
 
+use policy::runner::GraphForm;
 use trainer::flowcorrect::synthetic::{SyntheticCase, SyntheticSpec};
 use trainer::flowcorrect::trunk::Trunk;
 
@@ -73,9 +74,10 @@ fn automatic_rows_follow_the_policy_size() {
 
 #[test]
 fn the_split_trunk_with_kept_contexts_gives_the_whole_trunks_hidden_states() {
-    // The bundled policy's trunk, split: each sample's keys and values made once and found
-    // again by its condition tokens, whatever the order of the batch, a sample twice in one
-    // batch, or slices of a few rows.
+    // The bundled policy's trunk, fused and split as the runner runs it: each sample's keys
+    // and values made once and found again by its condition tokens, whatever the order of the
+    // batch, a sample twice in one batch, or slices of a few rows; against the trunk as
+    // written (the fused operators move the last float digits only).
     use trainer::flowcorrect::trunk::OrtTrunk;
     policy::runtime::init().unwrap();
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/pick-place/base");
@@ -88,7 +90,7 @@ fn the_split_trunk_with_kept_contexts_gives_the_whole_trunks_hidden_states() {
     let mut cond: Vec<f32> = (0..batch * per).map(|i| value(i, 3) * 0.5).collect();
     // Sample 5 is sample 1 again.
     cond.copy_within(per..2 * per, 5 * per);
-    let mut whole = OrtTrunk::with_split(&pkg.trunk, &d, 1, 512, false).unwrap();
+    let mut whole = OrtTrunk::with_form(&pkg.trunk, &d, 1, 512, GraphForm::AS_PACKAGED).unwrap();
     for rows in [512, 2] {
         let mut split = OrtTrunk::new(&pkg.trunk, &d, 1, rows).unwrap();
         for (round, order) in [[0, 1, 2, 3, 4, 5], [5, 3, 1, 0, 4, 2], [2, 2, 4, 0, 1, 3]]

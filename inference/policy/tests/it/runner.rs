@@ -5,7 +5,7 @@
 use policy::adapter_check::{probe_observation, probe_x0};
 use policy::fixture::{FixtureSize, PolicyFixture, adapter_parts, write_policy};
 use policy::package::{AdapterPackage, PolicyPackage};
-use policy::{Adapter, ChunkMatrix, GateMode, PolicyRunner, Sample};
+use policy::{Adapter, ChunkMatrix, GateMode, GraphForm, PolicyRunner, Sample};
 use shm_types::dims::{ACTION_DIM, H_PRED};
 use std::path::Path;
 
@@ -197,10 +197,11 @@ fn the_bundled_policy_package_verifies_and_samples() {
 }
 
 #[test]
-fn the_split_trunk_reproduces_the_whole_trunk() {
-    // The runner computes the condition's part of the trunk once per chunk; the chunk must be
-    // the one the whole trunk gives at every step, for a fixture and for the bundled policy
-    // (whose condition part is the token projection and each block's keys and values).
+fn the_split_and_fused_trunk_reproduces_the_whole_trunk() {
+    // The runner computes the condition's part of the trunk once per chunk, and GELU and
+    // attention as fused operators; the chunk must be the one the graphs as written give at
+    // every step, for a fixture and for the bundled policy (whose condition part is the token
+    // projection and each block's keys and values). The split alone is bit for bit.
     let (_dir, _fx, fixture) = policy("split");
     let bundled = PolicyPackage::load(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/pick-place/base"),
@@ -208,35 +209,60 @@ fn the_split_trunk_reproduces_the_whole_trunk() {
     .unwrap();
     for (what, pkg, values) in [("fixture", &fixture, None), ("bundled", &bundled, Some(4))] {
         let d = pkg.manifest.dims;
-        let split = policy::trunk_split::split_trunk(&pkg.trunk, d.cond_tokens, d.cond_dim)
+        let split = policy::trunk_split::split_trunk(&pkg.trunk, d.cond_tokens, d.cond_dim, true)
             .unwrap()
             .expect("the condition has a part of its own");
         if let Some(n) = values {
             assert_eq!(split.shapes.len(), n, "{what}: {:?}", split.shapes);
         }
         assert!(split.shapes.iter().all(|s| s[0] == 1), "{what}");
-        let mut a = PolicyRunner::new(pkg, 1).unwrap();
-        let mut b = PolicyRunner::with_trunk(pkg, 1, false).unwrap();
-        let obs = probe_observation(pkg);
-        let (mut sa, mut sb) = (Sample::default(), Sample::default());
-        let mut worst = 0.0f32;
-        for k in 0..5 {
-            let mut x0 = probe_x0();
-            x0.iter_mut()
-                .flatten()
-                .enumerate()
-                .for_each(|(i, v)| *v = ((i * 7 + k * 13) % 17) as f32 / 8.5 - 1.0);
-            a.sample_with(&obs, &x0, GateMode::Auto, &mut sa).unwrap();
-            b.sample_with(&obs, &x0, GateMode::Auto, &mut sb).unwrap();
-            for (ra, rb) in sa.x_final.iter().zip(&sb.x_final) {
-                for (va, vb) in ra.iter().zip(rb) {
-                    worst = worst.max((va - vb).abs());
+        if values.is_some() {
+            // The time embeddings and each block's modulation depend on t and dt alone.
+            let time = split.time.as_ref().expect("a part of t and dt alone");
+            assert!(!time.shapes.is_empty() && time.shapes.iter().all(|s| s[0] == 1));
+        }
+        let split_only = GraphForm {
+            split: true,
+            fuse: false,
+        };
+        for (form, bound) in [(split_only, 0.0), (GraphForm::FAST, 1e-5)] {
+            let mut a = PolicyRunner::with_form(pkg, 1, form).unwrap();
+            let mut b = PolicyRunner::with_form(pkg, 1, GraphForm::AS_PACKAGED).unwrap();
+            let obs = probe_observation(pkg);
+            let (mut sa, mut sb) = (Sample::default(), Sample::default());
+            let mut worst = 0.0f32;
+            for k in 0..5 {
+                let mut x0 = probe_x0();
+                x0.iter_mut()
+                    .flatten()
+                    .enumerate()
+                    .for_each(|(i, v)| *v = ((i * 7 + k * 13) % 17) as f32 / 8.5 - 1.0);
+                a.sample_with(&obs, &x0, GateMode::Auto, &mut sa).unwrap();
+                b.sample_with(&obs, &x0, GateMode::Auto, &mut sb).unwrap();
+                for (ra, rb) in sa.x_final.iter().zip(&sb.x_final) {
+                    for (va, vb) in ra.iter().zip(rb) {
+                        worst = worst.max((va - vb).abs());
+                    }
                 }
             }
+            // Another N (the time part's outputs prepared again) and a flow time no chunk
+            // of this N uses (computed on the spot).
+            a.set_ode_steps(3).unwrap();
+            b.set_ode_steps(3).unwrap();
+            let x0 = probe_x0();
+            a.sample_with(&obs, &x0, GateMode::Auto, &mut sa).unwrap();
+            b.sample_with(&obs, &x0, GateMode::Auto, &mut sb).unwrap();
+            let cond = b.encode(&obs).unwrap().to_vec();
+            let ha = a.trunk(&x0, 0.3, 0.7, &cond).unwrap().to_vec();
+            let hb = b.trunk(&x0, 0.3, 0.7, &cond).unwrap();
+            let rows = sa.x_final.iter().flatten().zip(sb.x_final.iter().flatten());
+            for (va, vb) in rows.chain(ha.iter().zip(hb)) {
+                worst = worst.max((va - vb).abs());
+            }
+            assert!(
+                worst <= bound,
+                "{what}, {form:?}: differs from the graphs as written by {worst} (bound {bound})"
+            );
         }
-        assert!(
-            worst <= 1e-5,
-            "{what}: split and whole trunk differ by {worst}"
-        );
     }
 }

@@ -192,14 +192,14 @@ fn chunk_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
         target: "≤ 3",
     });
     rows.push(Row {
-        what: "the same vs the FLOPs left with the condition's keys and values once a chunk".into(),
+        what: "the same vs the FLOPs left with the condition's part once a chunk and the time part kept".into(),
         ours: us(chunk.p50_us),
         other: us(chunk.split_bound_us()),
         ratio: chunk.p50_us / chunk.split_bound_us(),
         target: "",
     });
     rows.push(Row {
-        what: "the same vs the whole trunk at every step, alternating chunk by chunk".into(),
+        what: "the same vs the graphs as packaged (whole trunk every step, unfused), alternating chunk by chunk".into(),
         ours: us(chunk.p50_us),
         other: us(chunk.whole_p50_us),
         ratio: chunk.p50_us / chunk.whole_p50_us,

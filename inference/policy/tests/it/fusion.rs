@@ -1,0 +1,126 @@
+//! The fusion pass: what it fuses in the bundled policy, that the fused runner computes the
+//! chunks of the graphs as written, and that near-misses of the patterns are left alone.
+
+use policy::fusion::{FusionCount, fuse};
+use policy::onnx_graph::{Dim, GraphBuilder, to_bytes};
+use policy::package::PolicyPackage;
+use std::path::Path;
+
+fn bundled() -> PolicyPackage {
+    PolicyPackage::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/pick-place/base"),
+    )
+    .unwrap()
+}
+
+/// Runs a one-input, one-output model on `x` (shape `[1, n]`).
+fn run(bytes: &[u8], x: &[f32]) -> Vec<f32> {
+    policy::runtime::init().unwrap();
+    let mut s = policy::runtime::session_from_memory(bytes, 1).unwrap();
+    let input = ort::value::Tensor::from_array(([1usize, x.len()], x.to_vec())).unwrap();
+    let out = s.run(ort::inputs!["x" => input]).unwrap();
+    out["y"].try_extract_tensor::<f32>().unwrap().1.to_vec()
+}
+
+/// `y = gelu(x·W + b)` as the exporter writes it, with the GELU's inner constant `k`.
+fn gelu_model(k: f32) -> Vec<u8> {
+    let mut g = GraphBuilder::new("gelu");
+    let x = g.input("x", &[Dim::Fixed(1), Dim::Fixed(4)]);
+    let w: Vec<f32> = (0..16).map(|i| (i as f32 - 7.5) / 6.0).collect();
+    let h = g.linear("lin", &x, &w, Some(&[0.1, -0.2, 0.3, -0.4]), 4, 4);
+    let y = if (k - 0.044_715).abs() < 1e-9 {
+        policy::graphs::gelu_tanh_node(&mut g, &h)
+    } else {
+        // The same chain with another constant: not a GELU.
+        let x2 = g.op("Mul", &[&h, &h], &[]);
+        let x3 = g.op("Mul", &[&x2, &h], &[]);
+        let kc = g.scalar("gelu_k", k);
+        let kx3 = g.op("Mul", &[&x3, &kc], &[]);
+        let inner = g.op("Add", &[&h, &kx3], &[]);
+        let c = g.scalar("gelu_c", 0.797_884_6);
+        let scaled = g.op("Mul", &[&inner, &c], &[]);
+        let t = g.op("Tanh", &[&scaled], &[]);
+        let one = g.scalar("one", 1.0);
+        let onep = g.op("Add", &[&t, &one], &[]);
+        let half = g.scalar("half", 0.5);
+        let hx = g.op("Mul", &[&h, &half], &[]);
+        g.op("Mul", &[&hx, &onep], &[])
+    };
+    g.output("y", &y, &[Dim::Fixed(1), Dim::Fixed(4)]);
+    to_bytes(&g.finish())
+}
+
+#[test]
+fn the_bundled_policy_fuses_every_gelu_and_attention_and_keeps_its_values() {
+    let pkg = bundled();
+    let trunk = fuse(&pkg.trunk, "trunk.onnx").unwrap();
+    // Two blocks, each a self- and a cross-attention and an MLP; the time embeddings' Mish
+    // (softplus, tanh) is not a GELU.
+    assert_eq!(
+        trunk.count,
+        FusionCount {
+            gelu: 2,
+            attention: 4
+        }
+    );
+    assert!(trunk.nodes.1 + 60 < trunk.nodes.0, "{:?}", trunk.nodes);
+    let head = fuse(&pkg.head, "head.onnx").unwrap();
+    assert_eq!(head.count.gelu, 1);
+    // A fused graph fuses no further.
+    let again = fuse(&trunk.bytes, "trunk.onnx").unwrap();
+    assert_eq!(again.count, FusionCount::default());
+    assert_eq!(again.bytes, trunk.bytes);
+}
+
+#[test]
+fn a_gelu_with_its_bias_fuses_and_a_chain_with_other_constants_does_not() {
+    let model = gelu_model(0.044_715);
+    let fused = fuse(&model, "gelu").unwrap();
+    assert_eq!(fused.count.gelu, 1);
+    // MatMul, FastGelu (the bias folded in), the output's Identity.
+    assert_eq!(fused.nodes.1, 3, "{:?}", fused.nodes);
+    let x = [0.7, -1.3, 2.2, -0.1];
+    let (want, got) = (run(&model, &x), run(&fused.bytes, &x));
+    for (w, g) in want.iter().zip(&got) {
+        assert!((w - g).abs() <= 1e-6, "{want:?} vs {got:?}");
+    }
+    assert!(
+        want.iter().any(|v| v.abs() > 0.1),
+        "the probe is not all zero"
+    );
+
+    let other = gelu_model(0.05);
+    let unfused = fuse(&other, "not a gelu").unwrap();
+    assert_eq!(unfused.count, FusionCount::default());
+    assert_eq!(unfused.bytes, other);
+}
+
+#[test]
+fn an_intermediate_read_outside_its_pattern_keeps_the_pattern_as_written() {
+    // The GELU's tanh is also a graph output: fusing would lose it.
+    let mut g = GraphBuilder::new("gelu_tap");
+    let x = g.input("x", &[Dim::Fixed(1), Dim::Fixed(4)]);
+    let y = policy::graphs::gelu_tanh_node(&mut g, &x);
+    g.output("y", &y, &[Dim::Fixed(1), Dim::Fixed(4)]);
+    let mut m = g.finish();
+    let graph = m.graph.as_mut().unwrap();
+    let tanh = graph
+        .node
+        .iter()
+        .find(|n| n.op_type == "Tanh")
+        .unwrap()
+        .output[0]
+        .clone();
+    let mut tap = graph.output[0].clone();
+    tap.name.clone_from(&tanh);
+    graph.output.push(tap);
+    let bytes = to_bytes(&m);
+    let fused = fuse(&bytes, "gelu_tap").unwrap();
+    assert_eq!(fused.count, FusionCount::default());
+}
+
+#[test]
+fn bytes_that_are_no_model_are_refused_with_the_graphs_name() {
+    let err = fuse(b"not protobuf at all", "head.onnx").unwrap_err();
+    assert!(format!("{err:#}").contains("head.onnx"), "{err:#}");
+}
