@@ -70,7 +70,7 @@ fn print(ep: &Episode, every: usize, rotation: bool) -> std::io::Result<()> {
     let t0 = ep.steps.first().map_or(0, |s| s.stamp_ns);
     writeln!(
         out,
-        "{:>7} {:>8} {:>8} {:>8} {:>5} {:>8} {:>8} {:>8} {:>5} {:>5} {:>4}",
+        "{:>7} {:>8} {:>8} {:>8} {:>5} {:>8} {:>8} {:>8} {:>5} {:>5} {:>4} {:>7}",
         "t s",
         "exec x",
         "exec y",
@@ -81,7 +81,8 @@ fn print(ep: &Episode, every: usize, rotation: bool) -> std::io::Result<()> {
         "meas z",
         "mgrip",
         "chunk",
-        "idx"
+        "idx",
+        "dev mm"
     )?;
     if rotation {
         writeln!(
@@ -95,7 +96,7 @@ fn print(ep: &Episode, every: usize, rotation: bool) -> std::io::Result<()> {
         let m = s.measured.unwrap_or([f32::NAN; 10]);
         writeln!(
             out,
-            "{:>7.2} {:>8.4} {:>8.4} {:>8.4} {:>5.2} {:>8.4} {:>8.4} {:>8.4} {:>5.2} {:>5} {:>4}{}",
+            "{:>7.2} {:>8.4} {:>8.4} {:>8.4} {:>5.2} {:>8.4} {:>8.4} {:>8.4} {:>5.2} {:>5} {:>4} {:>7.1}{}",
             (s.stamp_ns.saturating_sub(t0)) as f64 * 1e-9,
             e[0],
             e[1],
@@ -107,6 +108,7 @@ fn print(ep: &Episode, every: usize, rotation: bool) -> std::io::Result<()> {
             m[9],
             s.chunk_seq,
             s.index_in_chunk,
+            s.control.map_or(f64::NAN, |c| c.max_deviation_m * 1e3),
             if s.mask { " corrected" } else { "" }
         )?;
         if rotation {
