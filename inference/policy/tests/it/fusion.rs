@@ -22,32 +22,24 @@ fn run(bytes: &[u8], x: &[f32]) -> Vec<f32> {
     out["y"].try_extract_tensor::<f32>().unwrap().1.to_vec()
 }
 
-/// `y = gelu(x·W + b)` as the exporter writes it, with the GELU's inner constant `k`.
+/// `y = gelu(x·W + b)` as the exporter writes it, with the GELU's inner constant (0.044715)
+/// set to `k`.
 fn gelu_model(k: f32) -> Vec<u8> {
     let mut g = GraphBuilder::new("gelu");
     let x = g.input("x", &[Dim::Fixed(1), Dim::Fixed(4)]);
     let w: Vec<f32> = (0..16).map(|i| (i as f32 - 7.5) / 6.0).collect();
     let h = g.linear("lin", &x, &w, Some(&[0.1, -0.2, 0.3, -0.4]), 4, 4);
-    let y = if (k - 0.044_715).abs() < 1e-9 {
-        policy::graphs::gelu_tanh_node(&mut g, &h)
-    } else {
-        // The same chain with another constant: not a GELU.
-        let x2 = g.op("Mul", &[&h, &h], &[]);
-        let x3 = g.op("Mul", &[&x2, &h], &[]);
-        let kc = g.scalar("gelu_k", k);
-        let kx3 = g.op("Mul", &[&x3, &kc], &[]);
-        let inner = g.op("Add", &[&h, &kx3], &[]);
-        let c = g.scalar("gelu_c", 0.797_884_6);
-        let scaled = g.op("Mul", &[&inner, &c], &[]);
-        let t = g.op("Tanh", &[&scaled], &[]);
-        let one = g.scalar("one", 1.0);
-        let onep = g.op("Add", &[&t, &one], &[]);
-        let half = g.scalar("half", 0.5);
-        let hx = g.op("Mul", &[&h, &half], &[]);
-        g.op("Mul", &[&hx, &onep], &[])
-    };
+    let y = policy::graphs::gelu_tanh_node(&mut g, &h);
     g.output("y", &y, &[Dim::Fixed(1), Dim::Fixed(4)]);
-    to_bytes(&g.finish())
+    let mut m = g.finish();
+    let graph = m.graph.as_mut().unwrap();
+    let inner = graph
+        .initializer
+        .iter_mut()
+        .find(|t| t.name.starts_with("gelu_k"))
+        .unwrap();
+    inner.float_data = vec![k];
+    to_bytes(&m)
 }
 
 #[test]
