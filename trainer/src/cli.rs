@@ -113,6 +113,10 @@ pub struct CorrectArgs {
     /// At most this many anchor samples: `selection.max_anchors`.
     #[arg(long)]
     pub max_anchors: Option<usize>,
+    /// Episodes with any of these labels give no anchors, for the condition being corrected
+    /// (replaces `selection.no_anchor_labels`).
+    #[arg(long)]
+    pub no_anchor_label: Vec<String>,
     /// Stage 1 loss weight of each anchor sample relative to a correction sample:
     /// `flow_edit.anchor_weight` (unset: all anchors together weigh a fifth of all
     /// corrections, at most 1 each).
@@ -199,6 +203,7 @@ impl CorrectArgs {
         set_list(&mut c.selection.tasks, &self.task);
         set_list(&mut c.selection.labels, &self.label);
         set_list(&mut c.selection.episodes, &self.episode);
+        set_list(&mut c.selection.no_anchor_labels, &self.no_anchor_label);
         if self.max_anchors.is_some() {
             c.selection.max_anchors = self.max_anchors;
         }

@@ -61,8 +61,10 @@ fn inference_and_the_trainer_take_the_demos_command_lines() {
         ("fc-demo-1", 9, policy)
     );
     assert_eq!(inf.guard_distance_m, Some(demo::stack::GUARD_DISTANCE_M));
-    let correct: trainer::cli::Cli =
-        parses(&l.trainer_correct(policy, Path::new("a/v1")), "trainer");
+    let correct: trainer::cli::Cli = parses(
+        &l.trainer_correct(policy, Path::new("a/v1"), "position:hard"),
+        "trainer",
+    );
     let trainer::cli::Command::Correct(args) = correct.command else {
         panic!("trainer_correct does not run `trainer correct`");
     };
@@ -79,7 +81,7 @@ fn inference_and_the_trainer_take_the_demos_command_lines() {
         ..l.clone()
     };
     let correct: trainer::cli::Cli = parses(
-        &configured.trainer_correct(policy, Path::new("a/v1")),
+        &configured.trainer_correct(policy, Path::new("a/v1"), "position:hard"),
         "trainer",
     );
     let trainer::cli::Command::Correct(args) = correct.command else {

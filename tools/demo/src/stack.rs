@@ -247,8 +247,9 @@ impl RunLayout {
     }
 
     /// The trainer: an adapter from the run's episodes, written to `out` with its progress
-    /// in [`Self::trainer_progress`]; the story announces it once a rollout is running.
-    pub fn trainer_correct(&self, policy: &Path, out: &Path) -> ProcessSpec {
+    /// in [`Self::trainer_progress`], no anchors from episodes labelled `no_anchor_label`
+    /// (the condition being corrected); the story announces it once a rollout is running.
+    pub fn trainer_correct(&self, policy: &Path, out: &Path, no_anchor_label: &str) -> ProcessSpec {
         let mut spec = ProcessSpec::new(
             "trainer-correct",
             self.bin("trainer"),
@@ -264,6 +265,8 @@ impl RunLayout {
                 &self.task,
                 "--progress",
                 &self.trainer_progress().display().to_string(),
+                "--no-anchor-label",
+                no_anchor_label,
             ],
         );
         if let Some(c) = &self.trainer_config {

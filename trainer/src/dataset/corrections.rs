@@ -57,9 +57,22 @@ pub struct Selection {
     pub episodes: Vec<String>,
     /// At most this many anchor samples (taken evenly over the anchor episodes' chunks).
     pub max_anchors: Option<usize>,
+    /// Episodes carrying any of these labels give no anchors; their corrected rollouts still
+    /// count. For the condition being corrected: a base policy's lucky success there, as an
+    /// anchor, asks the adapter to keep the very behaviour the corrections change (the main
+    /// job passes its hard position's label).
+    pub no_anchor_labels: Vec<String>,
 }
 
 impl Selection {
+    /// Whether `ep` may give anchors.
+    fn anchors_allowed(&self, ep: &Episode) -> bool {
+        !self
+            .no_anchor_labels
+            .iter()
+            .any(|l| ep.meta.labels.contains(l))
+    }
+
     fn accepts(&self, path: &Path, ep: &Episode) -> bool {
         let stem = path
             .file_stem()
@@ -336,8 +349,9 @@ fn corrected_rows(
 }
 
 /// Adds one episode's samples to `set`: the chunks of corrected rollouts (corrected or not),
-/// every chunk of uncorrected successful rollouts as anchors; other episodes contribute nothing.
-pub fn add_episode(set: &mut CorrectionSet, ep: &Episode) {
+/// every chunk of uncorrected successful rollouts as anchors (unless `anchors_allowed` is
+/// false); other episodes contribute nothing.
+pub fn add_episode(set: &mut CorrectionSet, ep: &Episode, anchors_allowed: bool) {
     let corrected = ep.steps.iter().any(|s| s.mask);
     let success = ep.meta.outcome == Some(Outcome::Success);
     let anchor = match ep.meta.kind {
@@ -347,6 +361,12 @@ pub fn add_episode(set: &mut CorrectionSet, ep: &Episode) {
                 .push(format!("{}: a demonstration", ep.path.display()));
         }
         _ if corrected => false,
+        _ if success && !anchors_allowed => {
+            return set.skipped.push(format!(
+                "{}: uncorrected, at a condition that gives no anchors",
+                ep.path.display()
+            ));
+        }
         _ if success => true,
         _ => {
             return set.skipped.push(format!(
@@ -382,7 +402,7 @@ pub fn load_corrections(dir: &Path, selection: &Selection) -> anyhow::Result<Cor
             }
         };
         if selection.accepts(&path, &ep) {
-            add_episode(&mut set, &ep);
+            add_episode(&mut set, &ep, selection.anchors_allowed(&ep));
         }
     }
     if let Some(max) = selection.max_anchors

@@ -204,7 +204,7 @@ fn joins_steps_and_chunks_into_samples_and_anchors() {
 }
 
 #[test]
-fn selections_filter_episodes_and_cap_anchors() {
+fn selections_filter_episodes_cap_anchors_and_keep_a_condition_free_of_them() {
     let tmp = temp("select");
     let d = tmp.path();
     write_join_episodes(d);
@@ -219,6 +219,27 @@ fn selections_filter_episodes_and_cap_anchors() {
         ..Selection::default()
     };
     assert_eq!(load_corrections(d, &capped).unwrap().anchors.len(), 1);
+    // The anchor's condition gives no anchors; the corrected rollout elsewhere still counts.
+    let no_anchor_there = Selection {
+        no_anchor_labels: vec!["cell-0-0".into()],
+        ..Selection::default()
+    };
+    let set = load_corrections(d, &no_anchor_there).unwrap();
+    assert_eq!((set.corrections.len(), set.anchors.len()), (1, 0));
+    assert!(
+        set.skipped
+            .iter()
+            .any(|s| s.contains("b-anchor") && s.contains("gives no anchors")),
+        "{:?}",
+        set.skipped
+    );
+    // At the corrected rollout's condition: its corrections are kept.
+    let corrected_there = Selection {
+        no_anchor_labels: vec!["cell-2-3".into()],
+        ..Selection::default()
+    };
+    let set = load_corrections(d, &corrected_there).unwrap();
+    assert_eq!((set.corrections.len(), set.anchors.len()), (1, 2));
     let other_task = Selection {
         tasks: vec!["pouring".into()],
         ..Selection::default()

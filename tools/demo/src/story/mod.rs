@@ -253,9 +253,14 @@ impl Story<'_> {
         let adapter_dir = self.s.layout.adapters().join("v1");
         let progress = self.s.layout.trainer_progress();
         std::fs::remove_file(&progress).ok();
-        let id = self
-            .sup
-            .spawn(&self.s.layout.trainer_correct(&self.s.policy, &adapter_dir))?;
+        // The base policy's own successes at the hard position are no anchors: they would ask
+        // the adapter to keep there what the corrections change (one such anchor took a live
+        // adapter from 34/50 to 8/50 at that position on the simulated clock).
+        let id = self.sup.spawn(&self.s.layout.trainer_correct(
+            &self.s.policy,
+            &adapter_dir,
+            &rollout::position_label("hard"),
+        ))?;
         self.say(format!(
             "trainer started (nice {}): FlowCorrect adapter from the corrected rollouts; \
              rollouts at the easy position go on beside it",

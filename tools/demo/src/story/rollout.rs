@@ -409,7 +409,7 @@ impl Story<'_> {
             outcome,
             labels: vec![
                 format!("phase:{}", p.phase.name()),
-                format!("position:{}", p.position),
+                position_label(&p.position),
                 format!("rollout:{n}"),
             ],
             config_hash: String::new(),
@@ -447,4 +447,9 @@ pub fn find_inference_record(dir: &Path, n: u64) -> Option<PathBuf> {
             })
         })
         .max_by_key(|p| std::fs::metadata(p).and_then(|m| m.modified()).ok())
+}
+
+/// The label of a rollout at the story's position `position` (`hard`, `easy`).
+pub fn position_label(position: &str) -> String {
+    format!("position:{position}")
 }
