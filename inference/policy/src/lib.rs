@@ -27,6 +27,7 @@ pub mod package;
 pub mod runner;
 pub mod runtime;
 pub mod signing;
+mod trunk_sessions;
 pub mod trunk_split;
 
 pub use runner::{Adapter, ChunkMatrix, GateMode, GraphForm, Observation, PolicyRunner, Sample};

@@ -107,42 +107,37 @@ pub fn split_trunk(
     let Some(parts) = partition(graph, time)? else {
         return Ok(None);
     };
-    let cond_in = |b: usize| -> anyhow::Result<Vec<(&'static str, Vec<usize>)>> {
-        Ok(vec![("cond", vec![b, tokens, cond_dim])])
-    };
+    let cond_dims = [tokens, cond_dim];
     let ctx = Prefix {
         name: "trunk_context",
         nodes: &parts.context,
-        inputs: &["cond"],
+        inputs: &[("cond", &cond_dims)],
         boundary: &parts.boundary,
         names: &CONTEXT_NAMES,
     };
-    let shapes = probe_shapes(&ctx.build(&model, graph, None), &ctx, &cond_in)?;
+    let shapes = probe_shapes(&ctx.build(&model, graph, None), &ctx)?;
     let context = ctx.build(&model, graph, Some(&shapes));
-    let time_part = if parts.time_boundary.is_empty() {
+    let time = if parts.time_boundary.is_empty() {
         None
     } else {
         let tm = Prefix {
             name: "trunk_time",
             nodes: &parts.time,
-            inputs: &["t", "dt"],
+            inputs: &[("t", &[]), ("dt", &[])],
             boundary: &parts.time_boundary,
             names: &TIME_NAMES,
         };
-        let time_in = |b: usize| -> anyhow::Result<Vec<(&'static str, Vec<usize>)>> {
-            Ok(vec![("t", vec![b]), ("dt", vec![b])])
-        };
-        let shapes = probe_shapes(&tm.build(&model, graph, None), &tm, &time_in)?;
-        let g = tm.build(&model, graph, Some(&shapes));
-        Some((crate::onnx_graph::to_bytes(&g), shapes))
+        let shapes = probe_shapes(&tm.build(&model, graph, None), &tm)?;
+        let graph = crate::onnx_graph::to_bytes(&tm.build(&model, graph, Some(&shapes)));
+        Some(TimePart { graph, shapes })
     };
-    let time_shapes = time_part.as_ref().map_or(&[][..], |(_, s)| s.as_slice());
+    let time_shapes = time.as_ref().map_or(&[][..], |t| t.shapes.as_slice());
     let step = build_step(&model, graph, &parts, &shapes, time_shapes);
     Ok(Some(SplitTrunk {
         context: crate::onnx_graph::to_bytes(&context),
         step: crate::onnx_graph::to_bytes(&step),
         shapes,
-        time: time_part.map(|(graph, shapes)| TimePart { graph, shapes }),
+        time,
     }))
 }
 
@@ -297,11 +292,12 @@ fn batched(shape: &[usize]) -> Vec<Dim<'static>> {
 }
 
 /// A part that runs before the step graph (the context, the time part): its nodes, the trunk
-/// inputs it reads, and the values it hands over under `names`.
+/// inputs it reads (each with its shape after the batch), and the values it hands over under
+/// `names`.
 struct Prefix<'a> {
     name: &'static str,
     nodes: &'a [usize],
-    inputs: &'a [&'a str],
+    inputs: &'a [(&'static str, &'a [usize])],
     boundary: &'a [String],
     names: &'a [&'static str; 32],
 }
@@ -328,7 +324,7 @@ impl Prefix<'_> {
         sub.input = g
             .input
             .iter()
-            .filter(|v| self.inputs.contains(&v.name.as_str()))
+            .filter(|v| self.inputs.iter().any(|(name, _)| *name == v.name))
             .cloned()
             .collect();
         sub.output = (0..self.boundary.len())
@@ -397,23 +393,17 @@ fn build_step(
     m
 }
 
-/// The shapes of an input for a batch of `b`, by input name.
-type InputShapes<'f> = dyn Fn(usize) -> anyhow::Result<Vec<(&'static str, Vec<usize>)>> + 'f;
-
 /// Runs a prefix part at batch 1 and 2 on zero inputs; each output's shape at batch 1,
 /// checked to have the batch first.
-fn probe_shapes(
-    model: &ModelProto,
-    part: &Prefix<'_>,
-    inputs: &InputShapes<'_>,
-) -> anyhow::Result<Vec<Vec<usize>>> {
+fn probe_shapes(model: &ModelProto, part: &Prefix<'_>) -> anyhow::Result<Vec<Vec<usize>>> {
     let bytes = crate::onnx_graph::to_bytes(model);
     let what = part.name;
     let mut session = crate::runtime::session_from_memory(&bytes, 1)
         .with_context(|| format!("{what}: not a loadable ONNX model"))?;
     let mut at = |b: usize| -> anyhow::Result<Vec<Vec<usize>>> {
         let mut feeds: Vec<(String, ort::value::DynValue)> = Vec::new();
-        for (name, shape) in inputs(b)? {
+        for &(name, dims) in part.inputs {
+            let shape: Vec<usize> = std::iter::once(b).chain(dims.iter().copied()).collect();
             let n: usize = shape.iter().product();
             let t = ort::value::Tensor::from_array((shape, vec![0f32; n]))?;
             feeds.push((name.to_owned(), t.into_dyn()));

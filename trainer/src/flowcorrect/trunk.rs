@@ -261,13 +261,8 @@ impl OrtTrunk {
         max_rows: usize,
         form: GraphForm,
     ) -> anyhow::Result<Self> {
-        let fused;
-        let onnx = if form.fuse {
-            fused = policy::fusion::fuse(onnx, "trunk.onnx")?.bytes;
-            fused.as_slice()
-        } else {
-            onnx
-        };
+        let formed = form.graph(onnx, "trunk.onnx")?;
+        let onnx = formed.as_slice();
         let split = if form.split {
             policy::trunk_split::split_trunk(onnx, dims.cond_tokens, dims.cond_dim, false)?
         } else {
