@@ -168,7 +168,16 @@ fn control_loop_section(m: &mut String, input: &ReportInput) {
     for line in control_lines(input) {
         let _ = writeln!(m, "\n{line}");
     }
+    if !envelope_lines(input).is_empty() {
+        let _ = writeln!(m, "\n{DISTANCE_NOTE}");
+    }
 }
+
+/// What the command's distance from the corrected target is, for a reader of the report.
+const DISTANCE_NOTE: &str = "The distance is how far the command lags the policy's target: \
+the bundled policy learned motions of up to 0.7 m/s where the envelope allows 0.25 m/s, so the \
+command falls behind, most in a rollout's first second. `target/release/episode-table \
+<episode.mcap>` prints it step by step (column `dev mm`).";
 
 /// The control figures a user should see: rt-loop's whole-run wake-up p99 against
 /// `cyclictest` beside it, and the envelope's clamps without and with a correction (also

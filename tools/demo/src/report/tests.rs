@@ -225,6 +225,10 @@ fn writes_every_picture_and_the_summary() {
         cycles(n(false))
     )), "{md}");
     assert!(
+        md.contains("The distance is how far the command lags the policy's target"),
+        "{md}"
+    );
+    assert!(
         md.contains(&format!(
             "Rollouts with a correction: the envelope clamped {} of {} cycles",
             20 * n(true),
