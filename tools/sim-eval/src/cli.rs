@@ -23,6 +23,11 @@ pub struct SceneDemosArgs {
     /// `lattice` (one per cell of a lattice over the workspace, at a random point of it).
     #[arg(long, default_value = "random", value_parser = ["random", "lattice"])]
     pub spread: String,
+    /// How the expert varies between demonstrations: `person` (speed, heights, swing, pause,
+    /// depth and wrist yaw drawn per demonstration) or `steady` (one nominal way, only the
+    /// small aiming errors drawn).
+    #[arg(long, default_value = "person", value_parser = ["person", "steady"])]
+    pub variety: String,
 }
 
 /// Record successful uncorrected rollouts of a policy (FlowCorrect's anchors).

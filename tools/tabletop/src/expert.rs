@@ -46,12 +46,69 @@ pub struct Style {
     pub wrist_yaw: f64,
 }
 
+/// How much a demonstrator varies from one demonstration to the next.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variety {
+    /// A person's variety: speed, approach and transport heights, swing, pause, grasp depth and
+    /// (round objects) wrist yaw drawn per demonstration ([`Style::draw`]).
+    Person,
+    /// One way of doing the task, as a practised operator repeats it: the nominal style with
+    /// only the small aiming errors drawn ([`Style::steady`]).
+    Steady,
+}
+
+impl Variety {
+    /// Every variety, for parsing and tests.
+    pub const ALL: [Variety; 2] = [Variety::Person, Variety::Steady];
+
+    /// The name used on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variety::Person => "person",
+            Variety::Steady => "steady",
+        }
+    }
+
+    /// Parse a name from [`Variety::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|v| v.name() == name)
+    }
+}
+
+/// Half-width of the aiming error drawn for `kind`, m (tighter for insertion's bore).
+fn aim(kind: TaskKind) -> f64 {
+    if kind == TaskKind::Insertion {
+        0.0008
+    } else {
+        0.0015
+    }
+}
+
 impl Style {
+    /// A style drawn with the given variety.
+    pub fn draw_with(kind: TaskKind, variety: Variety, rng: &mut impl Rng) -> Self {
+        match variety {
+            Variety::Person => Self::draw(kind, rng),
+            Variety::Steady => Self::steady(kind, rng),
+        }
+    }
+
+    /// The nominal style with aiming errors drawn as [`Style::draw`] draws them (within
+    /// ±`aim` across the pads, ±2·`aim` along them, ±`aim` at the placement).
+    pub fn steady(kind: TaskKind, rng: &mut impl Rng) -> Self {
+        let a = aim(kind);
+        let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.random::<f64>();
+        Self {
+            grasp_error: [u(-a, a), u(-2.0 * a, 2.0 * a)],
+            place_error: [u(-a, a), u(-a, a)],
+            ..Self::nominal()
+        }
+    }
+
     /// A person's variety for `kind`; aiming errors are kept well inside the task's tolerance.
     pub fn draw(kind: TaskKind, rng: &mut impl Rng) -> Self {
         let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.random::<f64>();
-        let precise = kind == TaskKind::Insertion;
-        let aim = if precise { 0.0008 } else { 0.0015 };
+        let aim = aim(kind);
         Self {
             speed: u(0.75, 1.3),
             approach: u(0.07, 0.13),

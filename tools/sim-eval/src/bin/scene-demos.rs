@@ -3,6 +3,7 @@
 use clap::Parser;
 use sim_eval::cli::SceneDemosArgs;
 use sim_eval::sim_world::record_spread_demonstrations;
+use tabletop::expert::Variety;
 use tabletop::task::{Spread, TaskGeometry, TaskKind};
 
 fn main() -> anyhow::Result<()> {
@@ -17,6 +18,8 @@ fn main() -> anyhow::Result<()> {
     };
     let spread = Spread::from_name(&args.spread)
         .ok_or_else(|| anyhow::anyhow!("unknown spread {:?}", args.spread))?;
+    let variety = Variety::from_name(&args.variety)
+        .ok_or_else(|| anyhow::anyhow!("unknown variety {:?}", args.variety))?;
     for kind in tasks {
         let dir = args.out.join(kind.name());
         let files = record_spread_demonstrations(
@@ -24,6 +27,7 @@ fn main() -> anyhow::Result<()> {
             args.count,
             args.seed,
             spread,
+            variety,
             &dir,
         )?;
         println!(

@@ -9,7 +9,7 @@ use shm_types::episode::{
     EpisodeError, EpisodeKind, EpisodeMeta, EpisodeWriter, ObservationRecord, Outcome, StepRecord,
 };
 use std::path::{Path, PathBuf};
-use tabletop::expert::{Style, home_pose, plan};
+use tabletop::expert::{Style, Variety, home_pose, plan};
 use tabletop::judge::Judgement;
 use tabletop::scene::SceneEvents;
 use tabletop::task::{Spread, TaskGeometry, demo_placement};
@@ -35,18 +35,32 @@ pub struct DemoRun {
 }
 
 /// Run the expert once in a fresh world; with a writer, record the observations and executed
-/// actions at 10 Hz. With `style` `None` the expert draws its variety from the world's seed.
+/// actions at 10 Hz. With `style` `None` the expert draws a person's variety from the world's
+/// seed.
 pub fn run_expert(
     cfg: WorldConfig,
     style: Option<Style>,
+    writer: Option<&mut EpisodeWriter>,
+) -> Result<DemoRun, EpisodeError> {
+    let style = style.unwrap_or_else(|| drawn_style(&cfg, Variety::Person));
+    run_expert_styled(cfg, style, writer)
+}
+
+/// The style the expert of a world seeded `cfg.seed` draws with `variety`.
+pub fn drawn_style(cfg: &WorldConfig, variety: Variety) -> Style {
+    Style::draw_with(
+        cfg.geometry.kind,
+        variety,
+        &mut StdRng::seed_from_u64(sub_seed(cfg.seed, 2)),
+    )
+}
+
+/// [`run_expert`] with the style given.
+fn run_expert_styled(
+    cfg: WorldConfig,
+    style: Style,
     mut writer: Option<&mut EpisodeWriter>,
 ) -> Result<DemoRun, EpisodeError> {
-    let style = style.unwrap_or_else(|| {
-        Style::draw(
-            cfg.geometry.kind,
-            &mut StdRng::seed_from_u64(sub_seed(cfg.seed, 2)),
-        )
-    });
     let mut world = SimWorld::new(cfg);
     let traj = plan(&cfg.geometry, &cfg.placement, &home_pose(), &style);
     let end_ns = (traj.duration() * 1e9) as u64 + SETTLE_NS;
@@ -120,16 +134,18 @@ pub fn record_demonstrations(
     seed: u64,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, EpisodeError> {
-    record_spread_demonstrations(geometry, count, seed, Spread::Random, dir)
+    record_spread_demonstrations(geometry, count, seed, Spread::Random, Variety::Person, dir)
 }
 
 /// [`record_demonstrations`] with the placements spread as `spread` says (a failed run is
-/// tried again at another point of the same lattice cell).
+/// tried again at another point of the same lattice cell) and the expert's style drawn with
+/// `variety`.
 pub fn record_spread_demonstrations(
     geometry: TaskGeometry,
     count: usize,
     seed: u64,
     spread: Spread,
+    variety: Variety,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, EpisodeError> {
     std::fs::create_dir_all(dir).map_err(|source| EpisodeError::Io {
@@ -160,7 +176,7 @@ pub fn record_spread_demonstrations(
             )],
         };
         let mut writer = EpisodeWriter::create(&path, &meta)?;
-        let run = run_expert(cfg, None, Some(&mut writer))?;
+        let run = run_expert_styled(cfg, drawn_style(&cfg, variety), Some(&mut writer))?;
         if run.judgement.success {
             writer.finish(Outcome::Success)?;
             files.push(path);

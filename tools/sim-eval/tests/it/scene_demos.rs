@@ -47,3 +47,71 @@ fn demonstrations_are_readable_episodes_at_10_hz() {
         "two demonstrations with the same timing"
     );
 }
+
+#[test]
+fn a_steady_expert_repeats_one_style_and_varies_only_its_aim() {
+    use rand::SeedableRng;
+    use tabletop::expert::{Style, Variety};
+    for kind in TaskKind::ALL {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let (a, b) = (
+            Style::draw_with(kind, Variety::Steady, &mut rng),
+            Style::draw_with(kind, Variety::Steady, &mut rng),
+        );
+        let nominal = Style::nominal();
+        for s in [a, b] {
+            let only_aim = Style {
+                grasp_error: nominal.grasp_error,
+                place_error: nominal.place_error,
+                ..s
+            };
+            assert_eq!(only_aim, nominal, "{}: {s:?}", kind.name());
+            let limit = if kind == TaskKind::Insertion {
+                0.0008
+            } else {
+                0.0015
+            };
+            assert!(s.grasp_error[0].abs() <= limit && s.grasp_error[1].abs() <= 2.0 * limit);
+            assert!(s.place_error.iter().all(|e| e.abs() <= limit));
+        }
+        assert_ne!(a.grasp_error, b.grasp_error, "{}", kind.name());
+        // A person's variety changes more than the aim.
+        let person = Style::draw_with(kind, Variety::Person, &mut rng);
+        assert_ne!(person.speed, nominal.speed);
+    }
+    for v in Variety::ALL {
+        assert_eq!(Variety::from_name(v.name()), Some(v));
+    }
+    assert_eq!(Variety::from_name("calm"), None);
+}
+
+#[test]
+fn steady_demonstrations_succeed_and_share_their_timing() {
+    use sim_eval::sim_world::record_spread_demonstrations;
+    use tabletop::expert::Variety;
+    use tabletop::task::Spread;
+    let tmp = tempfile::tempdir().unwrap();
+    let files = record_spread_demonstrations(
+        TaskGeometry::paper(TaskKind::PickPlace),
+        2,
+        7,
+        Spread::Lattice,
+        Variety::Steady,
+        &tmp.path().join("demos"),
+    )
+    .unwrap();
+    assert_eq!(files.len(), 2);
+    let lengths: Vec<usize> = files
+        .iter()
+        .map(|f| {
+            let ep = Episode::read(f).unwrap();
+            assert_eq!(ep.meta.outcome, Some(Outcome::Success));
+            ep.steps.len()
+        })
+        .collect();
+    // Same speed and pauses: the lengths differ only by the distances to the placements.
+    assert!(
+        lengths[0].abs_diff(lengths[1]) <= 10,
+        "steady demonstrations of {lengths:?} steps"
+    );
+}
