@@ -26,7 +26,6 @@ use sim_eval::evaluation::{PolicyChunkSource, RolloutConfig};
 use sim_eval::sim_world::WorldConfig;
 use std::path::{Path, PathBuf};
 use tabletop::task::{TaskGeometry, TaskKind, grid_placements, random_placement};
-use tabletop::teacher::TeacherConfig;
 
 /// How a run is carried out (none of it changes a result).
 #[derive(Clone, Debug)]
@@ -251,7 +250,7 @@ fn collect_key(policy_id: &str, s: &Settings, conditions: &[Condition]) -> serde
     serde_json::json!({
         "policy": policy_id, "seed": s.seed, "corrections": s.corrections,
         "anchors": s.anchors, "conditions": conditions,
-        "teacher": format!("{:?}", TeacherConfig::default()),
+        "teacher": format!("{:?}", s.teacher()),
     })
 }
 
@@ -367,7 +366,7 @@ fn collect(
         for k in 0..s.corrections {
             let w = WorldConfig::new(g, c.placement(), correction_seed(s.seed, i, k));
             let path = episodes.join(format!("corrected-{i}-{k:02}.mcap"));
-            let teacher = Some(TeacherConfig::default());
+            let teacher = Some(s.teacher());
             let (r, _) = record_rollout(
                 &RolloutConfig::new(w),
                 &mut src,

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use sim_eval::evaluation::grid::trial_seed;
 use sim_eval::sim_world::sub_seed;
 use tabletop::task::{Placement, TaskGeometry, TaskKind, grid_placements, ood_placement};
+use tabletop::teacher::TeacherConfig;
 
 /// The policies the paper compares (Fig. 5, Tables II and IV).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -149,9 +150,21 @@ pub struct Settings {
     pub fc_epochs: Option<(usize, usize)>,
     /// Retraining epochs (the paper's 500).
     pub rt_epochs: usize,
+    /// Whether the scripted teacher also works the controller's gripper trigger
+    /// ([`TeacherConfig::use_trigger`]); runs cached before the option read as `false`.
+    #[serde(default)]
+    pub trigger: bool,
 }
 
 impl Settings {
+    /// The scripted teacher of the collect stage.
+    pub fn teacher(&self) -> TeacherConfig {
+        TeacherConfig {
+            use_trigger: self.trigger,
+            ..TeacherConfig::default()
+        }
+    }
+
     /// The paper's protocol: 30 cells, 10 trials, 10 corrections and 5 anchors per condition,
     /// RT for `rt_epochs`.
     pub fn paper(seed: u64, trials: usize, rt_epochs: usize) -> Self {
@@ -164,6 +177,7 @@ impl Settings {
             ood_candidates: 4,
             fc_epochs: None,
             rt_epochs,
+            trigger: false,
         }
     }
 
@@ -179,6 +193,7 @@ impl Settings {
             ood_candidates: 2,
             fc_epochs: Some((10, 20)),
             rt_epochs: 2,
+            trigger: false,
         }
     }
 }

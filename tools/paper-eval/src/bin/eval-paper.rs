@@ -51,6 +51,10 @@ struct Args {
     /// ONNX Runtime threads of FlowCorrect's trainer.
     #[arg(long, default_value_t = 2)]
     trainer_threads: usize,
+    /// The scripted teacher also works the controller's gripper trigger while it corrects
+    /// (keeps the gripper open until the fingers are around the object, then closes it).
+    #[arg(long)]
+    teacher_trigger: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -64,12 +68,13 @@ fn main() -> anyhow::Result<()> {
         .iter()
         .map(|t| TaskKind::from_name(t).with_context(|| format!("unknown task {t:?}")))
         .collect::<anyhow::Result<_>>()?;
-    let settings = if a.quick {
+    let mut settings = if a.quick {
         tasks.truncate(1);
         Settings::quick(a.seed)
     } else {
         Settings::paper(a.seed, a.trials, a.rt_epochs)
     };
+    settings.trigger = a.teacher_trigger;
     let trainer = match a.trainer {
         Some(t) => t,
         None => std::env::current_exe()
