@@ -119,8 +119,14 @@ fn the_simulated_clock_tools_and_the_keyboard_take_the_demos_command_lines() {
     let demos: sim_eval::cli::SceneDemosArgs =
         parses(&l.scene_demos(8, 2, Path::new("demos")), "scene-demos");
     assert_eq!(
-        (demos.count, demos.seed, demos.task.as_str()),
-        (8, 2, "pick-place")
+        (
+            demos.count,
+            demos.seed,
+            demos.task.as_str(),
+            demos.spread.as_str(),
+            demos.variety.as_str()
+        ),
+        (8, 2, "pick-place", "lattice", "steady")
     );
     let keys: nudge::cli::KeyboardArgs = parses(&l.nudge_keyboard(), "nudge-keyboard");
     assert_eq!(keys.to.port(), 30_810);

@@ -107,9 +107,10 @@ impl DemoOptions {
     pub fn hard_xy(&self) -> [f64; 2] {
         match &self.hard {
             Some(v) if v.len() == 2 => [v[0], v[1]],
-            // The workspace's far edge, between two demonstrations: the bundled policy grasps
-            // there by a near-miss (0/10 on the grid), the scripted teacher's nudges fix it.
-            _ => [0.0375, -0.80],
+            // Grid cell 28, the workspace's near edge: the bundled policy closes its gripper
+            // beside the cube there (0/10 on the grid), the scripted teacher's nudges fix it
+            // (10/10 with the teacher, `teacher-rescue --cells 28`).
+            _ => [0.0375, -0.60],
         }
     }
 
@@ -117,8 +118,8 @@ impl DemoOptions {
     pub fn easy_xy(&self) -> [f64; 2] {
         match &self.easy {
             Some(v) if v.len() == 2 => [v[0], v[1]],
-            // Near two demonstrations: the bundled policy succeeds there 7/10 on the grid.
-            _ => [-0.075, -0.68],
+            // Grid cell 11: the bundled policy succeeds there 10/10 on the grid.
+            _ => [-0.0375, -0.72],
         }
     }
 }

@@ -307,7 +307,8 @@ impl RunLayout {
         )
     }
 
-    /// Expert demonstrations for training a base policy on the spot.
+    /// Expert demonstrations for training a base policy on the spot, recorded as the bundled
+    /// policies' were.
     pub fn scene_demos(&self, count: usize, seed: u64, out: &Path) -> ProcessSpec {
         ProcessSpec::new(
             "scene-demos",
@@ -319,6 +320,11 @@ impl RunLayout {
                 &count.to_string(),
                 "--seed",
                 &seed.to_string(),
+                // The bundled policies' recipe (`policies/README.md`).
+                "--spread",
+                "lattice",
+                "--variety",
+                "steady",
                 "--out",
                 &out.display().to_string(),
             ],

@@ -1,7 +1,7 @@
 //! Whether FlowCorrect improves success, measured where it is deterministic: on the simulated
 //! clock with fixed seeds, the bundled base policy, ONNX Runtime on one thread per policy source
 //! (the trainer's trunk on two: 38 s of training instead of 47 s, the same counts). At the hard
-//! cell (3, the workspace's far edge, where the base policy misses the grasp) the scripted
+//! cell (28, the workspace's near edge, where the base policy misses the grasp) the scripted
 //! teacher corrects 8 rollouts through the nudge path, 15 anchors are recorded elsewhere, the
 //! trainer's library trains the adapter, and the cell is evaluated again on the same 10
 //! trial seeds; an easy cell (the base policy's best of the ones tried) is evaluated with and
@@ -21,10 +21,10 @@ use std::path::{Path, PathBuf};
 use tabletop::task::{TaskGeometry, TaskKind, grid_placements};
 use tabletop::teacher::TeacherConfig;
 
-/// The hard cell (0.0375, −0.80) and an easy one (0.0, −0.76) of the bundled policy (its grid
-/// on seed 1: 0/10 and 9/10).
-const HARD: usize = 3;
-const EASY: usize = 9;
+/// The hard cell (0.0375, −0.60) and an easy one (−0.0375, −0.72) of the bundled policy, the
+/// main job's positions (its grid on seed 1: 0/10 and 10/10).
+const HARD: usize = 28;
+const EASY: usize = 11;
 const TRIALS: usize = 10;
 const SEED: u64 = 1;
 
