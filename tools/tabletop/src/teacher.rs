@@ -53,9 +53,11 @@ pub struct TeacherConfig {
     /// Whether the teacher also uses the controller's gripper trigger while it corrects: it
     /// keeps the gripper open until the fingers are around the object and closes it then,
     /// and keeps it closed over the target until the object is over its place. Off by
-    /// default, as the paper's nudges are pose corrections: with it the teacher rescues about
-    /// as often (pick-and-place's far row and OOD: 44/80 against 42/80 without), but the
-    /// adapter learns less from such rollouts (cell 3: 0/10 → 3/10 against 0/10 → 8/10).
+    /// default, as the paper's nudges are pose corrections. With it the teacher rescues more
+    /// often (the bundled pick-and-place policy's protocol conditions, `eval-paper --seed 1`:
+    /// 30/40 against 14/40), but the adapter learns no more from such rollouts (its hard
+    /// conditions 15/40 either way) and opens its gate over other cells' approaches (ID-30
+    /// 117/300 against 140/300 without, the base's 125/300).
     pub use_trigger: bool,
 }
 

@@ -196,7 +196,7 @@ pub enum CorrectConfigError {
 /// The share of the corrections' total weight that all anchor samples together weigh by
 /// default (see [`balanced_anchor_weight`]).
 ///
-/// Measured on the bundled pick-and-place policy, the corrected cell 3 evaluated on 50 trials
+/// Measured on the pick-and-place policy bundled until 2026-12-21, the corrected cell 3 evaluated on 50 trials
 /// of seed 2, adapters trained from four data sets (one `eval-correct` folder, two main-job
 /// runs with and without their live anchors): at share 1 (anchors as heavy as corrections)
 /// the adapter fixed 24–29 of 50, at 0.2 29–38 (35 on average against 27); the rest of the
