@@ -64,8 +64,8 @@ pub struct Args {
     #[arg(long)]
     pub adapter_public_key: Option<PathBuf>,
     /// Run-time guard on adapted chunks: an adapter whose chunk puts the row due now further
-    /// than this from the measured TCP position (or two rows 0.1 s apart further than a third
-    /// of it), or whose run fails, is rolled back before the chunk is sent; the request is
+    /// than this from the measured TCP position (or two rows 0.1 s apart further apart than
+    /// this), or whose run fails, is rolled back before the chunk is sent; the request is
     /// answered by the adapter before it (at last the base policy). Off when not given.
     #[arg(long, value_name = "METRES", value_parser = guard_distance)]
     pub guard_distance_m: Option<f32>,

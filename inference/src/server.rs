@@ -47,11 +47,14 @@ pub struct AdapterGuard {
 }
 
 impl AdapterGuard {
-    /// A guard at `max_distance_m`, rows at most a third of it apart.
+    /// A guard at `max_distance_m`, consecutive rows at most as far apart. (A third of it
+    /// until 2026-12-21: the bundled pick-and-place policy's own base chunks put consecutive
+    /// rows up to 0.15 m apart in its opening moves, so at 0.25 m a working adapter was
+    /// rolled back for what the base policy does.)
     pub fn new(max_distance_m: f32) -> Self {
         Self {
             max_distance_m,
-            max_row_step_m: max_distance_m / 3.0,
+            max_row_step_m: max_distance_m,
         }
     }
 

@@ -114,3 +114,35 @@ fn an_adapter_leading_the_arm_away_is_rolled_back_and_the_base_answers() {
     assert!(chunks.iter().all(|c| c.adapter_id != 0));
     assert_eq!(loose.guard_rollbacks(), 0);
 }
+
+/// A sample whose rows step `step_m` along x every 0.1 s, starting at the TCP's position.
+fn stepping_sample(step_m: f32) -> policy::runner::Sample {
+    let mut actions = [[0.0f32; shm_types::dims::ACTION_DIM]; shm_types::dims::H_PRED];
+    for (k, row) in actions.iter_mut().enumerate() {
+        row[0] = k as f32 * step_m;
+    }
+    policy::runner::Sample {
+        x_final: actions,
+        actions,
+        alpha: 1.0,
+        gate_open: true,
+        adapter_id: 1,
+        adapter_version: 1,
+        max_abs_velocity: 0.0,
+    }
+}
+
+#[test]
+fn a_guard_at_d_lets_rows_d_apart_pass_and_refuses_farther_ones() {
+    let guard = AdapterGuard::new(0.25);
+    let mut obs = Observation::zeros(1);
+    // The row due now (row K_OBS − 1) is where the TCP is.
+    obs.proprio[K_OBS - 1][0] = (K_OBS - 1) as f32 * 0.15;
+    // The bundled policy's own opening moves: rows up to 0.15 m apart.
+    assert_eq!(guard.check(&stepping_sample(0.15), &obs), None);
+    obs.proprio[K_OBS - 1][0] = (K_OBS - 1) as f32 * 0.3;
+    assert!(matches!(
+        guard.check(&stepping_sample(0.3), &obs),
+        Some(GuardRefusal::Jump { row: 0, .. })
+    ));
+}

@@ -83,9 +83,11 @@ pub fn set_aside_previous_run(run_dir: &Path) -> std::io::Result<Option<PathBuf>
 pub const TRAINER_NICE: i32 = 5;
 
 /// The demo's run-time guard on adapted chunks (`inference --guard-distance-m`): an adapter
-/// whose chunk would take the arm more than 25 cm from where it is (or rows 0.1 s apart more
-/// than 8 cm apart, over 3 times the envelope's speed limit) is rolled back: far beyond what a
-/// working adapter asks for (every adapted chunk of the live story test passes it).
+/// whose chunk would take the arm more than 25 cm from where it is, or puts two rows 0.1 s
+/// apart more than 25 cm apart, is rolled back: beyond what a working adapter asks for. The
+/// bundled policy's own base chunks put consecutive rows up to 15 cm apart (`episode-table
+/// --chunks` over a main-job run's recordings); the trajectory generator and the envelope, not
+/// the guard, keep the robot within its speed limits.
 pub const GUARD_DISTANCE_M: f32 = 0.25;
 
 /// Binaries the whole story needs.

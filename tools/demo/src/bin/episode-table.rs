@@ -20,16 +20,67 @@ struct Args {
     /// measured: for tasks that turn the wrist.
     #[arg(long)]
     rotation: bool,
+    /// Print one line per chunk instead of the steps: its first executed row, gate α, adapter,
+    /// and the largest distance between two consecutive rows (0.1 s apart) with where it is,
+    /// which inference's run-time guard compares with its limit.
+    #[arg(long)]
+    chunks: bool,
 }
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let ep = Episode::read(&a.episode)?;
-    match print(&ep, a.every.max(1), a.rotation) {
+    let printed = if a.chunks {
+        print_chunks(&ep)
+    } else {
+        print(&ep, a.every.max(1), a.rotation)
+    };
+    match printed {
         // A reader that stops early (`| head`) is not an error.
         Err(e) if e.kind() == ErrorKind::BrokenPipe => Ok(()),
         r => Ok(r?),
     }
+}
+
+/// The largest distance between two consecutive rows' positions, m, and the first of the two.
+fn largest_row_step(rows: &[shm_types::episode::Vec10]) -> Option<(f32, usize)> {
+    rows.windows(2)
+        .enumerate()
+        .map(|(i, w)| {
+            let d = (0..3)
+                .map(|k| (w[1][k] - w[0][k]).powi(2))
+                .sum::<f32>()
+                .sqrt();
+            (d, i)
+        })
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+}
+
+/// One line per chunk: sequence, first executed row, gate, adapter, largest row step.
+fn print_chunks(ep: &Episode) -> std::io::Result<()> {
+    let mut out = BufWriter::new(std::io::stdout().lock());
+    print_summary(&mut out, ep)?;
+    writeln!(
+        out,
+        "{:>6} {:>5} {:>6} {:>5} {:>16} {:>12} {:>8}",
+        "seq", "first", "alpha", "open", "adapter", "max step mm", "at rows"
+    )?;
+    for c in &ep.chunks {
+        let (step, row) = largest_row_step(&c.a_base).unwrap_or((f32::NAN, 0));
+        writeln!(
+            out,
+            "{:>6} {:>5} {:>6.2} {:>5} {:>16x} {:>12.1} {:>5}-{}",
+            c.seq,
+            c.first_index,
+            c.gate_alpha,
+            c.gate_open,
+            c.adapter_id,
+            1000.0 * step,
+            row,
+            row + 1
+        )?;
+    }
+    out.flush()
 }
 
 /// The episode's meta, its sizes and its chunks' gate α.
