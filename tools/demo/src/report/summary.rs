@@ -175,8 +175,9 @@ fn control_loop_section(m: &mut String, input: &ReportInput) {
 
 /// What the command's distance from the corrected target is, for a reader of the report.
 const DISTANCE_NOTE: &str = "The distance is how far the command lags the policy's target: \
-the bundled policy learned motions of up to 0.7 m/s where the envelope allows 0.25 m/s, so the \
-command falls behind, most in a rollout's first second. `target/release/episode-table \
+the bundled policy's chunks ask for up to 0.4–1.5 m/s between rows (its demonstrations move at \
+up to 0.47 m/s) where the envelope allows 0.25 m/s, so the command falls behind, most in a \
+rollout's first second. `target/release/episode-table \
 <episode.mcap>` prints it step by step (column `dev mm`).";
 
 /// The control figures a user should see: rt-loop's whole-run wake-up p99 against
