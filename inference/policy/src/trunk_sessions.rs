@@ -146,12 +146,7 @@ impl TrunkSessions {
                 &hidden,
             )?));
         };
-        let ctx: Vec<Port> = split
-            .shapes
-            .iter()
-            .zip(crate::trunk_split::CONTEXT_NAMES)
-            .map(|(s, name)| Port::new(name, s))
-            .collect();
+        let ctx = ports(&split.shapes, crate::trunk_split::CONTEXT_NAMES);
         let context = BoundSession::new(
             "trunk.onnx (its condition part)",
             &split.context,
@@ -164,12 +159,7 @@ impl TrunkSessions {
         let first = inputs.len();
         let time = match &split.time {
             Some(part) => {
-                let tm: Vec<Port> = part
-                    .shapes
-                    .iter()
-                    .zip(crate::trunk_split::TIME_NAMES)
-                    .map(|(s, name)| Port::new(name, s))
-                    .collect();
+                let tm = ports(&part.shapes, crate::trunk_split::TIME_NAMES);
                 let session = BoundSession::new(
                     "trunk.onnx (its time part)",
                     &part.graph,
@@ -247,4 +237,13 @@ impl TrunkSessions {
             Self::Split { step, .. } => step,
         }
     }
+}
+
+/// One port per split-off output: its name from `names`, its shape from `shapes`.
+fn ports(shapes: &[Vec<usize>], names: [&'static str; 32]) -> Vec<Port> {
+    shapes
+        .iter()
+        .zip(names)
+        .map(|(s, name)| Port::new(name, s))
+        .collect()
 }
