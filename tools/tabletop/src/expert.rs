@@ -147,9 +147,16 @@ fn move_time(s: &Style, dist: f64, v: f64, min: f64) -> f64 {
     (dist / (v * s.speed)).max(min / s.speed)
 }
 
+/// How long the expert waits at its start pose before moving, s: longer than the control loop
+/// takes to receive its first chunk (the default schedule asks for it 0.25 s ahead), so a
+/// policy trained on these demonstrations asks the robot to start from rest where the robot
+/// is, not from a point the plan has already moved past.
+pub const START_HOLD_S: f64 = 0.3;
+
 /// Plan the expert's trajectory for the task with the object at `placement`, starting at `start`.
 pub fn plan(g: &TaskGeometry, placement: &Placement, start: &Pose, s: &Style) -> Trajectory {
     let mut tr = Trajectory::start(*start, 1.0);
+    tr.hold(1.0, START_HOLD_S);
     let held = grasp_and_lift(&mut tr, g, placement, start, s);
     match g.kind {
         TaskKind::PickPlace | TaskKind::Insertion => place_down(&mut tr, g, s, &held),

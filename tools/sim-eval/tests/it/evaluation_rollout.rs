@@ -127,3 +127,52 @@ fn a_corrected_rollout_records_what_the_trainer_joins_and_repeats_bit_for_bit() 
         (0..3).any(|i| (a[i] - b[i]).abs() > 1e-3)
     }));
 }
+
+#[test]
+fn every_task_s_expert_is_executed_within_five_millimetres_of_its_path() {
+    // The experts plan within the robot's limits, so rt-loop's generator follows their chunks
+    // without falling behind: the command stays within 5 mm of the target at every cycle.
+    for kind in [
+        TaskKind::PickPlace,
+        TaskKind::CupUpright,
+        TaskKind::Pouring,
+        TaskKind::Insertion,
+    ] {
+        let g = TaskGeometry::paper(kind);
+        let p = Placement::at(0.02, -0.72);
+        let mut cfg = RolloutConfig::new(WorldConfig::new(g, p, 3));
+        cfg.world.camera_on = false;
+        let mut src = ExpertChunkSource::new(&g, &p, &Style::nominal());
+        let r = run_rollout(&cfg, &mut src, None, None).unwrap();
+        eprintln!(
+            "{kind:?}: {:.2} mm, {:.1} s",
+            r.command.max_deviation_m * 1e3,
+            r.duration_ns as f64 * 1e-9
+        );
+        assert!(r.success(), "{kind:?}: {r:?}");
+        assert_eq!(r.command.clamped_cycles, 0, "{kind:?}: {r:?}");
+        assert!(
+            r.command.max_deviation_m <= 0.005,
+            "{kind:?}: the command was {:.1} mm from the target",
+            r.command.max_deviation_m * 1e3
+        );
+    }
+}
+
+#[test]
+fn the_expert_s_limits_are_the_control_loop_s() {
+    let envelope = rt_loop::envelope::EnvelopeConfig::default();
+    let f = rt_loop::trajectory::TrajectoryConfig::default().limit_fraction;
+    let robot = tabletop::trajectory::MotionLimits::ROBOT;
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+    assert!(close(robot.speed, envelope.max_speed * f), "{robot:?}");
+    assert!(close(
+        robot.acceleration,
+        envelope.max_acceleration * f / 2.0
+    ));
+    assert!(close(robot.angular_speed, envelope.max_angular_speed * f));
+    assert!(close(
+        robot.angular_acceleration,
+        envelope.max_angular_acceleration * f / 2.0
+    ));
+}
