@@ -28,6 +28,12 @@ pub struct SceneDemosArgs {
     /// small aiming errors drawn).
     #[arg(long, default_value = "person", value_parser = ["person", "steady"])]
     pub variety: String,
+    /// How the expert times its moves: `free` (each move the time its style gives it, up to
+    /// about 0.47 m/s, above the control loop's 0.25 m/s envelope; the bundled policies'
+    /// demonstrations) or `robot` (every move within the envelope's speeds and half its
+    /// accelerations, after a 0.3 s wait at the start).
+    #[arg(long, default_value = "free", value_parser = ["free", "robot"])]
+    pub pace: String,
 }
 
 /// Record successful uncorrected rollouts of a policy (FlowCorrect's anchors).

@@ -6,7 +6,7 @@
 use super::contact::{Body, compose, pour_lip, relative};
 use super::scene::initial_object;
 use super::task::{Placement, TARGET_POSITION, TaskGeometry, TaskKind};
-use super::trajectory::Trajectory;
+use super::trajectory::{MotionLimits, Trajectory};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
 use shm_types::pose::Pose;
@@ -44,6 +44,39 @@ pub struct Style {
     pub depth: f64,
     /// Rotation of the wrist about the vertical at the grasp (round objects only), rad.
     pub wrist_yaw: f64,
+    /// Whether the moves keep within the robot's limits.
+    pub pace: Pace,
+}
+
+/// How the expert's moves are timed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Pace {
+    /// Each move takes the time its style gives it, whatever speed that asks for (up to about
+    /// 0.47 m/s and 2.3 rad/s at the nominal style, above the control loop's envelope): how the
+    /// bundled policies' demonstrations were made.
+    #[default]
+    Free,
+    /// Every move within [`MotionLimits::ROBOT`], and a wait of [`START_HOLD_S`] at the start:
+    /// a plan the control loop executes within 1.4 mm (through rt-loop's core, every task).
+    Robot,
+}
+
+impl Pace {
+    /// Every pace, for parsing and tests.
+    pub const ALL: [Pace; 2] = [Pace::Free, Pace::Robot];
+
+    /// The name used on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            Pace::Free => "free",
+            Pace::Robot => "robot",
+        }
+    }
+
+    /// Parse a name from [`Pace::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|v| v.name() == name)
+    }
 }
 
 /// How much a demonstrator varies from one demonstration to the next.
@@ -123,6 +156,7 @@ impl Style {
             } else {
                 u(-0.15, 0.15)
             },
+            pace: Pace::Free,
         }
     }
 
@@ -138,6 +172,7 @@ impl Style {
             place_error: [0.0, 0.0],
             depth: 0.034,
             wrist_yaw: 0.0,
+            pace: Pace::Free,
         }
     }
 }
@@ -147,16 +182,22 @@ fn move_time(s: &Style, dist: f64, v: f64, min: f64) -> f64 {
     (dist / (v * s.speed)).max(min / s.speed)
 }
 
-/// How long the expert waits at its start pose before moving, s: longer than the control loop
-/// takes to receive its first chunk (the default schedule asks for it 0.25 s ahead), so a
-/// policy trained on these demonstrations asks the robot to start from rest where the robot
-/// is, not from a point the plan has already moved past.
+/// How long the expert at [`Pace::Robot`] waits at its start pose before moving, s: longer than
+/// the control loop takes to receive its first chunk (the default schedule asks for it 0.25 s
+/// ahead), so the first chunk asks the robot to start from rest where it is, not from a point
+/// the plan has already moved past.
 pub const START_HOLD_S: f64 = 0.3;
 
 /// Plan the expert's trajectory for the task with the object at `placement`, starting at `start`.
 pub fn plan(g: &TaskGeometry, placement: &Placement, start: &Pose, s: &Style) -> Trajectory {
-    let mut tr = Trajectory::start(*start, 1.0);
-    tr.hold(1.0, START_HOLD_S);
+    let mut tr = match s.pace {
+        Pace::Free => Trajectory::start(*start, 1.0),
+        Pace::Robot => {
+            let mut tr = Trajectory::start_within(*start, 1.0, MotionLimits::ROBOT);
+            tr.hold(1.0, START_HOLD_S);
+            tr
+        }
+    };
     let held = grasp_and_lift(&mut tr, g, placement, start, s);
     match g.kind {
         TaskKind::PickPlace | TaskKind::Insertion => place_down(&mut tr, g, s, &held),

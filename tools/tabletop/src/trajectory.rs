@@ -1,10 +1,10 @@
 //! Keyframe trajectories: poses and gripper commands at times, joined by minimum-jerk
 //! segments (position interpolated, rotation slerped).
 //!
-//! A segment never asks more of the robot than [`MotionLimits`] allow: [`Trajectory::to`]
-//! lengthens a segment whose minimum-jerk profile would pass the speed or acceleration limit
-//! (linear or angular). Demonstrations planned this way are paths the robot's envelope lets it
-//! execute as planned, so a policy trained on them asks for nothing the robot must cut.
+//! A trajectory started with [`Trajectory::start_within`] never asks more of the robot than
+//! its [`MotionLimits`] allow: [`Trajectory::to`] lengthens a segment whose minimum-jerk
+//! profile would pass the speed or acceleration limit (linear or angular). Demonstrations
+//! planned this way are paths the robot's envelope lets it execute as planned.
 
 use shm_types::action::Action;
 use shm_types::pose::Pose;
@@ -90,9 +90,9 @@ pub fn min_jerk(tau: f64) -> f64 {
 }
 
 impl Trajectory {
-    /// Starts at `pose` with gripper `gripper` at t = 0, planning within [`MotionLimits::ROBOT`].
+    /// Starts at `pose` with gripper `gripper` at t = 0; segments keep the durations given.
     pub fn start(pose: Pose, gripper: f64) -> Self {
-        Self::start_within(pose, gripper, MotionLimits::ROBOT)
+        Self::start_within(pose, gripper, MotionLimits::NONE)
     }
 
     /// Starts at `pose` with gripper `gripper` at t = 0, planning within `limits`.
@@ -196,7 +196,7 @@ mod tests {
             Vector3::new(0.4, -0.6, 0.3),
             UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.5),
         );
-        let mut fast = Trajectory::start(start, 1.0);
+        let mut fast = Trajectory::start_within(start, 1.0, MotionLimits::ROBOT);
         fast.to(far, 1.0, 0.5);
         let (v, w) = peak_speeds(&fast, 1e-3);
         let l = MotionLimits::ROBOT;
@@ -209,11 +209,11 @@ mod tests {
             "{v} {w}"
         );
 
-        let mut slow = Trajectory::start(start, 1.0);
+        let mut slow = Trajectory::start_within(start, 1.0, MotionLimits::ROBOT);
         slow.to(far, 1.0, 20.0);
         assert_eq!(slow.duration(), 20.0);
 
-        let mut unlimited = Trajectory::start_within(start, 1.0, MotionLimits::NONE);
+        let mut unlimited = Trajectory::start(start, 1.0);
         unlimited.to(far, 1.0, 0.5);
         assert_eq!(unlimited.duration(), 0.5);
     }

@@ -3,7 +3,8 @@
 //! (kind, outcome, labels). For looking at what a rollout or a demonstration did.
 
 use clap::Parser;
-use shm_types::episode::Episode;
+use shm_types::dims::ACTION_PERIOD_NS;
+use shm_types::episode::{ChunkRecord, Episode};
 use std::io::{BufWriter, ErrorKind, Write};
 use std::path::PathBuf;
 
@@ -22,7 +23,9 @@ struct Args {
     rotation: bool,
     /// Print one line per chunk instead of the steps: its first executed row, gate α, adapter,
     /// and the largest distance between two consecutive rows (0.1 s apart) with where it is,
-    /// which inference's run-time guard compares with its limit.
+    /// which inference's run-time guard compares with its limit, and the seam: how far the
+    /// chunk's first executed row is from where the chunk before it put the target at that
+    /// moment (the jump the seam's blend must make).
     #[arg(long)]
     chunks: bool,
 }
@@ -56,20 +59,49 @@ fn largest_row_step(rows: &[shm_types::episode::Vec10]) -> Option<(f32, usize)> 
         .max_by(|a, b| a.0.total_cmp(&b.0))
 }
 
-/// One line per chunk: sequence, first executed row, gate, adapter, largest row step.
+/// Position of chunk `c`'s base actions at `t_ns`, interpolated linearly between its rows
+/// (row k due at `start + (k − first) · 0.1 s`, held at both ends).
+fn chunk_position_at(c: &ChunkRecord, t_ns: u64) -> Option<[f32; 3]> {
+    let last = c.a_base.len().checked_sub(1)?;
+    let first = (c.first_index as usize).min(last);
+    let since = t_ns as f64 - c.start_stamp_ns as f64;
+    let k = (first as f64 + since / ACTION_PERIOD_NS as f64).clamp(first as f64, last as f64);
+    let (i, s) = (k.floor() as usize, (k - k.floor()) as f32);
+    let j = (i + 1).min(last);
+    let (a, b) = (&c.a_base[i], &c.a_base[j]);
+    Some([0, 1, 2].map(|d| a[d] + (b[d] - a[d]) * s))
+}
+
+/// The seam's jump, m: from where chunk `prev` puts the target when `c` starts to `c`'s first
+/// executed row.
+fn seam_jump(prev: &ChunkRecord, c: &ChunkRecord) -> Option<f32> {
+    let before = chunk_position_at(prev, c.start_stamp_ns)?;
+    let after = chunk_position_at(c, c.start_stamp_ns)?;
+    Some(
+        (0..3)
+            .map(|d| (after[d] - before[d]).powi(2))
+            .sum::<f32>()
+            .sqrt(),
+    )
+}
+
+/// One line per chunk: sequence, first executed row, gate, adapter, largest row step, the
+/// seam's jump from the chunk before.
 fn print_chunks(ep: &Episode) -> std::io::Result<()> {
     let mut out = BufWriter::new(std::io::stdout().lock());
     print_summary(&mut out, ep)?;
     writeln!(
         out,
-        "{:>6} {:>5} {:>6} {:>5} {:>16} {:>12} {:>8}",
-        "seq", "first", "alpha", "open", "adapter", "max step mm", "at rows"
+        "{:>6} {:>5} {:>6} {:>5} {:>16} {:>12} {:>8} {:>8}",
+        "seq", "first", "alpha", "open", "adapter", "max step mm", "at rows", "seam mm"
     )?;
+    let mut prev: Option<&ChunkRecord> = None;
     for c in &ep.chunks {
         let (step, row) = largest_row_step(&c.a_base).unwrap_or((f32::NAN, 0));
+        let seam = prev.and_then(|p| seam_jump(p, c)).unwrap_or(f32::NAN);
         writeln!(
             out,
-            "{:>6} {:>5} {:>6.2} {:>5} {:>16x} {:>12.1} {:>5}-{}",
+            "{:>6} {:>5} {:>6.2} {:>5} {:>16x} {:>12.1} {:>5}-{:<2} {:>8.1}",
             c.seq,
             c.first_index,
             c.gate_alpha,
@@ -77,8 +109,10 @@ fn print_chunks(ep: &Episode) -> std::io::Result<()> {
             c.adapter_id,
             1000.0 * step,
             row,
-            row + 1
+            row + 1,
+            1000.0 * seam
         )?;
+        prev = Some(c);
     }
     out.flush()
 }

@@ -222,26 +222,35 @@ fn reference_line(input: &ReportInput) -> Option<String> {
 /// cycles in which the safety net had to cut the command.
 fn envelope_lines(input: &ReportInput) -> Vec<String> {
     let mut sums = [CommandStats::default(); 2];
+    let mut within = [(0usize, 0usize); 2];
     for e in &input.episodes {
         if let Some(c) = e.control() {
-            sums[usize::from(e.corrected_steps() > 0)].absorb(&c);
+            let k = usize::from(e.corrected_steps() > 0);
+            sums[k].absorb(&c);
+            within[k].0 += usize::from(c.max_deviation_m <= PATH_TOLERANCE_M);
+            within[k].1 += 1;
         }
     }
     ["without", "with"]
         .iter()
-        .zip(sums)
-        .filter(|(_, c)| c.servo_cycles > 0)
-        .map(|(name, c)| {
+        .zip(sums.iter().zip(within))
+        .filter(|(_, (c, _))| c.servo_cycles > 0)
+        .map(|(name, (c, (inside, n)))| {
             format!(
-                "Rollouts {name} a correction: the envelope clamped {} of {} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm.",
+                "Rollouts {name} a correction: the envelope clamped {} of {} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm ({inside} of {n} rollouts within {:.0} mm).",
                 c.clamped_cycles,
                 c.servo_cycles,
                 100.0 * c.clamped_share(),
-                c.max_deviation_m * 1e3
+                c.max_deviation_m * 1e3,
+                PATH_TOLERANCE_M * 1e3
             )
         })
         .collect()
 }
+
+/// How far the command may stay from the policy's (corrected) target for a rollout to count
+/// as executed as planned, m.
+pub const PATH_TOLERANCE_M: f64 = 0.005;
 
 /// "Figures": each picture drawn, then those that could not be drawn and why.
 fn figures_section(m: &mut String, files: &ReportFiles) {

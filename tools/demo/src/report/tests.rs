@@ -221,8 +221,10 @@ fn writes_every_picture_and_the_summary() {
     };
     let cycles = |k: usize| k * (40 + 59 * 12);
     assert!(md.contains(&format!(
-        "Rollouts without a correction: the envelope clamped 0 of {} cycles (0.00 %); the command's largest distance from the corrected target 1.0 mm.",
-        cycles(n(false))
+        "Rollouts without a correction: the envelope clamped 0 of {} cycles (0.00 %); the command's largest distance from the corrected target 1.0 mm ({} of {} rollouts within 5 mm).",
+        cycles(n(false)),
+        n(false),
+        n(false)
     )), "{md}");
     assert!(
         md.contains("The distance is how far the command lags the policy's target"),

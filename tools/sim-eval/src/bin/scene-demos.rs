@@ -3,7 +3,7 @@
 use clap::Parser;
 use sim_eval::cli::SceneDemosArgs;
 use sim_eval::sim_world::record_spread_demonstrations;
-use tabletop::expert::Variety;
+use tabletop::expert::{Pace, Variety};
 use tabletop::task::{Spread, TaskGeometry, TaskKind};
 
 fn main() -> anyhow::Result<()> {
@@ -20,6 +20,8 @@ fn main() -> anyhow::Result<()> {
         .ok_or_else(|| anyhow::anyhow!("unknown spread {:?}", args.spread))?;
     let variety = Variety::from_name(&args.variety)
         .ok_or_else(|| anyhow::anyhow!("unknown variety {:?}", args.variety))?;
+    let pace = Pace::from_name(&args.pace)
+        .ok_or_else(|| anyhow::anyhow!("unknown pace {:?}", args.pace))?;
     for kind in tasks {
         let dir = args.out.join(kind.name());
         let files = record_spread_demonstrations(
@@ -28,6 +30,7 @@ fn main() -> anyhow::Result<()> {
             args.seed,
             spread,
             variety,
+            pace,
             &dir,
         )?;
         println!(

@@ -9,7 +9,7 @@ use shm_types::episode::{
     EpisodeError, EpisodeKind, EpisodeMeta, EpisodeWriter, ObservationRecord, Outcome, StepRecord,
 };
 use std::path::{Path, PathBuf};
-use tabletop::expert::{Style, Variety, home_pose, plan};
+use tabletop::expert::{Pace, Style, Variety, home_pose, plan};
 use tabletop::judge::Judgement;
 use tabletop::scene::SceneEvents;
 use tabletop::task::{Spread, TaskGeometry, demo_placement};
@@ -134,18 +134,27 @@ pub fn record_demonstrations(
     seed: u64,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, EpisodeError> {
-    record_spread_demonstrations(geometry, count, seed, Spread::Random, Variety::Person, dir)
+    record_spread_demonstrations(
+        geometry,
+        count,
+        seed,
+        Spread::Random,
+        Variety::Person,
+        Pace::Free,
+        dir,
+    )
 }
 
 /// [`record_demonstrations`] with the placements spread as `spread` says (a failed run is
-/// tried again at another point of the same lattice cell) and the expert's style drawn with
-/// `variety`.
+/// tried again at another point of the same lattice cell), the expert's style drawn with
+/// `variety` and its moves timed at `pace`.
 pub fn record_spread_demonstrations(
     geometry: TaskGeometry,
     count: usize,
     seed: u64,
     spread: Spread,
     variety: Variety,
+    pace: Pace,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, EpisodeError> {
     std::fs::create_dir_all(dir).map_err(|source| EpisodeError::Io {
@@ -176,7 +185,11 @@ pub fn record_spread_demonstrations(
             )],
         };
         let mut writer = EpisodeWriter::create(&path, &meta)?;
-        let run = run_expert_styled(cfg, drawn_style(&cfg, variety), Some(&mut writer))?;
+        let style = Style {
+            pace,
+            ..drawn_style(&cfg, variety)
+        };
+        let run = run_expert_styled(cfg, style, Some(&mut writer))?;
         if run.judgement.success {
             writer.finish(Outcome::Success)?;
             files.push(path);

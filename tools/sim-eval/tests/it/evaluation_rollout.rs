@@ -8,7 +8,7 @@ use shm_types::episode::{Episode, EpisodeKind, Outcome};
 use sim_eval::evaluation::recording::record_rollout;
 use sim_eval::evaluation::{ExpertChunkSource, RolloutConfig, run_rollout};
 use sim_eval::sim_world::WorldConfig;
-use tabletop::expert::Style;
+use tabletop::expert::{Pace, Style};
 use tabletop::task::{Placement, TaskGeometry, TaskKind};
 use tabletop::teacher::{Teacher, TeacherConfig};
 
@@ -129,9 +129,11 @@ fn a_corrected_rollout_records_what_the_trainer_joins_and_repeats_bit_for_bit() 
 }
 
 #[test]
-fn every_task_s_expert_is_executed_within_five_millimetres_of_its_path() {
-    // The experts plan within the robot's limits, so rt-loop's generator follows their chunks
-    // without falling behind: the command stays within 5 mm of the target at every cycle.
+fn every_task_s_robot_paced_expert_is_executed_within_five_millimetres_of_its_path() {
+    // Experts paced for the robot plan within its limits, so rt-loop's generator follows their
+    // chunks without falling behind: the command stays within 5 mm of the target at every
+    // cycle (1.2–1.4 mm here). The same pick-and-place expert at the free pace (moves up to
+    // 0.47 m/s against the envelope's 0.25) lags its own plan by 12 cm.
     for kind in [
         TaskKind::PickPlace,
         TaskKind::CupUpright,
@@ -142,13 +144,12 @@ fn every_task_s_expert_is_executed_within_five_millimetres_of_its_path() {
         let p = Placement::at(0.02, -0.72);
         let mut cfg = RolloutConfig::new(WorldConfig::new(g, p, 3));
         cfg.world.camera_on = false;
-        let mut src = ExpertChunkSource::new(&g, &p, &Style::nominal());
+        let style = Style {
+            pace: Pace::Robot,
+            ..Style::nominal()
+        };
+        let mut src = ExpertChunkSource::new(&g, &p, &style);
         let r = run_rollout(&cfg, &mut src, None, None).unwrap();
-        eprintln!(
-            "{kind:?}: {:.2} mm, {:.1} s",
-            r.command.max_deviation_m * 1e3,
-            r.duration_ns as f64 * 1e-9
-        );
         assert!(r.success(), "{kind:?}: {r:?}");
         assert_eq!(r.command.clamped_cycles, 0, "{kind:?}: {r:?}");
         assert!(
@@ -156,6 +157,11 @@ fn every_task_s_expert_is_executed_within_five_millimetres_of_its_path() {
             "{kind:?}: the command was {:.1} mm from the target",
             r.command.max_deviation_m * 1e3
         );
+        if kind == TaskKind::PickPlace {
+            let mut free = ExpertChunkSource::new(&g, &p, &Style::nominal());
+            let f = run_rollout(&cfg, &mut free, None, None).unwrap();
+            assert!(f.command.max_deviation_m > 0.01, "{f:?}");
+        }
     }
 }
 

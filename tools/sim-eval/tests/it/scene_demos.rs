@@ -88,7 +88,7 @@ fn a_steady_expert_repeats_one_style_and_varies_only_its_aim() {
 #[test]
 fn steady_demonstrations_succeed_and_share_their_timing() {
     use sim_eval::sim_world::record_spread_demonstrations;
-    use tabletop::expert::Variety;
+    use tabletop::expert::{Pace, Variety};
     use tabletop::task::Spread;
     let tmp = tempfile::tempdir().unwrap();
     let files = record_spread_demonstrations(
@@ -97,6 +97,7 @@ fn steady_demonstrations_succeed_and_share_their_timing() {
         7,
         Spread::Lattice,
         Variety::Steady,
+        Pace::Robot,
         &tmp.path().join("demos"),
     )
     .unwrap();
