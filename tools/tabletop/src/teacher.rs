@@ -122,12 +122,6 @@ pub struct Teacher {
     presses: u32,
     last_tcp_z: Option<f64>,
     descent: f64,
-    /// How fast the seen error closes, as a person perceives it (smoothed over about 0.1 s),
-    /// m/s.
-    closing: f64,
-    last_error: Option<f64>,
-    /// Since when the gripper has been hovering (its descent under [`HOVER_SPEED`]), ns.
-    hover_since_ns: Option<u64>,
 }
 
 /// Fingertips lower than this above the object's top strike it when moved sideways by more
@@ -136,10 +130,6 @@ const LIFT_OVER: f64 = 0.01;
 
 /// The gripper is stopped or nearly so vertically (a person sees it hover), m/s.
 const HOVER_SPEED: f64 = 0.02;
-
-/// The seen error closes slower than this: the gripper (or the held object) has arrived where
-/// it is going, and an error a person sees now is a miss, not a move still under way, m/s.
-const SETTLED_SPEED: f64 = 0.03;
 
 impl Teacher {
     /// A teacher; its imprecision and tremor draw from `seed`.
@@ -155,9 +145,6 @@ impl Teacher {
             presses: 0,
             last_tcp_z: None,
             descent: 0.0,
-            hover_since_ns: None,
-            closing: 0.0,
-            last_error: None,
             cfg,
         }
     }
@@ -172,71 +159,39 @@ impl Teacher {
         matches!(self.phase, Phase::Pressing(_))
     }
 
-    /// Whether the gripper has hovered for a reaction time: a person takes a pause in the
-    /// descent for a hover only once it has lasted, not the moment a move turns downwards.
-    fn hovering(&self, now_ns: u64) -> bool {
-        self.hover_since_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) as f64 * 1e-9 >= self.cfg.reaction_s)
-    }
-
-    /// Whether what it sees calls for a correction: once the error has stopped closing (while
-    /// it closes, the gripper or the object is still on its way there), an error beyond the
-    /// tolerance, or
-    /// (before a grasp) the gripper hovering above the depth it could close at.
-    fn wants(&self, seen: &Seen, now_ns: u64) -> bool {
-        if self.closing >= SETTLED_SPEED {
-            return false;
-        }
+    /// Whether what it sees calls for a correction: an error beyond the tolerance, or (before
+    /// a grasp) the gripper hovering above the depth it could close at.
+    fn wants(&self, seen: &Seen) -> bool {
         let hovering_high = seen.grasping
             && !seen.deep_enough
             && seen.height_error < 0.0
             && seen.height_error > -0.03
-            && self.hovering(now_ns);
+            && self.descent < HOVER_SPEED;
         !seen.aligned(&seen.error) || hovering_high
-    }
-
-    /// What a person sees at `now_ns`, `dt` s after the last look: the near-miss, if any,
-    /// and (smoothed over about 0.1 s) how fast the gripper descends and the error closes.
-    fn perceive(&mut self, now_ns: u64, dt: f64, scene: &Scene) -> Option<Seen> {
-        let z = scene.tcp().position.z;
-        if let Some(z0) = self.last_tcp_z
-            && dt > 0.0
-        {
-            let k = (dt / 0.1).min(1.0);
-            self.descent += ((z0 - z) / dt - self.descent) * k;
-        }
-        self.last_tcp_z = Some(z);
-        if self.descent < HOVER_SPEED {
-            self.hover_since_ns.get_or_insert(now_ns);
-        } else {
-            self.hover_since_ns = None;
-        }
-        let seen = near_miss(scene, self.cfg.watch_radius);
-        let error = seen.map(|v| v.error.norm());
-        match (self.last_error, error) {
-            (Some(e0), Some(e)) if dt > 0.0 => {
-                let k = (dt / 0.1).min(1.0);
-                self.closing += ((e0 - e) / dt - self.closing) * k;
-            }
-            _ => self.closing = 0.0,
-        }
-        self.last_error = error;
-        seen
     }
 
     /// Watch the scene at `now_ns`; returns a device sample when one is due (at the stream rate).
     pub fn step(&mut self, now_ns: u64, scene: &Scene) -> Option<DeviceSample> {
         let dt = now_ns.saturating_sub(self.last_ns) as f64 * 1e-9;
         self.last_ns = now_ns;
-        let seen = self.perceive(now_ns, dt, scene);
+        let z = scene.tcp().position.z;
+        if let Some(z0) = self.last_tcp_z
+            && dt > 0.0
+        {
+            // The descent speed a person perceives: smoothed over about 0.1 s.
+            let k = (dt / 0.1).min(1.0);
+            self.descent += ((z0 - z) / dt - self.descent) * k;
+        }
+        self.last_tcp_z = Some(z);
+        let seen = near_miss(scene, self.cfg.watch_radius);
         let s = |ns: u64| ns as f64 * 1e-9;
         self.phase = match self.phase {
             Phase::Watching => match seen {
-                Some(v) if self.wants(&v, now_ns) => Phase::Reacting { since_ns: now_ns },
+                Some(v) if self.wants(&v) => Phase::Reacting { since_ns: now_ns },
                 _ => Phase::Watching,
             },
             Phase::Reacting { since_ns } => match seen {
-                Some(v) if self.wants(&v, now_ns) => {
+                Some(v) if self.wants(&v) => {
                     if s(now_ns - since_ns) >= self.cfg.reaction_s {
                         self.presses += 1;
                         let bias =
@@ -339,7 +294,7 @@ impl Teacher {
                     // (a finger would strike it and push it away) but over its top until
                     // the gripper is over it, as a person would hold it.
                     seen_e.z = 2.0 * LIFT_OVER - v.above_top;
-                } else if over && !v.deep_enough && self.hovering(now_ns) {
+                } else if over && !v.deep_enough && self.descent < HOVER_SPEED {
                     // Over the object and hovering above the depth it could close at: down.
                     seen_e.z = v.height_error;
                 }

@@ -42,17 +42,11 @@ fn watch_with(kind: TaskKind, grasp_error: [f64; 2], teacher_cfg: TeacherConfig)
         packets: Vec::new(),
     };
     let mut rest = None;
-    let mut last_xy = world.scene().tcp().position.xy();
     while (world.now_ns() as f64) < traj.duration() * 1e9 {
         let cmd = traj.sample((world.now_ns() + 8_000_000) as f64 * 1e-9);
         world.step(&cmd);
-        // A miss is there to see once the gripper has stopped moving sideways.
-        let xy = world.scene().tcp().position.xy();
-        let settled = (xy - last_xy).norm() / 0.008 < 0.03;
-        last_xy = xy;
         let radius = teacher_cfg.watch_radius;
         if let Some(seen) = tabletop::teacher::near_miss(world.scene(), radius)
-            && settled
             && seen.error.norm() > seen.tolerance
             && w.first_error_ns.is_none()
         {
@@ -93,8 +87,7 @@ fn near_miss_gets_a_delayed_press_towards_the_true_error() {
     assert!(w.presses >= 1);
     let (seen, pressed) = (w.first_error_ns.unwrap(), w.first_press_ns.unwrap());
     let delay = (pressed - seen) as f64 * 1e-9;
-    // The reaction time, plus up to 0.1 s for the teacher's smoothed view of the motion.
-    assert!((0.29..0.5).contains(&delay), "reaction {delay} s");
+    assert!((0.29..0.4).contains(&delay), "reaction {delay} s");
     // The object is at −x of the TCP, so the hand moves towards −x, mostly horizontally.
     assert!(w.hand_max.x < -0.001, "hand moved {:?}", w.hand_max);
     assert!(w.hand_max.x.abs() > 2.0 * w.hand_max.y.abs());
