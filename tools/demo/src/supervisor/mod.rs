@@ -183,13 +183,19 @@ impl Supervisor {
         let priority = spec.realtime_priority;
         let nice = spec.nice;
         // SAFETY: the closure runs in the forked child before exec and calls only prctl(2),
-        // sched_setscheduler(2) and setpriority(2), which are async-signal-safe; it reads
-        // copied scalars and touches no other memory of the parent.
+        // signal(2), sched_setscheduler(2) and setpriority(2), which are async-signal-safe;
+        // it reads copied scalars and touches no other memory of the parent.
         unsafe {
             cmd.pre_exec(move || {
                 if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
                     return Err(std::io::Error::last_os_error());
                 }
+                // The stop is a SIGINT the child handles. A demo started in the background of
+                // a script (`cmd &`) inherits SIGINT ignored, and a shell child cannot trap a
+                // signal ignored on entry: it would be killed after the grace period instead
+                // of stopping cleanly. The child starts with the default disposition.
+                libc::signal(libc::SIGINT, libc::SIG_DFL);
+                libc::signal(libc::SIGTERM, libc::SIG_DFL);
                 if let Some(p) = priority {
                     let param = libc::sched_param { sched_priority: p };
                     // Best effort: without the privilege the child runs at normal priority.
