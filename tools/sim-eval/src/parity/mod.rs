@@ -44,7 +44,7 @@ pub struct ParityArgs {
     pub adapter: Option<PathBuf>,
     /// Grid cells (comma-separated indices 0–29, row by row, as `eval-grid`; the default is
     /// the demo's hard and easy positions).
-    #[arg(long, value_delimiter = ',', default_value = "3,15")]
+    #[arg(long, value_delimiter = ',', default_value = "28,11")]
     pub cells: Vec<usize>,
     /// Trials per cell, on each side.
     #[arg(long, default_value_t = 10)]

@@ -83,6 +83,12 @@ fn a_steady_expert_repeats_one_style_and_varies_only_its_aim() {
         assert_eq!(Variety::from_name(v.name()), Some(v));
     }
     assert_eq!(Variety::from_name("calm"), None);
+    for p in tabletop::expert::Pace::ALL {
+        assert_eq!(tabletop::expert::Pace::from_name(p.name()), Some(p));
+    }
+    assert_eq!(tabletop::expert::Pace::from_name("fast"), None);
+    // Every drawn style is at the free pace unless asked otherwise.
+    assert_eq!(Style::nominal().pace, tabletop::expert::Pace::Free);
 }
 
 #[test]
