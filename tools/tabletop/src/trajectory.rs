@@ -77,10 +77,10 @@ pub struct Keyframe {
 }
 
 /// A keyframe trajectory.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Trajectory {
     frames: Vec<Keyframe>,
-    limits: Option<MotionLimits>,
+    limits: MotionLimits,
 }
 
 /// The minimum-jerk profile on τ ∈ [0, 1].
@@ -103,13 +103,13 @@ impl Trajectory {
                 pose,
                 gripper,
             }],
-            limits: Some(limits),
+            limits,
         }
     }
 
     /// The limits segments are planned within.
     pub fn limits(&self) -> MotionLimits {
-        self.limits.unwrap_or(MotionLimits::NONE)
+        self.limits
     }
 
     /// Append a segment of `duration` s to `pose` with `gripper`, lengthened where the limits

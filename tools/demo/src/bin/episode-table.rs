@@ -45,17 +45,16 @@ fn main() -> anyhow::Result<()> {
     }
 }
 
+/// Distance between the positions (first three values) of `a` and `b`, m.
+fn distance(a: &[f32], b: &[f32]) -> f32 {
+    (0..3).map(|k| (b[k] - a[k]).powi(2)).sum::<f32>().sqrt()
+}
+
 /// The largest distance between two consecutive rows' positions, m, and the first of the two.
 fn largest_row_step(rows: &[shm_types::episode::Vec10]) -> Option<(f32, usize)> {
     rows.windows(2)
         .enumerate()
-        .map(|(i, w)| {
-            let d = (0..3)
-                .map(|k| (w[1][k] - w[0][k]).powi(2))
-                .sum::<f32>()
-                .sqrt();
-            (d, i)
-        })
+        .map(|(i, w)| (distance(&w[0], &w[1]), i))
         .max_by(|a, b| a.0.total_cmp(&b.0))
 }
 
@@ -77,12 +76,7 @@ fn chunk_position_at(c: &ChunkRecord, t_ns: u64) -> Option<[f32; 3]> {
 fn seam_jump(prev: &ChunkRecord, c: &ChunkRecord) -> Option<f32> {
     let before = chunk_position_at(prev, c.start_stamp_ns)?;
     let after = chunk_position_at(c, c.start_stamp_ns)?;
-    Some(
-        (0..3)
-            .map(|d| (after[d] - before[d]).powi(2))
-            .sum::<f32>()
-            .sqrt(),
-    )
+    Some(distance(&before, &after))
 }
 
 /// One line per chunk: sequence, first executed row, gate, adapter, largest row step, the
