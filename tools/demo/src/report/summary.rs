@@ -177,8 +177,9 @@ fn control_loop_section(m: &mut String, input: &ReportInput) {
 const DISTANCE_NOTE: &str = "The distance is how far the command lags the policy's target: \
 the bundled policy's chunks ask for up to 0.4–1.5 m/s between rows (its demonstrations move at \
 up to 0.47 m/s) where the envelope allows 0.25 m/s, so the command falls behind, most in a \
-rollout's first second. `target/release/episode-table \
-<episode.mcap>` prints it step by step (column `dev mm`).";
+rollout's first second; and where a new chunk starts centimetres from where the one before had \
+the target. `target/release/episode-table <episode.mcap>` prints the distance step by step \
+(column `dev mm`), `--chunks` each seam's jump (column `seam mm`).";
 
 /// The control figures a user should see: rt-loop's whole-run wake-up p99 against
 /// `cyclictest` beside it, and the envelope's clamps without and with a correction (also
@@ -250,7 +251,7 @@ fn envelope_lines(input: &ReportInput) -> Vec<String> {
 
 /// How far the command may stay from the policy's (corrected) target for a rollout to count
 /// as executed as planned, m.
-pub const PATH_TOLERANCE_M: f64 = 0.005;
+const PATH_TOLERANCE_M: f64 = 0.005;
 
 /// "Figures": each picture drawn, then those that could not be drawn and why.
 fn figures_section(m: &mut String, files: &ReportFiles) {
