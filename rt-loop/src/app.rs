@@ -63,6 +63,10 @@ pub struct Cli {
     /// starts when the controller's state package arrives).
     #[arg(long, value_enum)]
     pub pacing: Option<Pacing>,
+    /// Override `rt.warm_up_us`: how long before a cycle is due the core is warmed, µs
+    /// (0: never).
+    #[arg(long)]
+    pub warm_up_us: Option<u32>,
     /// Do not lock memory.
     #[arg(long)]
     pub no_mlock: bool,
@@ -112,6 +116,9 @@ impl Cli {
         }
         if let Some(v) = self.pacing {
             c.rt.pacing = v;
+        }
+        if let Some(v) = self.warm_up_us {
+            c.rt.warm_up_us = v;
         }
         if self.no_mlock {
             c.rt.lock_memory = false;
@@ -340,6 +347,7 @@ fn run_loop<L: RobotLink>(
     }
     apply_rt_setup(&config.rt);
     let pacing = lp.set_pacing(config.rt.pacing);
+    lp.set_warm_up(config.rt.warm_up_us);
     eprintln!(
         "rt-loop: running at 125 Hz, {}",
         match pacing {

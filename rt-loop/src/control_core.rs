@@ -339,6 +339,16 @@ impl ControlCore {
         out
     }
 
+    /// Brings the next [`Self::step`]'s code and data into the CPU's caches: copies this core
+    /// into `scratch`, steps the copy with `input` and discards what it returns. This core
+    /// does not change, so the step that follows gives what it would have given anyway; it
+    /// runs in about a tenth of the time it takes after the loop slept (cold caches).
+    /// No allocation.
+    pub fn warm(&self, scratch: &mut ControlCore, input: &CycleInput<'_>) {
+        scratch.clone_from(self);
+        std::hint::black_box(scratch.step(input));
+    }
+
     /// This cycle's output before anything is decided: no command, the state and offset as
     /// they stand.
     #[inline]

@@ -43,6 +43,9 @@ pub struct LoopCounters {
     pub chunks_received: u64,
     /// Robot-paced cycles that ran without a new state: none arrived within two periods.
     pub state_timeouts: u64,
+    /// Cycles whose core was warmed before they were due (the others' state came before the
+    /// warm-up's time, or the warm-up is off).
+    pub warm_ups: u64,
 }
 
 /// What one cycle took.
@@ -91,6 +94,10 @@ pub struct ControlLoop<'q, L: RobotLink> {
     panic_after_cycles: Option<u64>,
     /// What starts a cycle.
     pacing: Pacing,
+    /// How long before a cycle is due the core is warmed (0: never), ns.
+    warm_up_ns: u64,
+    /// The copy of the core the warm-up steps (and discards).
+    scratch: ControlCore,
 }
 
 impl<'q, L: RobotLink> ControlLoop<'q, L> {
@@ -114,6 +121,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
         }
         let now = monotonic_now_ns().max(state.header.stamp_ns);
         let core = ControlCore::new(config, &feedback_of(&state), now, episode);
+        let scratch = core.clone();
         let intake = nudge
             .as_ref()
             .and_then(|n| n.key().cloned())
@@ -141,6 +149,8 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             counters: LoopCounters::default(),
             panic_after_cycles: None,
             pacing: Pacing::Timer,
+            warm_up_ns: 0,
+            scratch,
         })
     }
 
@@ -159,6 +169,12 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             _ => Pacing::Timer,
         };
         self.pacing
+    }
+
+    /// Warms the core `lead_us` before every cycle is due (0: never); see
+    /// [`crate::rt_setup::RtConfig::warm_up_us`].
+    pub fn set_warm_up(&mut self, lead_us: u32) {
+        self.warm_up_ns = u64::from(lead_us) * 1_000;
     }
 
     /// What starts a cycle.
@@ -270,6 +286,31 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             }
         }
         out
+    }
+
+    /// Runs the core's step for `due_ns` on the scratch copy, with the last state and nudge
+    /// and no chunk, and discards it: nothing the loop does or sends changes, and the real
+    /// step that follows finds the core's code and data in the CPU's caches.
+    /// The loop calls it itself when [`Self::set_warm_up`] set a lead.
+    pub fn warm_up(&mut self, due_ns: u64) {
+        let feedback = feedback_of(&self.state);
+        self.core.warm(
+            &mut self.scratch,
+            &CycleInput {
+                now_ns: due_ns,
+                robot: &feedback,
+                nudge: self.intake.latest(),
+                chunk: None,
+            },
+        );
+        self.counters.warm_ups += 1;
+    }
+
+    /// When to warm the core for a cycle due at `due_ns`: `None` when the warm-up is off or
+    /// its time has passed.
+    fn warm_up_at(&self, due_ns: u64) -> Option<u64> {
+        let at = due_ns.checked_sub(self.warm_up_ns)?;
+        (self.warm_up_ns > 0 && monotonic_now_ns() < at).then_some(at)
     }
 
     /// The telemetry sample for now.
@@ -387,15 +428,33 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
     /// state's arrival, at the latest [`ROBOT_WAIT_GRACE_NS`] after `deadline`. Returns the
     /// wake-up time and whether a robot-paced wait timed out.
     fn wait_for_cycle(&mut self, deadline: u64) -> (u64, bool) {
+        let warm_at = self.warm_up_at(deadline);
         match self.pacing {
             Pacing::Timer => {
+                if let Some(at) = warm_at {
+                    crate::rt_setup::sleep_until(at);
+                    self.warm_up(deadline);
+                }
                 crate::rt_setup::sleep_until(deadline);
                 (monotonic_now_ns(), false)
             }
             Pacing::Robot => {
                 let give_up = deadline + ROBOT_WAIT_GRACE_NS;
-                let left = give_up.saturating_sub(monotonic_now_ns());
-                let timed_out = match self.link.wait_state(left) {
+                // A state before the warm-up's time is served at once, without it.
+                let early = match warm_at {
+                    Some(at) => self.wait_state_until(at),
+                    None => Ok(false),
+                };
+                let waited = match early {
+                    Ok(false) => {
+                        if warm_at.is_some() {
+                            self.warm_up(deadline);
+                        }
+                        self.wait_state_until(give_up)
+                    }
+                    other => other,
+                };
+                let timed_out = match waited {
                     Ok(true) => false,
                     Ok(false) => true,
                     Err(_) => {
@@ -411,6 +470,12 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
                 (monotonic_now_ns(), timed_out)
             }
         }
+    }
+
+    /// Waits for the robot's state until `until_ns` (CLOCK_MONOTONIC); whether it came.
+    fn wait_state_until(&mut self, until_ns: u64) -> Result<bool, LinkError> {
+        let left = until_ns.saturating_sub(monotonic_now_ns());
+        self.link.wait_state(left)
     }
 }
 

@@ -42,7 +42,17 @@ pub struct RtConfig {
     pub lock_memory: bool,
     /// Stack to touch before the first cycle, KiB.
     pub prefault_stack_kib: usize,
+    /// How long before a cycle is due the loop wakes to warm its core, µs (0: it does not).
+    /// After 8 ms asleep the core's code and data are out of the CPU's caches and its step
+    /// takes about ten times its warm time; the warm-up runs the step on a scratch copy
+    /// (discarded) just before the state is due, so the real step finds them cached. A state
+    /// that arrives before the warm-up is served at once, without it.
+    pub warm_up_us: u32,
 }
+
+/// The warm-up lead of [`RtConfig::warm_up_us`] by default, µs: longer than the step's cold
+/// time and the state's usual earliness, short enough that the CPU stays with the loop.
+pub const DEFAULT_WARM_UP_US: u32 = 200;
 
 impl Default for RtConfig {
     fn default() -> Self {
@@ -52,6 +62,7 @@ impl Default for RtConfig {
             cpu: -1,
             lock_memory: true,
             prefault_stack_kib: 256,
+            warm_up_us: DEFAULT_WARM_UP_US,
         }
     }
 }

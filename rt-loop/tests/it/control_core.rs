@@ -462,3 +462,67 @@ fn a_non_finite_offset_becomes_no_correction_at_the_envelope() {
     };
     assert!(!env.clamp_offset(&mut fine));
 }
+
+#[test]
+fn a_warmed_core_steps_exactly_as_an_unwarmed_one() {
+    // Two cores over the same robot, chunks and nudges; one is warmed before every cycle (as
+    // the loop does 0.2 ms before a cycle is due), with the cycle's time and the last inputs.
+    let mut warmed_robot = PerfectRobot::at(&path(T0), T0);
+    let mut plain_robot = PerfectRobot::at(&path(T0), T0);
+    let mut warmed = ControlCore::new(CoreConfig::default(), &warmed_robot.feedback, T0, 1);
+    let mut plain = warmed.clone();
+    let mut scratch = warmed.clone();
+    let (mut inf_w, mut inf_p) = (
+        ScriptedInference::new(150_000_000),
+        ScriptedInference::new(150_000_000),
+    );
+    let mut now = T0;
+    let mut last_nudge: Option<NudgeSample> = None;
+    let mut servo = 0;
+    for i in 0..3_000usize {
+        now += CONTROL_PERIOD_NS;
+        let held = (i / 250) % 2 == 1;
+        let nudge = NudgeSample {
+            received_ns: now,
+            button: held,
+            position: Vector3::new(0.0, 0.02 * (i % 250) as f64 / 250.0, 0.0),
+            rotation: UnitQuaternion::from_euler_angles(0.0, 0.0, 0.001 * (i % 250) as f64),
+            gripper: held.then_some(0.5),
+        };
+        warmed.warm(
+            &mut scratch,
+            &CycleInput {
+                now_ns: now,
+                robot: &warmed_robot.feedback,
+                nudge: last_nudge.as_ref(),
+                chunk: None,
+            },
+        );
+        let (chunk_w, chunk_p) = (inf_w.poll(now), inf_p.poll(now));
+        let out_w = warmed.step(&CycleInput {
+            now_ns: now,
+            robot: &warmed_robot.feedback,
+            nudge: Some(&nudge),
+            chunk: chunk_w.as_ref(),
+        });
+        let out_p = plain.step(&CycleInput {
+            now_ns: now,
+            robot: &plain_robot.feedback,
+            nudge: Some(&nudge),
+            chunk: chunk_p.as_ref(),
+        });
+        assert_eq!(format!("{out_w:?}"), format!("{out_p:?}"), "cycle {i}");
+        if let Some(r) = &out_w.request {
+            inf_w.request(r, now);
+        }
+        if let Some(r) = &out_p.request {
+            inf_p.request(r, now);
+        }
+        servo += usize::from(matches!(out_w.command, Command::Servo { .. }));
+        warmed_robot.apply(&out_w.command, now);
+        plain_robot.apply(&out_p.command, now);
+        last_nudge = Some(nudge);
+    }
+    assert!(servo > 2_900, "the cores servoed {servo} of 3 000 cycles");
+    assert_eq!(warmed.cycles, plain.cycles);
+}

@@ -1,6 +1,6 @@
 //! A counting global allocator proves that, after warm-up, the core and the process loop body
 //! (robot link, nudge socket and intake, filter, interpolation, iceoryx2 receive and publish,
-//! record queue push) make no allocation in 10 000 cycles.
+//! record queue push, the warm-up before each cycle) make no allocation in 10 000 cycles.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -299,10 +299,15 @@ fn process_loop_body_does_not_allocate() {
             peers.send_nudge(i, now.get());
             // Loop side (counted).
             let t = now.get();
+            // The warm-up the loop runs before a cycle is due, then the cycle.
+            let body = |lp: &mut ControlLoop<'_, LoopbackLink>| {
+                lp.warm_up(t);
+                lp.cycle(t)
+            };
             let (out, n) = if counted {
-                count(|| lp.cycle(t))
+                count(|| body(lp))
             } else {
-                (lp.cycle(t), 0)
+                (body(lp), 0)
             };
             allocations += n;
             waiting_for_request = out.request.is_some();
@@ -325,6 +330,7 @@ fn process_loop_body_does_not_allocate() {
         lp.counters.chunks_received
     );
     assert!(lp.intake().accepted > 10_000);
+    assert_eq!(lp.counters.warm_ups, 12_000);
     assert_eq!(lp.recorder_drops(), 0);
     // The robot state went out through the publisher thread.
     std::thread::sleep(std::time::Duration::from_millis(20));

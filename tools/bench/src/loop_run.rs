@@ -52,6 +52,8 @@ pub struct LoopBenchConfig {
     pub sim_cpu: Option<usize>,
     /// The simulated controller's clock against the host's, ppm.
     pub sim_clock_ppm: f64,
+    /// How long before a cycle is due the loop warms its core, µs (0: never).
+    pub warm_up_us: u32,
 }
 
 impl Default for LoopBenchConfig {
@@ -67,6 +69,7 @@ impl Default for LoopBenchConfig {
             pacing: Pacing::Timer,
             sim_cpu: None,
             sim_clock_ppm: 50.0,
+            warm_up_us: rt_loop::rt_setup::DEFAULT_WARM_UP_US,
         }
     }
 }
@@ -216,6 +219,7 @@ fn measure<L: RobotLink>(
     )
     .map_err(|e| anyhow::anyhow!("{e}"))?;
     let pacing = lp.set_pacing(cfg.pacing);
+    lp.set_warm_up(cfg.warm_up_us);
     let _load =
         (cfg.load_threads > 0).then(|| CpuLoad::start(cfg.load_threads, Some(cfg.load_cpu)));
     announce(cfg, pacing);

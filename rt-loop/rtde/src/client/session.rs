@@ -391,8 +391,17 @@ impl RtdeClient {
         // Decode into a scratch copy so a `false` return leaves `out` as it was.
         let mut newest = *out;
         let mut got = self.drain_buffered(&mut newest)?;
-        while self.fill_now()? > 0 {
-            got |= self.drain_buffered(&mut newest)?;
+        loop {
+            let room = self.framer.space().len();
+            let n = self.fill_now()?;
+            if n > 0 {
+                got |= self.drain_buffered(&mut newest)?;
+            }
+            // A read that did not fill the room drained the socket: nothing newer waits, and
+            // asking again would only cost a system call that finds nothing.
+            if n == 0 || n < room {
+                break;
+            }
         }
         if got {
             *out = newest;

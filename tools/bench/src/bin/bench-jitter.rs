@@ -51,6 +51,10 @@ struct Cli {
     /// without it a timer-paced loop would keep one phase against the controller forever).
     #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
     sim_clock_ppm: f64,
+    /// How long before a cycle is due the loop warms its core, µs (0: never, the cold
+    /// step after 8 ms asleep).
+    #[arg(long, default_value_t = rt_loop::rt_setup::DEFAULT_WARM_UP_US)]
+    warm_up_us: u32,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -70,6 +74,7 @@ fn main() -> anyhow::Result<()> {
         pacing: cli.pacing,
         sim_cpu: cli.sim_cpu,
         sim_clock_ppm: cli.sim_clock_ppm,
+        warm_up_us: cli.warm_up_us,
     })?;
     print_figures(&f, !cli.no_cyclictest);
     Ok(())
@@ -88,8 +93,8 @@ fn print_figures(f: &LoopFigures, cyclictest_asked: bool) {
     );
     let c = &f.counters;
     println!(
-        "\nrt-loop: {} cycles, {} deadline misses (work done after the next period began), {} robot-paced cycles without a new state, {} chunks answered, {} records, {} envelope clamps",
-        c.cycles, c.deadline_misses, c.state_timeouts, f.answered, f.records, f.clamps
+        "\nrt-loop: {} cycles, {} deadline misses (work done after the next period began), {} robot-paced cycles without a new state, {} cycles with a warmed core, {} chunks answered, {} records, {} envelope clamps",
+        c.cycles, c.deadline_misses, c.state_timeouts, c.warm_ups, f.answered, f.records, f.clamps
     );
     if let Some(t) = &f.timing {
         println!(

@@ -3,7 +3,8 @@
 //! rows say so in its set-up lines).
 //!
 //! 1. The loop, robot-paced over the UR10 simulator: wake-up p99 against `cyclictest` beside
-//!    it; its whole cycle and its core's step against their targets.
+//!    it; its whole cycle and its core's step against their targets; the step against a run
+//!    whose core is not warmed before each cycle.
 //! 2. The loop, timer-paced: wake-up p99 against a loop paced as ur_rtde's
 //!    `initPeriod`/`waitPeriod` pace one, at the same priority, CPU and load; the CPU each
 //!    pacing takes.
@@ -22,7 +23,8 @@ use std::time::Duration;
 #[derive(Parser)]
 #[command(version)]
 struct Args {
-    /// Length of each loop run (robot-paced, timer-paced, the ur_rtde-style peer), s.
+    /// Length of each loop run (robot-paced warmed and not, timer-paced, the ur_rtde-style
+    /// peer), s.
     #[arg(long, default_value_t = 30)]
     loop_s: u64,
     /// Chunks timed for inference.
@@ -129,6 +131,23 @@ fn loop_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
     if let Some(t) = &robot.timing {
         eprintln!("bench: simulator, robot pacing: {}", t.line());
     }
+    eprintln!("bench: 1/5 the loop, robot-paced, its core not warmed before the cycles");
+    let cold = run_loop(&LoopBenchConfig {
+        pacing: Pacing::Robot,
+        cyclictest: false,
+        warm_up_us: 0,
+        ..loop_cfg.clone()
+    })?;
+    rows.push(Row {
+        what: format!(
+            "loop core step p99, warmed {} µs before the state is due vs not warmed",
+            loop_cfg.warm_up_us
+        ),
+        ours: us(robot.core_step.p99_us),
+        other: us(cold.core_step.p99_us),
+        ratio: robot.core_step.p99_us / cold.core_step.p99_us,
+        target: "",
+    });
 
     eprintln!("bench: 2/5 the loop, timer-paced, and the ur_rtde-style loop");
     let timer = run_loop(&LoopBenchConfig {

@@ -299,3 +299,29 @@ fn malformed_input_closes_the_connection_and_the_server_lives_on() {
     c.receive(&mut s).unwrap();
     assert!(s.program_running());
 }
+
+#[test]
+fn a_poll_after_a_backlog_takes_the_newest_state_and_leaves_none_behind() {
+    let server = start();
+    let mut c = client(&server, RegisterRange::Lower);
+    let mut s = RobotStateSample::default();
+    c.receive(&mut s).expect("first state package");
+    // 0.4 s without reading: about 50 state packages wait, more than one read takes.
+    std::thread::sleep(Duration::from_millis(400));
+    let mut newest = s;
+    assert!(c.try_receive(&mut newest).expect("poll"), "no state taken");
+    assert!(
+        newest.timestamp - s.timestamp > 0.35,
+        "took a state {:.3} s after the first, not the newest",
+        newest.timestamp - s.timestamp
+    );
+    // The next package is the one the controller sends after the newest: nothing older was
+    // left in the socket.
+    let mut next = newest;
+    c.receive(&mut next).expect("next state package");
+    let gap = next.timestamp - newest.timestamp;
+    assert!(
+        (0.004..0.012).contains(&gap),
+        "the next state came {gap:.4} s after the polled one (one period is 0.008 s)"
+    );
+}
