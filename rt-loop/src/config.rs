@@ -181,6 +181,14 @@ impl LoopConfig {
                 self.rt.priority
             )));
         }
+        // A lead of a period or more would warm before the previous cycle ran.
+        let period_us = shm_types::dims::CONTROL_PERIOD_NS / 1_000;
+        if u64::from(self.rt.warm_up_us) >= period_us / 2 {
+            return Err(ConfigError::Invalid(format!(
+                "rt.warm_up_us must be below half the {period_us} µs period, got {}",
+                self.rt.warm_up_us
+            )));
+        }
         Ok(())
     }
 

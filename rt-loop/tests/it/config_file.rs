@@ -61,6 +61,10 @@ fn bad_values_are_refused() {
     }
     let err = LoopConfig::from_toml("[rt]\npriority = 120\n", Path::new("x.toml")).unwrap_err();
     assert!(err.to_string().contains("priority"), "{err}");
+    let err = LoopConfig::from_toml("[rt]\nwarm_up_us = 9000\n", Path::new("x.toml")).unwrap_err();
+    assert!(err.to_string().contains("warm_up_us"), "{err}");
+    let ok = LoopConfig::from_toml("[rt]\nwarm_up_us = 0\n", Path::new("x.toml")).unwrap();
+    assert_eq!(ok.rt.warm_up_us, 0);
     let err = LoopConfig::load(Path::new("/nonexistent/rt-loop.toml")).unwrap_err();
     assert!(matches!(err, ConfigError::Read { .. }));
 }
