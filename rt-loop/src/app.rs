@@ -147,6 +147,8 @@ pub struct RunSummary {
     pub pacing: Pacing,
     /// Robot-paced cycles that ran without a new state (none within two periods).
     pub state_timeouts: u64,
+    /// Cycles whose core was warmed before they were due (`rt.warm_up_us`).
+    pub warm_ups: u64,
     /// Envelope clamps.
     pub envelope_clamps: u64,
     /// How the commands followed the corrected target (cycles, clamps, largest distance).
@@ -364,6 +366,7 @@ fn run_loop<L: RobotLink>(
         deadline_misses: lp.counters.deadline_misses,
         pacing,
         state_timeouts: lp.counters.state_timeouts,
+        warm_ups: lp.counters.warm_ups,
         envelope_clamps: lp.core().envelope().clamps,
         command: *lp.core().stats(),
         wake_p99_ns: lp.wake_histogram.quantile_ns(0.99),
@@ -487,9 +490,11 @@ pub fn print_summary(s: &RunSummary) {
         ),
     }
     eprintln!(
-        "rt-loop: cycle p99 over the run {:.0} µs, of which the core's step (no IO) p99 {:.0} µs",
+        "rt-loop: cycle p99 over the run {:.0} µs, of which the core's step (no IO) p99 {:.0} µs; {} of {} cycles ran on a warmed core",
         s.cycle_p99_ns as f64 / 1e3,
-        s.core_step_p99_ns as f64 / 1e3
+        s.core_step_p99_ns as f64 / 1e3,
+        s.warm_ups,
+        s.cycles
     );
     if let Some(p) = &s.episode {
         eprintln!("rt-loop: episode {}", p.display());
