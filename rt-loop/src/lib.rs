@@ -7,7 +7,8 @@
 //!   (iceoryx2), [`recorder`] (SPSC queue and episode writer thread), [`rt_setup`]
 //!   (SCHED_FIFO, mlockall, affinity, stack), [`cyclictest`] (the reference latency beside
 //!   it), [`control_loop`] (one cycle and the 125 Hz pacing),
-//!   [`config`] (TOML file).
+//!   [`config`] (TOML file); the process around them: [`app`], [`run_summary`] (what it
+//!   reports at exit).
 
 pub mod app;
 pub mod chunk_schedule;
@@ -27,4 +28,5 @@ pub mod recorder;
 pub mod robot_link;
 pub mod rt_setup;
 pub mod rtde_link;
+pub mod run_summary;
 pub mod trajectory;
