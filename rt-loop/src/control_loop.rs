@@ -440,19 +440,16 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             }
             Pacing::Robot => {
                 let give_up = deadline + ROBOT_WAIT_GRACE_NS;
-                // A state before the warm-up's time is served at once, without it.
-                let early = match warm_at {
-                    Some(at) => self.wait_state_until(at),
-                    None => Ok(false),
-                };
-                let waited = match early {
-                    Ok(false) => {
-                        if warm_at.is_some() {
+                let waited = match warm_at {
+                    // A state before the warm-up's time is served at once, without it.
+                    Some(at) => match self.wait_state_until(at) {
+                        Ok(false) => {
                             self.warm_up(deadline);
+                            self.wait_state_until(give_up)
                         }
-                        self.wait_state_until(give_up)
-                    }
-                    other => other,
+                        came_or_failed => came_or_failed,
+                    },
+                    None => self.wait_state_until(give_up),
                 };
                 let timed_out = match waited {
                     Ok(true) => false,

@@ -59,6 +59,14 @@ impl Default for RtdeConfig {
     }
 }
 
+/// What a non-blocking read left in the socket.
+enum Fill {
+    /// The read filled the buffer's room: more bytes may be waiting.
+    Full,
+    /// The read took less than the room, or nothing: the socket is drained.
+    Drained,
+}
+
 /// A connected, started RTDE session with the servo program running.
 #[derive(Debug)]
 pub struct RtdeClient {
@@ -288,14 +296,16 @@ impl RtdeClient {
     }
 
     /// One read that does not wait (`MSG_DONTWAIT`, the socket itself stays blocking for
-    /// the set-up and [`Self::receive`]); returns the byte count, 0 when nothing is waiting.
-    /// The kernel's receive stamp of the bytes read, if it gave one, goes to `rx_stamp_ns`.
-    fn fill_now(&mut self) -> Result<usize, RtdeError> {
+    /// the set-up and [`Self::receive`]); says whether it filled the buffer's room (more may
+    /// wait) or not (the socket is drained). The kernel's receive stamp of the bytes read, if
+    /// it gave one, goes to `rx_stamp_ns`.
+    fn fill_now(&mut self) -> Result<Fill, RtdeError> {
         let fd = self.stream.as_raw_fd();
         let space = self.framer.space();
         if space.is_empty() {
-            return Ok(0);
+            return Ok(Fill::Drained);
         }
+        let room = space.len();
         let mut iov = libc::iovec {
             iov_base: space.as_mut_ptr().cast::<libc::c_void>(),
             iov_len: space.len(),
@@ -321,15 +331,19 @@ impl RtdeClient {
                 let ago = clock_ns(libc::CLOCK_REALTIME).saturating_sub(real);
                 self.rx_stamp_ns = Some(clock_ns(libc::CLOCK_MONOTONIC).saturating_sub(ago));
             }
-            return Ok(n as usize);
+            return Ok(if n as usize == room {
+                Fill::Full
+            } else {
+                Fill::Drained
+            });
         }
         if n == 0 {
             return Err(RtdeError::Closed);
         }
         let e = std::io::Error::last_os_error();
         match e.kind() {
-            std::io::ErrorKind::WouldBlock => Ok(0),
-            std::io::ErrorKind::Interrupted => Ok(0),
+            std::io::ErrorKind::WouldBlock => Ok(Fill::Drained),
+            std::io::ErrorKind::Interrupted => Ok(Fill::Drained),
             _ => Err(e.into()),
         }
     }
@@ -391,15 +405,12 @@ impl RtdeClient {
         // Decode into a scratch copy so a `false` return leaves `out` as it was.
         let mut newest = *out;
         let mut got = self.drain_buffered(&mut newest)?;
+        // A read that did not fill the room drained the socket: nothing newer waits, and
+        // asking again would only cost a system call that finds nothing.
         loop {
-            let room = self.framer.space().len();
-            let n = self.fill_now()?;
-            if n > 0 {
-                got |= self.drain_buffered(&mut newest)?;
-            }
-            // A read that did not fill the room drained the socket: nothing newer waits, and
-            // asking again would only cost a system call that finds nothing.
-            if n == 0 || n < room {
+            let fill = self.fill_now()?;
+            got |= self.drain_buffered(&mut newest)?;
+            if let Fill::Drained = fill {
                 break;
             }
         }
