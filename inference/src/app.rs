@@ -69,6 +69,9 @@ pub struct Args {
     /// answered by the adapter before it (at last the base policy). Off when not given.
     #[arg(long, value_name = "METRES", value_parser = guard_distance)]
     pub guard_distance_m: Option<f32>,
+    /// Seam guidance.
+    #[command(flatten)]
+    pub seam: crate::seam::SeamArgs,
 }
 
 /// `--guard-distance-m`: a finite distance in (0, 2] m.
@@ -221,6 +224,7 @@ fn start(args: &Args) -> anyhow::Result<Serving> {
     let policy_id = runner.policy_id();
     let mut server = Server::new(runner, args.seed);
     server.set_guard(args.guard_distance_m.map(AdapterGuard::new));
+    server.set_seam(args.seam.config());
     if let Some(dir) = &args.record {
         server.set_recorder(Recorder::start(dir)?);
     }

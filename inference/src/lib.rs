@@ -2,7 +2,8 @@
 //! base head, the LoRA-merged head and the gate; adapters swapped live.
 //!
 //! - [`loader`]: validating adapter packages off the serving thread.
-//! - [`observation`], [`server`], [`recorder`], [`status`]: the serving core.
+//! - [`observation`], [`server`], [`seam`], [`recorder`], [`status`]: the serving core
+//!   ([`seam`]: which rows of a new chunk the chunk before it guides).
 //! - [`ipc`], [`app`]: the iceoryx2 edge and the process loop.
 //! - `peer` (feature `testing`): the other side of the process's ports, for tests and
 //!   benchmarks.
@@ -14,5 +15,6 @@ pub mod observation;
 #[cfg(feature = "testing")]
 pub mod peer;
 pub mod recorder;
+pub mod seam;
 pub mod server;
 pub mod status;

@@ -8,6 +8,7 @@
 //! are not recorded.
 
 use policy::runner::ChunkMatrix;
+use policy::seam_guide::SeamGuide;
 use shm_types::camera_to_inference::PointCloud;
 use shm_types::dims::{K_OBS, PROPRIO_DIM};
 use shm_types::episode::{ChunkRecord, EpisodeKind, EpisodeMeta, EpisodeWriter, ObservationRecord};
@@ -33,6 +34,8 @@ pub struct ChunkSlot {
     pub observation_stamp_ns: u64,
     /// x0, normalised.
     pub x0: ChunkMatrix,
+    /// The seam guide the chunk was sampled under.
+    pub guide: SeamGuide,
     /// The policy's actions, policy space.
     pub a_base: ChunkMatrix,
     /// Gate α.
@@ -58,6 +61,7 @@ impl ChunkSlot {
             first_index: 0,
             observation_stamp_ns: 0,
             x0: Default::default(),
+            guide: SeamGuide::NONE,
             a_base: Default::default(),
             gate_alpha: 0.0,
             gate_open: false,
@@ -218,6 +222,7 @@ fn write_slot(
             proprio: *proprio,
         })?;
     }
+    let (guide, guide_weights) = ChunkRecord::guide_parts(&s.guide.rows, &s.guide.weights);
     w.chunk(&ChunkRecord {
         seq: s.seq,
         start_stamp_ns: s.start_stamp_ns,
@@ -229,6 +234,8 @@ fn write_slot(
         gate_open: s.gate_open,
         policy_id: s.policy_id,
         adapter_id: s.adapter_id,
+        guide,
+        guide_weights,
     })?;
     w.flush()
 }

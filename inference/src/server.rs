@@ -4,8 +4,10 @@
 
 use crate::observation::{ObservationError, ObservationHistory};
 use crate::recorder::Recorder;
+use crate::seam::{SeamConfig, SeamMemory};
 use crate::status::Stats;
-use policy::runner::{Adapter, ChunkMatrix, Observation, PolicyRunner, Sample};
+use policy::runner::{Adapter, ChunkMatrix, GateMode, Observation, PolicyRunner, Sample};
+use policy::seam_guide::SeamGuide;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -140,6 +142,9 @@ pub struct Server {
     guard_rollbacks: u64,
     /// The episode of the last request (0: none yet).
     episode: u64,
+    seam: SeamConfig,
+    served: SeamMemory,
+    guide: SeamGuide,
 }
 
 /// How long before an episode's first request its observations may be stamped, ns: the robot
@@ -173,7 +178,25 @@ impl Server {
             refused: None,
             guard_rollbacks: 0,
             episode: 0,
+            seam: SeamConfig::default(),
+            served: SeamMemory::default(),
+            guide: SeamGuide::NONE,
         }
+    }
+
+    /// How new chunks are guided by the chunk served before them ([`crate::seam`]).
+    pub fn set_seam(&mut self, seam: SeamConfig) {
+        self.seam = seam;
+    }
+
+    /// The seam guidance in use.
+    pub fn seam(&self) -> SeamConfig {
+        self.seam
+    }
+
+    /// The guide the last chunk was sampled under.
+    pub fn last_guide(&self) -> &SeamGuide {
+        &self.guide
     }
 
     /// Guards every adapted chunk with `guard` (none: adapted chunks are sent as they come).
@@ -222,6 +245,7 @@ impl Server {
         self.history = ObservationHistory::new();
         self.rng = StdRng::seed_from_u64(seed);
         self.episode = 0;
+        self.served.forget();
     }
 
     /// Statistics so far.
@@ -322,14 +346,33 @@ impl Server {
         };
         self.history.build(stamp, &mut self.obs)?;
         draw_x0(&mut self.rng, &mut self.x0);
+        let first = first_executed_row(req.start_stamp_ns, self.obs.stamps_ns[0]);
+        self.served.guide(
+            &self.seam,
+            req.episode,
+            req.start_stamp_ns,
+            first,
+            &mut self.guide,
+        );
         // An adapter the guard refuses is rolled back and the same x0 run again with what runs
         // then (an older adapter, at last the base policy), so the request is still answered.
         loop {
             let run = self
                 .runner
-                .sample(&self.obs, &self.x0, &mut self.sample)
+                .sample_guided(
+                    &self.obs,
+                    &self.x0,
+                    GateMode::Auto,
+                    Some(&self.guide),
+                    &mut self.sample,
+                )
                 .map_err(ChunkError::from)
-                .and_then(|()| fill_chunk(&self.sample, &self.x0, self.runner.policy_id(), out));
+                .and_then(|()| {
+                    fill_chunk(&self.sample, &self.x0, self.runner.policy_id(), out).map(|()| {
+                        out.guide = self.guide.rows;
+                        out.guide_weights = self.guide.weights;
+                    })
+                });
             let adapter = self.runner.adapter().map(|a| (a.id, a.version));
             let (Some(guard), Some((adapter_id, adapter_version))) = (self.guard, adapter) else {
                 run?;
@@ -350,8 +393,10 @@ impl Server {
         }
         out.request_seq = req.request_seq;
         out.start_stamp_ns = req.start_stamp_ns;
-        out.first_index = first_executed_row(req.start_stamp_ns, self.obs.stamps_ns[0]);
+        out.first_index = first;
         out.observation_stamp_ns = self.obs.stamps_ns[K_OBS - 1];
+        self.served
+            .remember(req.episode, req.start_stamp_ns, first, &self.sample.x_final);
         Ok(())
     }
 
@@ -369,6 +414,7 @@ impl Server {
         slot.first_index = first_index;
         slot.observation_stamp_ns = self.obs.stamps_ns[K_OBS - 1];
         slot.x0 = self.x0;
+        slot.guide = self.guide;
         slot.a_base = self.sample.actions;
         slot.gate_alpha = self.sample.alpha;
         slot.gate_open = self.sample.gate_open;

@@ -89,6 +89,7 @@ pub fn step_record(s: &StepSample) -> StepRecord {
 
 /// The episode chunk record of an accepted chunk.
 pub fn chunk_record(c: &ActionChunk) -> ChunkRecord {
+    let (guide, guide_weights) = ChunkRecord::guide_parts(&c.guide, &c.guide_weights);
     ChunkRecord {
         seq: c.request_seq,
         start_stamp_ns: c.start_stamp_ns,
@@ -104,6 +105,8 @@ pub fn chunk_record(c: &ActionChunk) -> ChunkRecord {
         gate_open: c.gate_open != 0,
         policy_id: c.policy_id,
         adapter_id: c.adapter_id,
+        guide,
+        guide_weights,
     }
 }
 

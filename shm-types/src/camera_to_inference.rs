@@ -16,7 +16,7 @@ pub struct PointCloud {
     /// Points, m, base frame.
     pub points: [[f32; 3]; POINT_CAPACITY],
 }
-zero_copy_payload!(PointCloud, "flowcorrect::PointCloud::v2");
+zero_copy_payload!(PointCloud, "flowcorrect::PointCloud::v3");
 
 impl Default for PointCloud {
     fn default() -> Self {

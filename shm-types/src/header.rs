@@ -2,7 +2,7 @@
 
 /// Layout version of every payload in this crate. Bump it whenever any payload changes shape;
 /// a receiver drops samples whose header carries another version.
-pub const LAYOUT_VERSION: u32 = 2;
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// First field of every payload: layout version, sequence number and monotonic stamp.
 #[repr(C)]

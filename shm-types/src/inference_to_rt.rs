@@ -84,8 +84,13 @@ pub struct ActionChunk {
     pub actions: [WireAction; H_PRED],
     /// The ODE's starting noise x0, in normalised policy space.
     pub x0: [[f32; ACTION_DIM]; H_PRED],
+    /// The seam guide the chunk was sampled under, normalised policy space: rows of the chunk
+    /// before it at the same times (rows whose weight is 0 are unused).
+    pub guide: [[f32; ACTION_DIM]; H_PRED],
+    /// How strongly each row was pinned to its guide row, in [0, 1] (all 0: sampled freely).
+    pub guide_weights: [f32; H_PRED],
 }
-zero_copy_payload!(ActionChunk, "flowcorrect::ActionChunk::v2");
+zero_copy_payload!(ActionChunk, "flowcorrect::ActionChunk::v3");
 
 impl Default for ActionChunk {
     fn default() -> Self {
@@ -104,6 +109,8 @@ impl Default for ActionChunk {
             reserved: 0,
             actions: [WireAction::default(); H_PRED],
             x0: [[0.0; ACTION_DIM]; H_PRED],
+            guide: [[0.0; ACTION_DIM]; H_PRED],
+            guide_weights: [0.0; H_PRED],
         }
     }
 }
@@ -119,6 +126,7 @@ impl ActionChunk {
 
 const _: () = assert!(core::mem::size_of::<WireAction>() == 56);
 const _: () = assert!(
-    core::mem::size_of::<ActionChunk>() == 24 + 40 + 24 + 56 * H_PRED + 4 * ACTION_DIM * H_PRED
+    core::mem::size_of::<ActionChunk>()
+        == 24 + 40 + 24 + 56 * H_PRED + 2 * 4 * ACTION_DIM * H_PRED + 4 * H_PRED
 );
 const _: () = assert!(core::mem::align_of::<ActionChunk>() == 8);

@@ -55,7 +55,7 @@ pub struct InferenceStatus {
     /// Reserved, zero.
     pub reserved: u32,
 }
-zero_copy_payload!(InferenceStatus, "flowcorrect::InferenceStatus::v2");
+zero_copy_payload!(InferenceStatus, "flowcorrect::InferenceStatus::v3");
 
 const _: () = assert!(core::mem::size_of::<InferenceStatus>() == 24 + 48 + 24);
 

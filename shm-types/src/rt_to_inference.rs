@@ -38,7 +38,7 @@ pub struct RobotState {
     /// `FLAG_*` bits.
     pub flags: u32,
 }
-zero_copy_payload!(RobotState, "flowcorrect::RobotState::v2");
+zero_copy_payload!(RobotState, "flowcorrect::RobotState::v3");
 
 /// Request for the next action chunk.
 #[repr(C)]
@@ -55,7 +55,7 @@ pub struct ChunkRequest {
     /// Episode the request belongs to (0 when none is running).
     pub episode: u64,
 }
-zero_copy_payload!(ChunkRequest, "flowcorrect::ChunkRequest::v2");
+zero_copy_payload!(ChunkRequest, "flowcorrect::ChunkRequest::v3");
 
 const _: () = assert!(core::mem::size_of::<RobotState>() == 24 + 8 + 4 * 48 + 8 + 16);
 const _: () = assert!(core::mem::align_of::<RobotState>() == 8);

@@ -46,6 +46,6 @@ pub struct Telemetry {
     /// figure to hold against `cyclictest` run beside it.
     pub wake_latency_run_p99_ns: u32,
 }
-zero_copy_payload!(Telemetry, "flowcorrect::Telemetry::v2");
+zero_copy_payload!(Telemetry, "flowcorrect::Telemetry::v3");
 
 const _: () = assert!(core::mem::size_of::<Telemetry>() == 24 + 64 + 40);

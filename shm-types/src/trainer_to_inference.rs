@@ -46,7 +46,7 @@ pub struct AdapterCommand {
     /// UTF-8 path of the package folder.
     pub path: [u8; PATH_CAPACITY],
 }
-zero_copy_payload!(AdapterCommand, "flowcorrect::AdapterCommand::v2");
+zero_copy_payload!(AdapterCommand, "flowcorrect::AdapterCommand::v3");
 
 impl AdapterCommand {
     /// A load command; `None` when the path does not fit.

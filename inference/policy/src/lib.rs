@@ -8,6 +8,8 @@
 //! - [`bound_session`], [`runner`]: the in-process runner (encoder, trunk, heads, gate, the
 //!   N-step ODE); [`trunk_split`]: the trunk split into the part run once per chunk (the
 //!   condition's keys and values) and the part run at every step.
+//! - [`seam_guide`]: a new chunk's rows pinned towards the chunk it follows while it is
+//!   sampled, so that consecutive chunks agree where they meet.
 //! - [`adapter_check`]: validating an adapter package before it may serve.
 //! - [`signing`]: ed25519 signatures over adapter manifests (trainer signs, inference checks).
 //! - [`downsample`]: farthest-point sampling of a point cloud to the policy's M points.
@@ -26,6 +28,7 @@ pub mod onnx_graph;
 pub mod package;
 pub mod runner;
 pub mod runtime;
+pub mod seam_guide;
 pub mod signing;
 mod trunk_sessions;
 pub mod trunk_split;

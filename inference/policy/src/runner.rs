@@ -8,6 +8,7 @@
 
 use crate::bound_session::{BoundSession, Port};
 use crate::package::{AdapterPackage, PolicyDims, PolicyPackage};
+use crate::seam_guide::{SeamGuide, pin_chunk};
 pub use crate::trunk_sessions::GraphForm;
 use crate::trunk_sessions::TrunkSessions;
 use anyhow::{Context, bail, ensure};
@@ -358,10 +359,27 @@ impl PolicyRunner {
         mode: GateMode,
         out: &mut Sample,
     ) -> anyhow::Result<()> {
+        self.sample_guided(obs, x0, mode, None, out)
+    }
+
+    /// [`PolicyRunner::sample_with`] with the chunk's rows pinned towards `guide` after every
+    /// Euler step ([`crate::seam_guide`]); `None` samples freely.
+    pub fn sample_guided(
+        &mut self,
+        obs: &Observation,
+        x0: &ChunkMatrix,
+        mode: GateMode,
+        guide: Option<&SeamGuide>,
+        out: &mut Sample,
+    ) -> anyhow::Result<()> {
         ensure!(
             x0.iter().flatten().all(|v| v.is_finite()),
             "x0 is not finite"
         );
+        let guide = guide.filter(|g| g.is_active());
+        if let Some(g) = guide {
+            g.check().map_err(anyhow::Error::msg)?;
+        }
         self.encode(obs)?;
         self.trunk.set_cond(self.encoder.output(0))?;
         let (mut alpha, mut open) = (0.0f32, false);
@@ -396,6 +414,9 @@ impl PolicyRunner {
                     *x += dt * vi;
                     out.max_abs_velocity = out.max_abs_velocity.max(vi.abs());
                 }
+            }
+            if let Some(g) = guide {
+                pin_chunk(&mut out.x_final, x0, g, (step + 1) as f32 * dt);
             }
         }
         ensure!(

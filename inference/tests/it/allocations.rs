@@ -67,6 +67,11 @@ fn chunk_path_allocates_nothing_after_warm_up() {
     let (pkg, runner) = adapted_runner(root);
     let runs_per_chunk = 2 + 2 * runner.ode_steps() as u64;
     let mut server = Server::new(runner, 3);
+    // Seam guidance on: every chunk after the first is pinned to the one before it.
+    server.set_seam(inference::seam::SeamConfig {
+        enabled: true,
+        decay_rows: 2,
+    });
     let obs = probe_observation(&pkg);
     let clock = SimClock::new(1);
     let mut chunk = ActionChunk::default();
@@ -83,6 +88,11 @@ fn chunk_path_allocates_nothing_after_warm_up() {
         let (r, n) = counted(|| server.handle_request(&req, &clock, &mut chunk));
         r.unwrap();
         assert!(chunk.gate_open == 1 && chunk.is_finite());
+        assert_eq!(
+            chunk.guide_weights.iter().any(|w| *w > 0.0),
+            i > 0,
+            "chunk {i}"
+        );
         if i >= 5 {
             per_chunk.push(n);
         }

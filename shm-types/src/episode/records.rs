@@ -197,6 +197,25 @@ pub struct ChunkRecord {
     pub policy_id: u64,
     /// Adapter package id (0 when none).
     pub adapter_id: u64,
+    /// The seam guide the chunk was sampled under (normalised policy space, H rows), empty
+    /// when it was sampled freely.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub guide: Vec<Vec10>,
+    /// The guide's weight per row, empty when the chunk was sampled freely.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub guide_weights: Vec<f32>,
+}
+
+impl ChunkRecord {
+    /// The guide and weights of a chunk as a wire chunk carries them: empty when no weight is
+    /// positive.
+    pub fn guide_parts(rows: &[Vec10], weights: &[f32]) -> (Vec<Vec10>, Vec<f32>) {
+        if weights.iter().any(|w| *w > 0.0) {
+            (rows.to_vec(), weights.to_vec())
+        } else {
+            (Vec::new(), Vec::new())
+        }
+    }
 }
 
 /// JSON Schema of each channel, written into the file for readers such as Foxglove.
@@ -212,7 +231,7 @@ pub(crate) fn schema(topic: &str) -> &'static str {
             r#"{"type":"object","title":"flowcorrect.Step","properties":{"stamp_ns":{"type":"integer"},"executed":{"type":"array","items":{"type":"number"}},"a_base":{"type":["array","null"]},"offset":{"type":["array","null"]},"offset_gripper":{"type":["number","null"]},"a_corr":{"type":["array","null"]},"mask":{"type":"boolean"},"chunk_seq":{"type":"integer"},"index_in_chunk":{"type":"integer"},"measured":{"type":["array","null"]},"control":{"type":["object","null"],"properties":{"cycles":{"type":"integer"},"clamped_cycles":{"type":"integer"},"max_deviation_m":{"type":"number"}}}}}"#
         }
         _ => {
-            r#"{"type":"object","title":"flowcorrect.Chunk","properties":{"seq":{"type":"integer"},"start_stamp_ns":{"type":"integer"},"first_index":{"type":"integer"},"observation_stamp_ns":{"type":"integer"},"x0":{"type":"array"},"a_base":{"type":"array"},"gate_alpha":{"type":"number"},"gate_open":{"type":"boolean"},"policy_id":{"type":"integer"},"adapter_id":{"type":"integer"}}}"#
+            r#"{"type":"object","title":"flowcorrect.Chunk","properties":{"seq":{"type":"integer"},"start_stamp_ns":{"type":"integer"},"first_index":{"type":"integer"},"observation_stamp_ns":{"type":"integer"},"x0":{"type":"array"},"a_base":{"type":"array"},"gate_alpha":{"type":"number"},"gate_open":{"type":"boolean"},"policy_id":{"type":"integer"},"adapter_id":{"type":"integer"},"guide":{"type":"array"},"guide_weights":{"type":"array"}}}"#
         }
     }
 }

@@ -74,6 +74,8 @@ fn round_trip_keeps_every_record() {
         gate_open: true,
         policy_id: 9,
         adapter_id: 0,
+        guide: Vec::new(),
+        guide_weights: Vec::new(),
     };
     w.chunk(&chunk).unwrap();
     w.finish(Outcome::Success).unwrap();

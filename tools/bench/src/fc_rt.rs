@@ -246,6 +246,8 @@ fn write_episode(
             gate_open: false,
             policy_id: 1,
             adapter_id: 0,
+            guide: Vec::new(),
+            guide_weights: Vec::new(),
         })?;
         for (i, base) in a_base.iter().enumerate().take(H_EXEC) {
             let a_corr = if corrected {

@@ -128,6 +128,8 @@ mod tests {
             gate_open: adapter_id != 0,
             policy_id: 7,
             adapter_id,
+            guide: Vec::new(),
+            guide_weights: Vec::new(),
         }
     }
 

@@ -43,6 +43,10 @@ pub struct CorrectionSample {
     pub mask: Vec<bool>,
     /// Whether this sample is an anchor (uncorrected successful rollout).
     pub anchor: bool,
+    /// The seam guide the chunk was sampled under (normalised, H rows; empty: none).
+    pub guide: Vec<Vec10>,
+    /// The guide's weight per row (empty: none).
+    pub guide_weights: Vec<f32>,
 }
 
 /// Which episodes to use (the `[selection]` section of `trainer correct`'s configuration).
@@ -197,6 +201,17 @@ pub enum JoinFailure {
     /// The corrected actions hold NaN or infinity.
     #[error("NaN or infinity in a_corr")]
     NonFiniteCorrection,
+    /// The chunk's seam guide does not hold H finite rows with weights in [0, 1].
+    #[error(
+        "its seam guide has {rows} rows and {weights} weights (need {} each, finite, weights in [0, 1])",
+        H_PRED
+    )]
+    Guide {
+        /// Rows of the guide.
+        rows: usize,
+        /// Weights of the guide.
+        weights: usize,
+    },
 }
 
 /// The correction sample of one chunk of an episode, or why there is none.
@@ -232,6 +247,8 @@ pub fn join_chunk(
         a_corr,
         mask,
         anchor,
+        guide: chunk.guide.clone(),
+        guide_weights: chunk.guide_weights.clone(),
     })
 }
 
@@ -251,6 +268,15 @@ fn check_chunk(chunk: &ChunkRecord) -> Result<(), JoinFailure> {
         .any(|v| !v.is_finite())
     {
         return Err(JoinFailure::NonFiniteChunk);
+    }
+    let (rows, weights) = (chunk.guide.len(), chunk.guide_weights.len());
+    let guide_ok = (rows == 0 && weights == 0)
+        || (rows == H_PRED
+            && weights == H_PRED
+            && chunk.guide.iter().flatten().all(|v| v.is_finite())
+            && chunk.guide_weights.iter().all(|w| (0.0..=1.0).contains(w)));
+    if !guide_ok {
+        return Err(JoinFailure::Guide { rows, weights });
     }
     Ok(())
 }

@@ -47,6 +47,8 @@ pub fn edit_samples(
                     .collect(),
                 mask: s.mask.clone(),
                 anchor: s.anchor,
+                guide: s.guide.iter().flatten().copied().collect(),
+                guide_weights: s.guide_weights.clone(),
             })
         })
         .collect()

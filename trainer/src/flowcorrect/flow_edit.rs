@@ -28,6 +28,10 @@ pub struct EditSample {
     pub mask: Vec<bool>,
     /// Whether this is an anchor sample (from an uncorrected successful rollout).
     pub anchor: bool,
+    /// The seam guide the chunk was sampled under, `f32[H][A]` (empty: sampled freely).
+    pub guide: Vec<f32>,
+    /// The guide's weight per row, `f32[H]` (empty: sampled freely).
+    pub guide_weights: Vec<f32>,
 }
 
 impl EditSample {
@@ -35,6 +39,60 @@ impl EditSample {
     pub fn gate_label(&self) -> bool {
         !self.anchor && self.mask.iter().any(|m| *m)
     }
+}
+
+/// The seam guides of a batch, row-major over its samples (weight 0 for every row of a sample
+/// sampled freely), applied after each Euler step as the inference process does
+/// ([`policy::seam_guide::pin_rows`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BatchGuide {
+    rows: Vec<f32>,
+    weights: Vec<f32>,
+}
+
+impl BatchGuide {
+    /// No guidance.
+    pub fn none() -> Self {
+        Self::default()
+    }
+
+    /// The guides of `batch` (`horizon` rows of `a` values each); none when no sample has one.
+    pub fn of(batch: &[&EditSample], horizon: usize, a: usize) -> Self {
+        if batch.iter().all(|s| s.guide_weights.is_empty()) {
+            return Self::none();
+        }
+        let mut g = Self {
+            rows: Vec::with_capacity(batch.len() * horizon * a),
+            weights: Vec::with_capacity(batch.len() * horizon),
+        };
+        for s in batch {
+            if s.guide_weights.is_empty() {
+                g.rows.extend(std::iter::repeat_n(0.0, horizon * a));
+                g.weights.extend(std::iter::repeat_n(0.0, horizon));
+            } else {
+                g.rows.extend_from_slice(&s.guide);
+                g.weights.extend_from_slice(&s.guide_weights);
+            }
+        }
+        g
+    }
+
+    /// Pins the guided rows of the batch state `x` (started at `x0`) at flow time `t`.
+    fn pin(&self, x: &mut [f32], x0: &[f32], t: f32) {
+        if !self.weights.is_empty() {
+            policy::seam_guide::pin_rows(x, x0, &self.rows, &self.weights, t);
+        }
+    }
+
+    /// How much of batch row `row` the head still decides (1 − its weight).
+    fn free(&self, row: usize) -> f64 {
+        self.weights.get(row).map_or(1.0, |w| 1.0 - f64::from(*w))
+    }
+}
+
+/// Flow time after Euler step `n` of `ode_steps`, computed as the runner does.
+fn time_after(n: usize, ode_steps: usize) -> f32 {
+    (n + 1) as f32 * (1.0 / ode_steps as f32)
 }
 
 /// Stage 1 settings, as [`FlowCorrectConfig::training`] derives them from the configuration
@@ -87,6 +145,15 @@ fn check_samples(samples: &[EditSample], head: &HeadMats) -> anyhow::Result<(usi
             "sample {i}: x0/target/mask must be {horizon}×{a} / {horizon}×{a} / {horizon}"
         );
         anyhow::ensure!(
+            (s.guide.is_empty() && s.guide_weights.is_empty())
+                || (s.guide.len() == horizon * a
+                    && s.guide_weights.len() == horizon
+                    && s.guide.iter().all(|v| v.is_finite())
+                    && s.guide_weights.iter().all(|w| (0.0..=1.0).contains(w))),
+            "sample {i}: the seam guide must be empty or {horizon}×{a} finite rows with \
+             {horizon} weights in [0, 1]"
+        );
+        anyhow::ensure!(
             s.cond.len() == cond_len,
             "sample {i}: cond has {} values, sample 0 has {cond_len}",
             s.cond.len()
@@ -101,8 +168,9 @@ fn check_samples(samples: &[EditSample], head: &HeadMats) -> anyhow::Result<(usi
     Ok((horizon, cond_len))
 }
 
-/// Runs the N-step ODE for a batch from `x0` with the head (adapted when `lora` is given) and
-/// returns the end points `f32[B][H][A]`.
+/// Runs the N-step ODE for a batch from `x0` with the head (adapted when `lora` is given),
+/// pinned by `guide` after each step, and returns the end points `f32[B][H][A]`.
+#[allow(clippy::too_many_arguments)]
 pub fn integrate(
     trunk: &mut dyn Trunk,
     head: &HeadMats,
@@ -111,6 +179,7 @@ pub fn integrate(
     cond: &[f32],
     batch: usize,
     ode_steps: usize,
+    guide: &BatchGuide,
 ) -> anyhow::Result<Vec<f32>> {
     let mut x = x0.to_vec();
     let dt = 1.0 / ode_steps as f32;
@@ -121,6 +190,7 @@ pub fn integrate(
             let (row, col) = (k / head.out(), k % head.out());
             *xk += dt * v[(row, col)] as f32;
         }
+        guide.pin(&mut x, x0, time_after(n, ode_steps));
     }
     Ok(x)
 }
@@ -141,6 +211,8 @@ pub fn batch_loss_and_grads(
     let b = batch.len();
     let cond: Vec<f32> = batch.iter().flat_map(|s| s.cond.iter().copied()).collect();
     let mut x: Vec<f32> = batch.iter().flat_map(|s| s.x0.iter().copied()).collect();
+    let x0 = x.clone();
+    let guide = BatchGuide::of(batch, horizon, a);
     let nf = ode_steps as f64;
     let dt = 1.0 / nf;
     let mut loss = 0.0;
@@ -154,6 +226,8 @@ pub fn batch_loss_and_grads(
             let c = weights[i] * w_n / (nf * horizon as f64);
             for t in 0..horizon {
                 let row = i * horizon + t;
+                // A pinned row's end point is the guide's whatever the head says there.
+                let c = c * guide.free(row);
                 for j in 0..a {
                     let xn = x[row * a + j] as f64;
                     let target_v = (s.target[t * a + j] as f64 - xn) / remaining;
@@ -167,6 +241,7 @@ pub fn batch_loss_and_grads(
         for (k, xk) in x.iter_mut().enumerate() {
             *xk += (dt * v[(k / a, k % a)]) as f32;
         }
+        guide.pin(&mut x, &x0, time_after(n, ode_steps));
     }
     Ok(loss)
 }

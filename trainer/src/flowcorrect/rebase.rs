@@ -21,7 +21,7 @@
 //! logged rows stay the reference, and they are counted.
 
 use super::base::BasePolicy;
-use super::flow_edit::{EditSample, integrate};
+use super::flow_edit::{BatchGuide, EditSample, integrate};
 use super::trunk::Trunk;
 use crate::dataset::corrections::CorrectionSample;
 use shm_types::action::Action;
@@ -74,6 +74,34 @@ pub struct Refusal {
     pub tolerance: f32,
 }
 
+/// The base policy's end points of the samples `run` (each under its seam guide), batched.
+fn base_end_points(
+    trunk: &mut dyn Trunk,
+    base: &BasePolicy,
+    samples: &[EditSample],
+    run: &[usize],
+    ode_steps: usize,
+) -> anyhow::Result<Vec<f32>> {
+    let Some(&first) = run.first() else {
+        return Ok(Vec::new());
+    };
+    let x0: Vec<f32> = run.iter().flat_map(|&i| samples[i].x0.clone()).collect();
+    let cond: Vec<f32> = run.iter().flat_map(|&i| samples[i].cond.clone()).collect();
+    let batch: Vec<&EditSample> = run.iter().map(|&i| &samples[i]).collect();
+    let a = base.head.out();
+    let guide = BatchGuide::of(&batch, samples[first].x0.len() / a, a);
+    integrate(
+        trunk,
+        &base.head,
+        None,
+        &x0,
+        &cond,
+        run.len(),
+        ode_steps,
+        &guide,
+    )
+}
+
 /// Re-runs the base ODE for every sample (`joined[i]` is the joined chunk of `samples[i]`),
 /// checks it against the logged rows and moves every kept sample's target onto the end point
 /// (see the module's documentation); the kept samples in their order and what was found.
@@ -98,13 +126,7 @@ pub fn rebase_on_end_points(
         adapted: samples.len() - run.len(),
         ..ReplayCheck::default()
     };
-    let ends = if run.is_empty() {
-        Vec::new()
-    } else {
-        let x0: Vec<f32> = run.iter().flat_map(|&i| samples[i].x0.clone()).collect();
-        let cond: Vec<f32> = run.iter().flat_map(|&i| samples[i].cond.clone()).collect();
-        integrate(trunk, &base.head, None, &x0, &cond, run.len(), ode_steps)?
-    };
+    let ends = base_end_points(trunk, base, &samples, &run, ode_steps)?;
     let per = ends.len() / run.len().max(1);
     let mut end_of: BTreeMap<usize, &[f32]> = BTreeMap::new();
     let mut refused: BTreeMap<PathBuf, Refusal> = BTreeMap::new();

@@ -6,7 +6,7 @@
 //! Synthetic trunk: `hidden = tanh(x Wxᵀ + P[h] + mean_T(cond) Wcᵀ + t·w_t)`, with x and t
 //! entering weakly (see [`SyntheticSpec::x_gain`]).
 
-use super::flow_edit::{EditSample, integrate};
+use super::flow_edit::{BatchGuide, EditSample, integrate};
 use super::lora::HeadMats;
 use super::trunk::{OrtTrunk, Trunk};
 use policy::graphs::HeadWeights;
@@ -211,6 +211,7 @@ impl SyntheticCase {
                 &cond,
                 1,
                 self.spec.ode_steps,
+                &BatchGuide::none(),
             )?;
             let target = if corrected {
                 base_end
@@ -227,6 +228,8 @@ impl SyntheticCase {
                 target,
                 mask: vec![corrected; h],
                 anchor: !corrected,
+                guide: Vec::new(),
+                guide_weights: Vec::new(),
             });
         }
         Ok(out)

@@ -91,6 +91,8 @@ fn write_episode_with(
             gate_open: false,
             policy_id: 9,
             adapter_id: 0,
+            guide: Vec::new(),
+            guide_weights: Vec::new(),
         })
         .unwrap();
         for (i, base) in a_base.iter().enumerate().skip(first).take(H_EXEC) {

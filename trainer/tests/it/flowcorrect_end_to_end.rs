@@ -134,6 +134,8 @@ pub(crate) fn write_episode(
             gate_open: false,
             policy_id: 1,
             adapter_id: 0,
+            guide: Vec::new(),
+            guide_weights: Vec::new(),
         })
         .unwrap();
         for (i, base) in a_base.iter().enumerate().take(H_EXEC) {

@@ -8,7 +8,7 @@ use policy::onnx_graph::to_bytes;
 use policy::package::AdapterPackage;
 use trainer::flowcorrect::config::FlowCorrectConfig;
 use trainer::flowcorrect::export::{AdapterContents, lora_from_safetensors, write_adapter};
-use trainer::flowcorrect::flow_edit::{EditSample, integrate};
+use trainer::flowcorrect::flow_edit::{BatchGuide, EditSample, integrate};
 use trainer::flowcorrect::head::{forward, tokens};
 use trainer::flowcorrect::lora::HeadMats;
 use trainer::flowcorrect::synthetic::{SyntheticCase, SyntheticSpec};
@@ -34,6 +34,7 @@ fn end_points(trunk: &mut OrtTrunk, f: &Fixture, s: &EditSample, adapted: bool) 
         &s.cond,
         1,
         f.case.spec.ode_steps,
+        &BatchGuide::none(),
     )
     .unwrap()
 }

@@ -93,6 +93,55 @@ fn sample_equals_the_ode_composed_by_hand_and_head_matches_reference() {
 }
 
 #[test]
+fn a_guided_sample_ends_on_its_pinned_rows_and_an_empty_guide_changes_nothing() {
+    use policy::seam_guide::SeamGuide;
+    let (_dir, _fx, pkg) = policy("guide");
+    let mut r = PolicyRunner::new(&pkg, 1).unwrap();
+    let obs = probe_observation(&pkg);
+    let x0 = probe_x0();
+    let mut free = Sample::default();
+    r.sample(&obs, &x0, &mut free).unwrap();
+    let mut none = Sample::default();
+    r.sample_guided(&obs, &x0, GateMode::Auto, Some(&SeamGuide::NONE), &mut none)
+        .unwrap();
+    assert_eq!(none, free, "a guide with no weight is no guide");
+
+    let mut g = SeamGuide::NONE;
+    for (k, row) in g.rows.iter_mut().enumerate().take(3) {
+        row.fill(0.1 * k as f32 - 0.3);
+    }
+    g.weights[..3].fill(1.0);
+    g.weights[3] = 0.5;
+    g.rows[3].fill(0.7);
+    let mut guided = Sample::default();
+    r.sample_guided(&obs, &x0, GateMode::Auto, Some(&g), &mut guided)
+        .unwrap();
+    for k in 0..3 {
+        assert_eq!(guided.x_final[k], g.rows[k], "row {k} ends on its guide");
+    }
+    // A half-pinned row moves towards its guide; an unpinned row ends where the trunk takes it.
+    let towards = |k: usize| {
+        (0..ACTION_DIM)
+            .map(|j| {
+                (guided.x_final[k][j] - g.rows[k][j]).abs()
+                    - (free.x_final[k][j] - g.rows[k][j]).abs()
+            })
+            .sum::<f32>()
+    };
+    assert!(
+        towards(3) < 0.0,
+        "row 3 is closer to its guide than sampled freely"
+    );
+
+    // A guide out of range is refused, not sampled.
+    g.weights[0] = 2.0;
+    let err = r
+        .sample_guided(&obs, &x0, GateMode::Auto, Some(&g), &mut guided)
+        .unwrap_err();
+    assert!(format!("{err:#}").contains("weight 0"), "{err:#}");
+}
+
+#[test]
 fn closed_gate_gives_the_base_policy_exactly_and_open_gate_the_merged_head() {
     let (tmp, fx, pkg) = policy("gate");
     let dir = tmp.path();

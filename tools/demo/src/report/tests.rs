@@ -55,6 +55,8 @@ fn episode(kind: EpisodeKind, outcome: Outcome, t0: u64, corrected: bool, adapte
             gate_open: adapter != 0 && k >= 3,
             policy_id: 1,
             adapter_id: if k >= 3 { adapter } else { 0 },
+            guide: Vec::new(),
+            guide_weights: Vec::new(),
         })
         .collect();
     Episode {

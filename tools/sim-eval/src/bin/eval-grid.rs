@@ -38,6 +38,9 @@ struct Args {
     /// ONNX Runtime intra-op threads per session.
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// Seam guidance, as the inference process takes it.
+    #[command(flatten)]
+    seam: inference::seam::SeamArgs,
 }
 
 /// One cell's line: successes, the envelope's clamps and the command's largest distance from
@@ -67,7 +70,8 @@ fn main() -> anyhow::Result<()> {
     let mut progress = print_cell;
     let result = match &a.policy {
         Some(p) => {
-            let mut src = PolicyChunkSource::load(p, a.adapter.as_deref(), a.threads)?;
+            let mut src = PolicyChunkSource::load(p, a.adapter.as_deref(), a.threads)?
+                .with_seam(a.seam.config());
             evaluate_grid(geometry, a.trials, a.seed, &mut src, &opts, &mut progress)?
         }
         None => {

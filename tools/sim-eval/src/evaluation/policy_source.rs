@@ -48,6 +48,13 @@ impl PolicyChunkSource {
         Ok(Self::new(runner))
     }
 
+    /// Guides each chunk by the one before it as `seam` says (the inference process's default
+    /// unless set).
+    pub fn with_seam(mut self, seam: inference::seam::SeamConfig) -> Self {
+        self.server.set_seam(seam);
+        self
+    }
+
     /// Sets the simulated latency.
     pub fn with_latency_ns(mut self, latency_ns: u64) -> Self {
         self.latency_ns = latency_ns;

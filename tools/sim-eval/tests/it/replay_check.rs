@@ -101,3 +101,87 @@ fn the_trainer_reproduces_every_recorded_chunk_and_refuses_an_episode_it_does_no
     println!("{why}");
     assert!(!kept.is_empty() && kept.iter().all(|j| j.episode != bad));
 }
+
+/// Rewrites `path` with the seam guide of chunk `seq` moved by 0.5 (normalised) in every entry.
+fn tamper_guide(path: &Path, seq: u64) {
+    let ep = Episode::read(path).unwrap();
+    let mut w = EpisodeWriter::create(path, &ep.meta).unwrap();
+    for o in &ep.observations {
+        w.observation(o).unwrap();
+    }
+    for c in &ep.chunks {
+        let mut c = c.clone();
+        if c.seq == seq {
+            c.guide.iter_mut().flatten().for_each(|v| *v += 0.5);
+        }
+        w.chunk(&c).unwrap();
+    }
+    for s in &ep.steps {
+        w.step(s).unwrap();
+    }
+    w.finish(ep.meta.outcome.unwrap_or(Outcome::Failure))
+        .unwrap();
+}
+
+#[test]
+fn with_seam_guidance_every_chunk_records_its_guide_and_the_trainer_reproduces_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("episodes");
+    let g = TaskGeometry::paper(TaskKind::PickPlace);
+    let seam = inference::seam::SeamConfig {
+        enabled: true,
+        decay_rows: 2,
+    };
+    let mut src = PolicyChunkSource::load(&policy(), None, 1)
+        .unwrap()
+        .with_seam(seam);
+    let got = collect(g, 3, 2, 0, 11, TeacherConfig::default(), &mut src, &dir).unwrap();
+    assert_eq!(got.corrected.len(), 2);
+
+    // Every chunk after an episode's first was guided, the rows due before its start fully,
+    // and those rows end exactly at their guide (the chunk before at the same times).
+    let (check, kept) = replay(&dir);
+    assert!(check.refused.is_empty(), "{:?}", check.refused);
+    assert!(check.checked >= 16, "{check:?}");
+    assert!(check.worst <= 1e-5, "{check:?}");
+    let guided: Vec<&CorrectionSample> = kept.iter().filter(|j| j.chunk_seq > 1).collect();
+    assert!(!guided.is_empty());
+    let base = BasePolicy::load(&policy()).unwrap();
+    for j in &guided {
+        assert_eq!(
+            j.guide_weights.len(),
+            shm_types::dims::H_PRED,
+            "{}",
+            j.chunk_seq
+        );
+        assert_eq!(j.guide_weights[0], 1.0, "chunk {}", j.chunk_seq);
+        // The position (the recorded rotation is re-orthonormalised on the wire).
+        let row0 = base.actions.normalize(&j.a_base[0]);
+        let off = row0[..3]
+            .iter()
+            .zip(&j.guide[0][..3])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            off <= 1e-4,
+            "chunk {}: row 0 is {off} from its guide",
+            j.chunk_seq
+        );
+    }
+    assert!(
+        kept.iter()
+            .filter(|j| j.chunk_seq == 1)
+            .all(|j| j.guide_weights.is_empty()),
+        "an episode's first chunk has nothing to follow"
+    );
+
+    // A guide that is not the one the chunk was sampled under is found by the replay.
+    let bad = got.corrected[0].1.clone();
+    tamper_guide(&bad, 4);
+    let (check, _) = replay(&dir);
+    assert_eq!(check.refused.len(), 1, "{:?}", check.refused);
+    assert_eq!(
+        (&check.refused[0].episode, check.refused[0].chunk_seq),
+        (&bad, 4)
+    );
+}
