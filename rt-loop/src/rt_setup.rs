@@ -32,7 +32,9 @@ pub enum Pacing {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RtConfig {
-    /// What starts a cycle: `timer` or `robot`.
+    /// What starts a cycle: `robot` (the default: the controller's state, as a robot's
+    /// driver runs it; over 10 minutes on the simulator 0 cycles without a new command,
+    /// against 429 timer-paced) or `timer`. A link that cannot be waited on keeps the timer.
     pub pacing: Pacing,
     /// SCHED_FIFO priority (1–99); 0 keeps normal scheduling.
     pub priority: i32,
@@ -57,7 +59,7 @@ pub const DEFAULT_WARM_UP_US: u32 = 200;
 impl Default for RtConfig {
     fn default() -> Self {
         Self {
-            pacing: Pacing::Timer,
+            pacing: Pacing::Robot,
             priority: 80,
             cpu: -1,
             lock_memory: true,
