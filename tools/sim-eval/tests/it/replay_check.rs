@@ -4,7 +4,7 @@
 //! simulated clock starts there), and a recording with one chunk it does not reproduce is
 //! refused whole, named with that chunk, while the others train.
 
-use shm_types::episode::{Episode, EpisodeWriter, Outcome};
+use shm_types::episode::{ChunkRecord, Episode, EpisodeWriter, Outcome};
 use sim_eval::evaluation::PolicyChunkSource;
 use sim_eval::evaluation::correction::collect;
 use std::path::Path;
@@ -50,8 +50,8 @@ fn replay(dir: &Path) -> (ReplayCheck, Vec<CorrectionSample>) {
     (check, kept_joined)
 }
 
-/// Rewrites `path` with the x0 of chunk `seq` moved by 0.5 (normalised) in every entry.
-fn tamper(path: &Path, seq: u64) {
+/// Rewrites `path` with chunk `seq` changed by `edit`.
+fn rewrite_chunk(path: &Path, seq: u64, edit: impl Fn(&mut ChunkRecord)) {
     let ep = Episode::read(path).unwrap();
     let mut w = EpisodeWriter::create(path, &ep.meta).unwrap();
     for o in &ep.observations {
@@ -60,7 +60,7 @@ fn tamper(path: &Path, seq: u64) {
     for c in &ep.chunks {
         let mut c = c.clone();
         if c.seq == seq {
-            c.x0.iter_mut().flatten().for_each(|v| *v += 0.5);
+            edit(&mut c);
         }
         w.chunk(&c).unwrap();
     }
@@ -69,6 +69,20 @@ fn tamper(path: &Path, seq: u64) {
     }
     w.finish(ep.meta.outcome.unwrap_or(Outcome::Failure))
         .unwrap();
+}
+
+/// Rewrites `path` with the x0 of chunk `seq` moved by 0.5 (normalised) in every entry.
+fn tamper(path: &Path, seq: u64) {
+    rewrite_chunk(path, seq, |c| {
+        c.x0.iter_mut().flatten().for_each(|v| *v += 0.5)
+    });
+}
+
+/// Rewrites `path` with the seam guide of chunk `seq` moved by 0.5 (normalised) in every entry.
+fn tamper_guide(path: &Path, seq: u64) {
+    rewrite_chunk(path, seq, |c| {
+        c.guide.iter_mut().flatten().for_each(|v| *v += 0.5)
+    });
 }
 
 #[test]
@@ -100,27 +114,6 @@ fn the_trainer_reproduces_every_recorded_chunk_and_refuses_an_episode_it_does_no
     assert!(why.deviation.is_none_or(|d| d > 1e-2), "{why}");
     println!("{why}");
     assert!(!kept.is_empty() && kept.iter().all(|j| j.episode != bad));
-}
-
-/// Rewrites `path` with the seam guide of chunk `seq` moved by 0.5 (normalised) in every entry.
-fn tamper_guide(path: &Path, seq: u64) {
-    let ep = Episode::read(path).unwrap();
-    let mut w = EpisodeWriter::create(path, &ep.meta).unwrap();
-    for o in &ep.observations {
-        w.observation(o).unwrap();
-    }
-    for c in &ep.chunks {
-        let mut c = c.clone();
-        if c.seq == seq {
-            c.guide.iter_mut().flatten().for_each(|v| *v += 0.5);
-        }
-        w.chunk(&c).unwrap();
-    }
-    for s in &ep.steps {
-        w.step(s).unwrap();
-    }
-    w.finish(ep.meta.outcome.unwrap_or(Outcome::Failure))
-        .unwrap();
 }
 
 #[test]
