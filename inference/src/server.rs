@@ -189,16 +189,6 @@ impl Server {
         self.seam = seam;
     }
 
-    /// The seam guidance in use.
-    pub fn seam(&self) -> SeamConfig {
-        self.seam
-    }
-
-    /// The guide the last chunk was sampled under.
-    pub fn last_guide(&self) -> &SeamGuide {
-        &self.guide
-    }
-
     /// Guards every adapted chunk with `guard` (none: adapted chunks are sent as they come).
     pub fn set_guard(&mut self, guard: Option<AdapterGuard>) {
         self.guard = guard;
