@@ -235,6 +235,14 @@ fn start(args: &Args) -> anyhow::Result<Serving> {
         "inference: policy {policy_id:016x} from {}",
         args.policy.display()
     );
+    let seam = args.seam.config();
+    if seam.enabled {
+        eprintln!(
+            "inference: seam guidance on: rows due before a chunk's start pinned to the chunk \
+             before it, {} more with falling weights",
+            seam.decay_rows
+        );
+    }
     Ok(Serving {
         server,
         loader,
