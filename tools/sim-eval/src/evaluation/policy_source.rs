@@ -113,6 +113,9 @@ pub struct PolicyTaskArgs {
     /// Task name.
     #[arg(long, default_value = "pick-place")]
     pub task: String,
+    /// Seam guidance, as the inference process takes it.
+    #[command(flatten)]
+    pub seam: inference::seam::SeamArgs,
 }
 
 impl PolicyTaskArgs {
@@ -123,8 +126,9 @@ impl PolicyTaskArgs {
         Ok(tabletop::task::TaskGeometry::paper(kind))
     }
 
-    /// The base policy as a chunk source (one ONNX Runtime thread).
+    /// The base policy as a chunk source (one ONNX Runtime thread), guided as `--seam-guide`
+    /// says.
     pub fn source(&self) -> anyhow::Result<PolicyChunkSource> {
-        PolicyChunkSource::load(&self.policy, None, 1)
+        Ok(PolicyChunkSource::load(&self.policy, None, 1)?.with_seam(self.seam.config()))
     }
 }
