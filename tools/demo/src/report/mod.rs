@@ -65,9 +65,22 @@ impl StoryEpisode {
     /// the command's largest distance from the corrected target. `None` when the recording
     /// carries no per-step control figures.
     pub fn control(&self) -> Option<CommandStats> {
+        self.control_after(0)
+    }
+
+    /// [`Self::control`] over the steps stamped at least `opening_ns` after the rollout's
+    /// first step (the opening move left out); `None` when no such step carries figures.
+    pub fn control_after(&self, opening_ns: u64) -> Option<CommandStats> {
+        let start = self.episode.steps.first()?.stamp_ns;
         let mut all = CommandStats::default();
         let mut any = false;
-        for c in self.episode.steps.iter().filter_map(|s| s.control.as_ref()) {
+        for c in self
+            .episode
+            .steps
+            .iter()
+            .filter(|s| s.stamp_ns >= start.saturating_add(opening_ns))
+            .filter_map(|s| s.control.as_ref())
+        {
             any = true;
             all.absorb_step(c);
         }

@@ -177,7 +177,7 @@ fn control_loop_section(m: &mut String, input: &ReportInput) {
 const DISTANCE_NOTE: &str = "The distance is how far the command lags the policy's target: \
 the bundled policy's chunks ask for up to 0.4–1.5 m/s between rows (its demonstrations move at \
 up to 0.47 m/s) where the envelope allows 0.25 m/s, so the command falls behind, most in a \
-rollout's first second; and where a new chunk starts centimetres from where the one before had \
+rollout's opening move; and where a new chunk starts centimetres from where the one before had \
 the target. `target/release/episode-table <episode.mcap>` prints the distance step by step \
 (column `dev mm`), `--chunks` each seam's jump (column `seam mm`).";
 
@@ -224,26 +224,32 @@ fn reference_line(input: &ReportInput) -> Option<String> {
 fn envelope_lines(input: &ReportInput) -> Vec<String> {
     let mut sums = [CommandStats::default(); 2];
     let mut within = [(0usize, 0usize); 2];
+    let mut after = [0.0f64; 2];
     for e in &input.episodes {
         if let Some(c) = e.control() {
             let k = usize::from(e.corrected_steps() > 0);
             sums[k].absorb(&c);
             within[k].0 += usize::from(c.max_deviation_m <= PATH_TOLERANCE_M);
             within[k].1 += 1;
+            if let Some(rest) = e.control_after(OPENING_NS) {
+                after[k] = after[k].max(rest.max_deviation_m);
+            }
         }
     }
     ["without", "with"]
         .iter()
-        .zip(sums.iter().zip(within))
-        .filter(|(_, (c, _))| c.servo_cycles > 0)
-        .map(|(name, (c, (inside, n)))| {
+        .zip(sums.iter().zip(within).zip(after))
+        .filter(|(_, ((c, _), _))| c.servo_cycles > 0)
+        .map(|(name, ((c, (inside, n)), rest))| {
             format!(
-                "Rollouts {name} a correction: the envelope clamped {} of {} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm ({inside} of {n} rollouts within {:.0} mm).",
+                "Rollouts {name} a correction: the envelope clamped {} of {} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm ({inside} of {n} rollouts within {:.0} mm), {:.1} mm after the first {:.1} s of each rollout (the opening move).",
                 c.clamped_cycles,
                 c.servo_cycles,
                 100.0 * c.clamped_share(),
                 c.max_deviation_m * 1e3,
-                PATH_TOLERANCE_M * 1e3
+                PATH_TOLERANCE_M * 1e3,
+                rest * 1e3,
+                OPENING_NS as f64 * 1e-9
             )
         })
         .collect()
@@ -252,6 +258,11 @@ fn envelope_lines(input: &ReportInput) -> Vec<String> {
 /// How far the command may stay from the policy's (corrected) target for a rollout to count
 /// as executed as planned, m.
 const PATH_TOLERANCE_M: f64 = 0.005;
+
+/// The opening move of a rollout, ns: the bundled policy's first chunk moves at its
+/// demonstrations' opening speed, which the envelope does not allow, and the command lags it
+/// by 11–18 cm there; the distance after it is reported apart.
+const OPENING_NS: u64 = 1_500_000_000;
 
 /// "Figures": each picture drawn, then those that could not be drawn and why.
 fn figures_section(m: &mut String, files: &ReportFiles) {

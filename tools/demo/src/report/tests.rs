@@ -38,7 +38,14 @@ fn episode(kind: EpisodeKind, outcome: Outcome, t0: u64, corrected: bool, adapte
                 control: Some(StepControl {
                     cycles: if i == 0 { 40 } else { 12 },
                     clamped_cycles: u32::from(mask),
-                    max_deviation_m: if mask { 0.002 } else { 0.001 },
+                    // The opening move lags by 5 cm, the rest by a millimetre or two.
+                    max_deviation_m: if i < 5 {
+                        0.05
+                    } else if mask {
+                        0.002
+                    } else {
+                        0.001
+                    },
                 }),
             }
         })
@@ -223,9 +230,8 @@ fn writes_every_picture_and_the_summary() {
     };
     let cycles = |k: usize| k * (40 + 59 * 12);
     assert!(md.contains(&format!(
-        "Rollouts without a correction: the envelope clamped 0 of {} cycles (0.00 %); the command's largest distance from the corrected target 1.0 mm ({} of {} rollouts within 5 mm).",
+        "Rollouts without a correction: the envelope clamped 0 of {} cycles (0.00 %); the command's largest distance from the corrected target 50.0 mm (0 of {} rollouts within 5 mm), 1.0 mm after the first 1.5 s of each rollout (the opening move).",
         cycles(n(false)),
-        n(false),
         n(false)
     )), "{md}");
     assert!(
@@ -240,7 +246,14 @@ fn writes_every_picture_and_the_summary() {
         )),
         "{md}"
     );
-    assert!(md.contains("| 20 of 748 cycles (2.7 %) | 2.0 mm |"), "{md}");
+    assert!(
+        md.contains("| 20 of 748 cycles (2.7 %) | 50.0 mm |"),
+        "{md}"
+    );
+    assert!(
+        md.contains("2.0 mm after the first 1.5 s of each rollout (the opening move)."),
+        "{md}"
+    );
     if std::env::var_os("KEEPREPORT").is_some() {
         eprintln!("report kept in {}", tmp.keep().join("report").display());
     }
