@@ -242,7 +242,7 @@ fn envelope_lines(input: &ReportInput) -> Vec<String> {
         .filter(|(_, ((c, _), _))| c.servo_cycles > 0)
         .map(|(name, ((c, (inside, n)), rest))| {
             format!(
-                "Rollouts {name} a correction: the envelope clamped {} of {} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm ({inside} of {n} rollouts within {:.0} mm), {:.1} mm after the first {:.1} s of each rollout (the opening move).",
+                "Rollouts {name} a correction: the envelope clamped {} of {} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm ({inside} of {n} rollouts within {:.0} mm), {:.1} mm after each rollout's opening move (its first {:.1} s).",
                 c.clamped_cycles,
                 c.servo_cycles,
                 100.0 * c.clamped_share(),

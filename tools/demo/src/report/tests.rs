@@ -230,7 +230,7 @@ fn writes_every_picture_and_the_summary() {
     };
     let cycles = |k: usize| k * (40 + 59 * 12);
     assert!(md.contains(&format!(
-        "Rollouts without a correction: the envelope clamped 0 of {} cycles (0.00 %); the command's largest distance from the corrected target 50.0 mm (0 of {} rollouts within 5 mm), 1.0 mm after the first 1.5 s of each rollout (the opening move).",
+        "Rollouts without a correction: the envelope clamped 0 of {} cycles (0.00 %); the command's largest distance from the corrected target 50.0 mm (0 of {} rollouts within 5 mm), 1.0 mm after each rollout's opening move (its first 1.5 s).",
         cycles(n(false)),
         n(false)
     )), "{md}");
@@ -251,7 +251,7 @@ fn writes_every_picture_and_the_summary() {
         "{md}"
     );
     assert!(
-        md.contains("2.0 mm after the first 1.5 s of each rollout (the opening move)."),
+        md.contains("2.0 mm after each rollout's opening move (its first 1.5 s)."),
         "{md}"
     );
     if std::env::var_os("KEEPREPORT").is_some() {
