@@ -224,7 +224,8 @@ fn start(args: &Args) -> anyhow::Result<Serving> {
     let policy_id = runner.policy_id();
     let mut server = Server::new(runner, args.seed);
     server.set_guard(args.guard_distance_m.map(AdapterGuard::new));
-    server.set_seam(args.seam.config());
+    let seam = args.seam.config();
+    server.set_seam(seam);
     if let Some(dir) = &args.record {
         server.set_recorder(Recorder::start(dir)?);
     }
@@ -235,7 +236,6 @@ fn start(args: &Args) -> anyhow::Result<Serving> {
         "inference: policy {policy_id:016x} from {}",
         args.policy.display()
     );
-    let seam = args.seam.config();
     if seam.enabled {
         eprintln!(
             "inference: seam guidance on: rows due before a chunk's start pinned to the chunk \

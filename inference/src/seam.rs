@@ -33,14 +33,6 @@ impl Default for SeamConfig {
     }
 }
 
-impl SeamConfig {
-    /// No guidance.
-    pub const OFF: Self = Self {
-        enabled: false,
-        decay_rows: 0,
-    };
-}
-
 /// The command-line form of [`SeamConfig`], shared by `inference` and the evaluation tools so
 /// that live and simulated-clock runs are guided alike.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::Args)]
@@ -190,7 +182,7 @@ mod tests {
         m.remember(1, ACTION_PERIOD_NS * 100, 1, &ramp());
         m.guide(&cfg, 2, ACTION_PERIOD_NS * 110, 1, &mut g);
         assert!(!g.is_active(), "another episode");
-        m.guide(&SeamConfig::OFF, 1, ACTION_PERIOD_NS * 110, 1, &mut g);
+        m.guide(&SeamConfig::default(), 1, ACTION_PERIOD_NS * 110, 1, &mut g);
         assert!(!g.is_active(), "off");
         m.guide(&cfg, 1, ACTION_PERIOD_NS * 200, 1, &mut g);
         assert!(!g.is_active(), "no overlap");

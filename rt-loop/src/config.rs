@@ -181,7 +181,8 @@ impl LoopConfig {
                 self.rt.priority
             )));
         }
-        // A lead of a period or more would warm before the previous cycle ran.
+        // A lead of half a period or more would warm closer to the previous cycle than to
+        // the one it is for.
         let period_us = shm_types::dims::CONTROL_PERIOD_NS / 1_000;
         if u64::from(self.rt.warm_up_us) >= period_us / 2 {
             return Err(ConfigError::Invalid(format!(

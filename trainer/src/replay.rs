@@ -5,39 +5,16 @@
 //! teach the adapter edits the policy never made; `trainer replay-check` reports the worst
 //! deviation and every chunk that could not be checked.
 
-use crate::dataset::corrections::history;
+use crate::dataset::corrections::{chunk_guide, history};
 use crate::dataset::downsample::farthest_point_sample;
 use anyhow::Context;
 use policy::package::{AdapterPackage, PolicyPackage};
 use policy::runner::{Adapter, ChunkMatrix, GateMode, Observation, PolicyRunner, Sample};
-use policy::seam_guide::SeamGuide;
 use shm_types::action::Action;
 use shm_types::dims::{H_PRED, K_OBS};
 use shm_types::episode::{ChunkRecord, Episode, list_episodes};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-
-/// The seam guide a chunk record was sampled under (`None`: sampled freely), or why it cannot
-/// be one.
-pub fn record_guide(c: &ChunkRecord) -> Result<Option<SeamGuide>, String> {
-    if c.guide_weights.is_empty() && c.guide.is_empty() {
-        return Ok(None);
-    }
-    if c.guide.len() != H_PRED || c.guide_weights.len() != H_PRED {
-        return Err(format!(
-            "seam guide of {} rows and {} weights",
-            c.guide.len(),
-            c.guide_weights.len()
-        ));
-    }
-    let mut g = SeamGuide::NONE;
-    for (dst, src) in g.rows.iter_mut().zip(&c.guide) {
-        *dst = *src;
-    }
-    g.weights.copy_from_slice(&c.guide_weights);
-    g.check()?;
-    Ok(Some(g))
-}
 
 /// What a replay found.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -132,7 +109,7 @@ impl Replayer {
         for (row, logged) in x0.iter_mut().zip(&c.x0) {
             *row = *logged;
         }
-        let guide = record_guide(c)?;
+        let guide = chunk_guide(c)?;
         let mut out = Sample::default();
         self.runner
             .sample_guided(&obs, &x0, GateMode::Auto, guide.as_ref(), &mut out)

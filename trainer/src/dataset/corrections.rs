@@ -12,6 +12,7 @@
 //! arrived) likewise take the first executed step's offset. The observation history is the K
 //! newest observations at or before the chunk's observation stamp.
 
+use policy::seam_guide::SeamGuide;
 use shm_types::action::Action;
 use shm_types::dims::{ACTION_PERIOD_NS, H_PRED, K_OBS};
 use shm_types::episode::{
@@ -201,9 +202,10 @@ pub enum JoinFailure {
     /// The corrected actions hold NaN or infinity.
     #[error("NaN or infinity in a_corr")]
     NonFiniteCorrection,
-    /// The chunk's seam guide does not hold H finite rows with weights in [0, 1].
+    /// The chunk's seam guide does not hold H rows and H weights in [0, 1], every pinned row
+    /// finite.
     #[error(
-        "its seam guide has {rows} rows and {weights} weights (need {} each, finite, weights in [0, 1])",
+        "its seam guide has {rows} rows and {weights} weights (need {} each, weights in [0, 1], pinned rows finite)",
         H_PRED
     )]
     Guide {
@@ -252,6 +254,28 @@ pub fn join_chunk(
     })
 }
 
+/// The seam guide a chunk record was sampled under (`None`: sampled freely), or why it cannot
+/// be one.
+pub fn chunk_guide(c: &ChunkRecord) -> Result<Option<SeamGuide>, String> {
+    if c.guide_weights.is_empty() && c.guide.is_empty() {
+        return Ok(None);
+    }
+    if c.guide.len() != H_PRED || c.guide_weights.len() != H_PRED {
+        return Err(format!(
+            "seam guide of {} rows and {} weights",
+            c.guide.len(),
+            c.guide_weights.len()
+        ));
+    }
+    let mut g = SeamGuide::NONE;
+    for (dst, src) in g.rows.iter_mut().zip(&c.guide) {
+        *dst = *src;
+    }
+    g.weights.copy_from_slice(&c.guide_weights);
+    g.check()?;
+    Ok(Some(g))
+}
+
 /// Checks that the chunk holds H finite rows of x0 and a_base.
 fn check_chunk(chunk: &ChunkRecord) -> Result<(), JoinFailure> {
     if chunk.x0.len() != H_PRED || chunk.a_base.len() != H_PRED {
@@ -269,14 +293,11 @@ fn check_chunk(chunk: &ChunkRecord) -> Result<(), JoinFailure> {
     {
         return Err(JoinFailure::NonFiniteChunk);
     }
-    let (rows, weights) = (chunk.guide.len(), chunk.guide_weights.len());
-    let guide_ok = (rows == 0 && weights == 0)
-        || (rows == H_PRED
-            && weights == H_PRED
-            && chunk.guide.iter().flatten().all(|v| v.is_finite())
-            && chunk.guide_weights.iter().all(|w| (0.0..=1.0).contains(w)));
-    if !guide_ok {
-        return Err(JoinFailure::Guide { rows, weights });
+    if chunk_guide(chunk).is_err() {
+        return Err(JoinFailure::Guide {
+            rows: chunk.guide.len(),
+            weights: chunk.guide_weights.len(),
+        });
     }
     Ok(())
 }
@@ -440,4 +461,48 @@ pub fn load_corrections(dir: &Path, selection: &Selection) -> anyhow::Result<Cor
         set.anchors = keep;
     }
     Ok(set)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn chunk(guide: usize, weights: Vec<f32>) -> ChunkRecord {
+        ChunkRecord {
+            seq: 1,
+            start_stamp_ns: 0,
+            first_index: 1,
+            observation_stamp_ns: 0,
+            x0: vec![[0.0; 10]; H_PRED],
+            a_base: vec![[0.0; 10]; H_PRED],
+            gate_alpha: 0.0,
+            gate_open: false,
+            policy_id: 1,
+            adapter_id: 0,
+            guide: vec![[0.5; 10]; guide],
+            guide_weights: weights,
+        }
+    }
+
+    #[test]
+    fn a_chunk_s_seam_guide_is_none_whole_or_refused() {
+        assert_eq!(chunk_guide(&chunk(0, vec![])), Ok(None));
+        assert!(check_chunk(&chunk(0, vec![])).is_ok());
+        let mut w = vec![0.0; H_PRED];
+        w[0] = 1.0;
+        let g = chunk_guide(&chunk(H_PRED, w.clone())).unwrap().unwrap();
+        assert_eq!((g.weights[0], g.rows[0][3]), (1.0, 0.5));
+        for bad in [chunk(H_PRED - 1, w.clone()), chunk(H_PRED, vec![1.0; 3]), {
+            let mut c = chunk(H_PRED, w.clone());
+            c.guide_weights[2] = 1.5;
+            c
+        }] {
+            assert!(chunk_guide(&bad).is_err());
+            assert!(
+                matches!(check_chunk(&bad), Err(JoinFailure::Guide { .. })),
+                "{:?}",
+                (bad.guide.len(), &bad.guide_weights)
+            );
+        }
+    }
 }
