@@ -403,3 +403,54 @@ fn misstamped_steps_and_corrupt_files_are_reported() {
     );
     assert_eq!(with_corrupt.uncorrected.len(), set.uncorrected.len());
 }
+
+#[test]
+fn a_chunk_whose_seam_guide_is_malformed_is_skipped_with_the_reason() {
+    use trainer::dataset::corrections::chunk_guide;
+    let tmp = temp("guide");
+    let d = tmp.path();
+    let path = d.join("guided.mcap");
+    write_episode(
+        &path,
+        EpisodeKind::CorrectedRollout,
+        Outcome::Failure,
+        &[],
+        1,
+        |_, i| i == 2,
+    );
+    let mut ep = shm_types::episode::Episode::read(&path).unwrap();
+    assert_eq!(chunk_guide(&ep.chunks[0]), Ok(None), "sampled freely");
+    let mut weights = vec![0.0; H_PRED];
+    weights[0] = 1.0;
+    ep.chunks[0].guide = vec![[0.5; 10]; H_PRED];
+    ep.chunks[0].guide_weights = weights;
+    let g = chunk_guide(&ep.chunks[0]).unwrap().unwrap();
+    assert_eq!((g.weights[0], g.rows[0][3]), (1.0, 0.5));
+    // Bad shapes and weights out of range are refused; the join names the guide.
+    let mut bad = ep.chunks[0].clone();
+    bad.guide_weights[2] = 1.5;
+    assert!(chunk_guide(&bad).is_err());
+    bad.guide_weights.truncate(3);
+    assert!(chunk_guide(&bad).is_err());
+    ep.chunks[0] = bad;
+    let mut w = EpisodeWriter::create(&path, &ep.meta).unwrap();
+    for o in &ep.observations {
+        w.observation(o).unwrap();
+    }
+    for c in &ep.chunks {
+        w.chunk(c).unwrap();
+    }
+    for s in &ep.steps {
+        w.step(s).unwrap();
+    }
+    w.finish(Outcome::Failure).unwrap();
+    let set = load_corrections(d, &Selection::default()).unwrap();
+    assert!(set.corrections.is_empty());
+    assert!(
+        set.skipped
+            .iter()
+            .any(|s| s.contains("seam guide has 14 rows and 3 weights")),
+        "{:?}",
+        set.skipped
+    );
+}
