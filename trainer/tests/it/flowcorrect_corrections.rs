@@ -354,23 +354,22 @@ fn write_episode_raw(
     )
 }
 
-#[test]
-fn misstamped_steps_and_corrupt_files_are_reported() {
-    let tmp = temp("bad");
-    let d = tmp.path();
-    let path = d.join("late.mcap");
+/// A failed corrected rollout of one chunk (row 2 corrected) written to `path`, read back.
+fn failed_corrected_episode(path: &std::path::Path) -> shm_types::episode::Episode {
     write_episode(
-        &path,
+        path,
         EpisodeKind::CorrectedRollout,
         Outcome::Failure,
         &[],
         1,
         |_, i| i == 2,
     );
-    // Rewrite with a step stamped a full period late.
-    let mut ep = shm_types::episode::Episode::read(&path).unwrap();
-    ep.steps[2].stamp_ns += ACTION_PERIOD_NS;
-    let mut w = EpisodeWriter::create(&path, &ep.meta).unwrap();
+    shm_types::episode::Episode::read(path).unwrap()
+}
+
+/// Writes `ep` to `path` again (after a test changed it), as a failed rollout.
+fn rewrite(path: &std::path::Path, ep: &shm_types::episode::Episode) {
+    let mut w = EpisodeWriter::create(path, &ep.meta).unwrap();
     for o in &ep.observations {
         w.observation(o).unwrap();
     }
@@ -381,6 +380,17 @@ fn misstamped_steps_and_corrupt_files_are_reported() {
         w.step(s).unwrap();
     }
     w.finish(Outcome::Failure).unwrap();
+}
+
+#[test]
+fn misstamped_steps_and_corrupt_files_are_reported() {
+    let tmp = temp("bad");
+    let d = tmp.path();
+    let path = d.join("late.mcap");
+    // Rewrite with a step stamped a full period late.
+    let mut ep = failed_corrected_episode(&path);
+    ep.steps[2].stamp_ns += ACTION_PERIOD_NS;
+    rewrite(&path, &ep);
     let set = load_corrections(d, &Selection::default()).unwrap();
     assert!(set.corrections.is_empty());
     assert!(
@@ -410,15 +420,7 @@ fn a_chunk_whose_seam_guide_is_malformed_is_skipped_with_the_reason() {
     let tmp = temp("guide");
     let d = tmp.path();
     let path = d.join("guided.mcap");
-    write_episode(
-        &path,
-        EpisodeKind::CorrectedRollout,
-        Outcome::Failure,
-        &[],
-        1,
-        |_, i| i == 2,
-    );
-    let mut ep = shm_types::episode::Episode::read(&path).unwrap();
+    let mut ep = failed_corrected_episode(&path);
     assert_eq!(chunk_guide(&ep.chunks[0]), Ok(None), "sampled freely");
     let mut weights = vec![0.0; H_PRED];
     weights[0] = 1.0;
@@ -433,17 +435,7 @@ fn a_chunk_whose_seam_guide_is_malformed_is_skipped_with_the_reason() {
     bad.guide_weights.truncate(3);
     assert!(chunk_guide(&bad).is_err());
     ep.chunks[0] = bad;
-    let mut w = EpisodeWriter::create(&path, &ep.meta).unwrap();
-    for o in &ep.observations {
-        w.observation(o).unwrap();
-    }
-    for c in &ep.chunks {
-        w.chunk(c).unwrap();
-    }
-    for s in &ep.steps {
-        w.step(s).unwrap();
-    }
-    w.finish(Outcome::Failure).unwrap();
+    rewrite(&path, &ep);
     let set = load_corrections(d, &Selection::default()).unwrap();
     assert!(set.corrections.is_empty());
     assert!(
