@@ -19,9 +19,11 @@ pub struct SceneDemosArgs {
     /// Output folder (one sub-folder per task).
     #[arg(long, default_value = "data/demos")]
     pub out: PathBuf,
-    /// Where the demonstrations are placed: `random` (each uniformly in the workspace) or
-    /// `lattice` (one per cell of a lattice over the workspace, at a random point of it).
-    #[arg(long, default_value = "random", value_parser = ["random", "lattice"])]
+    /// Where the demonstrations are placed: `random` (each uniformly in the workspace),
+    /// `lattice` (one per cell of a lattice over the workspace, at a random point of it) or
+    /// `stagger` (a rank-1 lattice: each demonstration in a strip of its own along x and
+    /// along y).
+    #[arg(long, default_value = "random", value_parser = ["random", "lattice", "stagger"])]
     pub spread: String,
     /// How the expert varies between demonstrations: `person` (speed, heights, swing, pause,
     /// depth and wrist yaw drawn per demonstration) or `steady` (one nominal way, only the

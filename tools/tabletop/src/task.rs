@@ -178,17 +178,24 @@ pub enum Spread {
     /// of its cell (along each side): spread over the whole workspace, as a person
     /// demonstrating would spread them.
     Lattice,
+    /// A rank-1 lattice: demonstration k of n lies in strip k of n along y and in strip
+    /// (k·s mod n) along x (s the step nearest n/φ that is coprime with n), at a random point
+    /// of the middle half of its strip on each axis. Every demonstration has an x and a y of
+    /// its own, so the policy sees n positions along each axis (the 2 × 4 lattice shows 2 along
+    /// x: nothing in its data says how to grasp between them), edges included.
+    Stagger,
 }
 
 impl Spread {
-    /// Both, in the order `--spread` lists them.
-    pub const ALL: [Spread; 2] = [Spread::Random, Spread::Lattice];
+    /// Every spread, in the order `--spread` lists them.
+    pub const ALL: [Spread; 3] = [Spread::Random, Spread::Lattice, Spread::Stagger];
 
     /// The name on command lines.
     pub fn name(self) -> &'static str {
         match self {
             Spread::Random => "random",
             Spread::Lattice => "lattice",
+            Spread::Stagger => "stagger",
         }
     }
 
@@ -213,7 +220,34 @@ pub fn demo_placement(spread: Spread, k: usize, count: usize, rng: &mut impl Rng
                 + (row as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_Y / rows as f64;
             Placement::at(x, y)
         }
+        Spread::Stagger => {
+            let n = count.max(1);
+            let step = stagger_step(n);
+            let (row, col) = (k % n, (k % n) * step % n);
+            let x = WORKSPACE_CENTRE[0] - WORKSPACE_X / 2.0
+                + (col as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_X / n as f64;
+            let y = WORKSPACE_CENTRE[1] - WORKSPACE_Y / 2.0
+                + (row as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_Y / n as f64;
+            Placement::at(x, y)
+        }
     }
+}
+
+/// The x-strip step of [`Spread::Stagger`] for `n` demonstrations: the integer nearest n/φ
+/// that is coprime with n (so k ↦ k·step mod n visits every strip once), 1 for n ≤ 2.
+pub fn stagger_step(n: usize) -> usize {
+    fn gcd(a: usize, b: usize) -> usize {
+        if b == 0 { a } else { gcd(b, a % b) }
+    }
+    let target = n as f64 / 1.618_033_988_749_895;
+    (1..n.max(2))
+        .filter(|&s| gcd(s, n) == 1)
+        .min_by(|a, b| {
+            (*a as f64 - target)
+                .abs()
+                .total_cmp(&(*b as f64 - target).abs())
+        })
+        .unwrap_or(1)
 }
 
 /// The paper's evaluation grid: 6 × 5 = 30 positions spanning the workspace (6 along y, the
