@@ -46,6 +46,9 @@ pub enum ConfigError {
     /// The point jitter is negative or not finite.
     #[error("point_jitter must be a finite non-negative number")]
     PointJitter,
+    /// The proprio jitter is negative or not finite.
+    #[error("proprio_jitter must be a finite non-negative number")]
+    ProprioJitter,
 }
 
 /// Why a trainer configuration file could not be used; every variant names the file.
@@ -201,6 +204,11 @@ pub struct TrainConfig {
     pub ema_max_decay: f64,
     /// Standard deviation of Gaussian jitter added to normalised points during training.
     pub point_jitter: f64,
+    /// Standard deviation of Gaussian jitter added to the normalised proprio inputs (not to
+    /// the actions) during training: the policy learns the demonstrated chunk from robot
+    /// states a little off the demonstrated path, as the robot's own are when it lags or
+    /// overshoots. 0 (the default, as the bundled policies were trained) adds none.
+    pub proprio_jitter: f64,
     /// Seed of initialisation, batching and noise.
     pub seed: u64,
 }
@@ -218,6 +226,7 @@ impl Default for TrainConfig {
             consistency_fraction: 0.25,
             ema_max_decay: 0.999,
             point_jitter: 0.01,
+            proprio_jitter: 0.0,
             seed: 0,
         }
     }
@@ -239,6 +248,9 @@ impl TrainConfig {
         }
         if !(self.point_jitter >= 0.0 && self.point_jitter.is_finite()) {
             return Err(ConfigError::PointJitter);
+        }
+        if !(self.proprio_jitter >= 0.0 && self.proprio_jitter.is_finite()) {
+            return Err(ConfigError::ProprioJitter);
         }
         Ok(())
     }

@@ -159,15 +159,23 @@ impl PolicyTrainer {
             x1: Vec::new(),
         };
         let jitter = self.config.point_jitter as f32;
+        let proprio_jitter = self.config.proprio_jitter as f32;
         for &i in idx {
             b.points
                 .extend(set.points[i * pts..(i + 1) * pts].iter().map(|v| {
                     let n: f32 = StandardNormal.sample(&mut self.rng);
                     v + jitter * n
                 }));
-            b.proprio.extend_from_slice(
-                &set.proprio[i * K_OBS * PROPRIO_DIM..(i + 1) * K_OBS * PROPRIO_DIM],
-            );
+            let proprio = &set.proprio[i * K_OBS * PROPRIO_DIM..(i + 1) * K_OBS * PROPRIO_DIM];
+            if proprio_jitter > 0.0 {
+                b.proprio.extend(proprio.iter().map(|v| {
+                    let n: f32 = StandardNormal.sample(&mut self.rng);
+                    v + proprio_jitter * n
+                }));
+            } else {
+                // No draw at all: a configuration without it trains exactly as before.
+                b.proprio.extend_from_slice(proprio);
+            }
             b.x1.extend_from_slice(&set.actions[i * CHUNK..(i + 1) * CHUNK]);
         }
         b

@@ -39,3 +39,22 @@ fn trainer_base_takes_the_task_names_of_the_episode_files() {
         assert!(err.to_string().contains("pouring"), "{err}");
     }
 }
+
+#[test]
+fn a_negative_proprio_jitter_is_refused_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("jitter.toml");
+    std::fs::write(&path, "[train]\nproprio_jitter = -0.05\n").unwrap();
+    let err = TrainerConfig::load(&path).unwrap_err();
+    let chain = format!("{err:#}");
+    assert!(chain.contains("jitter.toml"), "{chain}");
+    assert!(
+        std::error::Error::source(&err)
+            .map(|s| s.to_string().contains("proprio_jitter"))
+            .unwrap_or(false),
+        "{chain}"
+    );
+    std::fs::write(&path, "[train]\nproprio_jitter = 0.05\n").unwrap();
+    let cfg = TrainerConfig::load(&path).unwrap();
+    assert_eq!(cfg.train.proprio_jitter, 0.05);
+}
