@@ -438,13 +438,13 @@ fn paced_by_the_robot_every_controller_cycle_gets_one_command_and_nothing_alloca
         "ran {} cycles",
         c.cycles - cycles_before
     );
-    // Where the loop itself was late (a stalled thread on a shared machine) a cycle may go
-    // without a command or get two; nothing else may cause either.
+    // Where the loop or the controller's own thread was late (a thread stalled on a shared
+    // machine) a cycle may go without a command or get two; nothing else may cause either.
     let late = latencies
         .iter()
         .filter(|&&l| l > CONTROL_PERIOD_NS / 2)
         .count() as u64;
-    let excused = late + c.state_timeouts + c.deadline_misses;
+    let excused = late + c.state_timeouts + c.deadline_misses + t.late_cycles;
     assert!(
         t.missing + t.skipped <= 2 * excused,
         "robot-paced: {} ({late} late wake-ups, {} state timeouts, {} deadline misses)",

@@ -13,6 +13,7 @@
 //! the arm never got). Cycles with no new command are counted only between two commands, so
 //! the end of a session (the client stopped sending) is not counted as missing.
 
+use crate::sim::CYCLE_NS;
 use rt_loop::latency_stats::RunHistogram;
 
 /// The figures of one or more sessions.
@@ -28,6 +29,11 @@ pub struct CommandTimingStats {
     pub age: RunHistogram,
     /// Largest age, ns.
     pub max_age_ns: u64,
+    /// Controller cycles that ran more than half a period after they were due: the
+    /// controller's own thread was held up (on a shared host, the host stalled it), so the
+    /// cycle before or after it may see no new command or two through no fault of the
+    /// client. A real controller's cycle is not late.
+    pub late_cycles: u64,
 }
 
 impl CommandTimingStats {
@@ -38,18 +44,21 @@ impl CommandTimingStats {
         self.skipped += other.skipped;
         self.age.merge(&other.age);
         self.max_age_ns = self.max_age_ns.max(other.max_age_ns);
+        self.late_cycles += other.late_cycles;
     }
 
-    /// One line for a log: cycles, age p50/p99/max, missing and skipped.
+    /// One line for a log: cycles, age p50/p99/max, missing and skipped, late controller
+    /// cycles.
     pub fn line(&self) -> String {
         format!(
-            "{} cycles used a new command: age p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} cycles without a new command, {} commands skipped",
+            "{} cycles used a new command: age p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} cycles without a new command, {} commands skipped; {} controller cycles ran late",
             self.cycles,
             self.age.quantile_ns(0.5) as f64 / 1e3,
             self.age.quantile_ns(0.99) as f64 / 1e3,
             self.max_age_ns as f64 / 1e3,
             self.missing,
-            self.skipped
+            self.skipped,
+            self.late_cycles
         )
     }
 }
@@ -89,8 +98,11 @@ impl CommandTiming {
         self.seen_command = true;
     }
 
-    /// A controller cycle ran and took the inputs.
-    pub fn on_cycle(&mut self) {
+    /// A controller cycle ran and took the inputs, `late_ns` after it was due.
+    pub fn on_cycle(&mut self, late_ns: u64) {
+        if late_ns > CYCLE_NS / 2 {
+            self.stats.late_cycles += 1;
+        }
         match self.since_cycle {
             0 => {
                 if self.seen_command {
@@ -129,11 +141,11 @@ mod tests {
     fn a_client_answering_each_state_has_its_reaction_time_as_age_and_no_gaps() {
         let mut t = CommandTiming::new();
         for k in 0..100u64 {
-            t.on_cycle();
+            t.on_cycle(0);
             t.on_state_sent(k * P);
             t.on_command(k * P + 150_000);
         }
-        t.on_cycle();
+        t.on_cycle(0);
         let s = t.stats();
         assert_eq!((s.cycles, s.missing, s.skipped), (100, 0, 0));
         assert_eq!(s.max_age_ns, 150_000);
@@ -152,7 +164,7 @@ mod tests {
                 t.on_command(client(i));
                 i += 1;
             }
-            t.on_cycle();
+            t.on_cycle(0);
             t.on_state_sent(k * P);
         }
         let s = t.stats();
@@ -174,15 +186,39 @@ mod tests {
     fn the_end_of_a_session_is_not_counted_as_missing() {
         let mut t = CommandTiming::new();
         t.on_command(1);
-        t.on_cycle();
+        t.on_cycle(0);
         for _ in 0..50 {
-            t.on_cycle();
+            t.on_cycle(0);
         }
         assert_eq!(t.stats().missing, 0);
         t.on_command(2);
         t.on_command(3);
-        t.on_cycle();
+        t.on_cycle(0);
         assert_eq!(t.stats().missing, 50, "a gap between commands is");
         assert_eq!(t.stats().skipped, 1);
+    }
+
+    #[test]
+    fn a_cycle_run_more_than_half_a_period_late_is_counted_as_the_controller_s() {
+        let mut t = CommandTiming::new();
+        t.on_cycle(0);
+        t.on_state_sent(0);
+        t.on_command(100_000);
+        t.on_cycle(P / 2); // exactly half: on time
+        t.on_state_sent(P);
+        t.on_command(P + 100_000);
+        t.on_cycle(P / 2 + 1); // held up
+        t.on_cycle(0); // the catch-up cycle right after it: no new command
+        t.on_state_sent(2 * P);
+        t.on_command(2 * P + 100_000);
+        t.on_cycle(0);
+        let s = t.stats();
+        assert_eq!(s.late_cycles, 1, "{}", s.line());
+        assert_eq!((s.cycles, s.missing, s.skipped), (3, 1, 0), "{}", s.line());
+        assert!(
+            s.line().ends_with("1 controller cycles ran late"),
+            "{}",
+            s.line()
+        );
     }
 }

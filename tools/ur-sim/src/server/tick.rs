@@ -69,6 +69,7 @@ pub(super) fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>, period_ns: f6
             eprintln!("ur-sim: tick {late_ms:.1} ms late, lock waited {lock_ms:.1} ms");
         }
         let core = &mut *guard;
+        let ran_late_ns = monotonic_now_ns().saturating_sub(next);
         core.sim.cycle();
         record_cycle(&mut trace, &core.sim);
         let cycle = core.sim.cycles();
@@ -80,7 +81,7 @@ pub(super) fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>, period_ns: f6
         }
         for (id, c) in core.conns.iter_mut() {
             // This cycle took the inputs written since the last one.
-            c.timing.on_cycle();
+            c.timing.on_cycle(ran_late_ns);
             if !c.session.output_due(cycle) {
                 continue;
             }
