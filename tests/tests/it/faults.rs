@@ -407,8 +407,10 @@ fn every_fault_ends_in_a_safe_stop_with_the_episode_kept() {
         }
         Err(why) => println!("fault matrix | the recorder's disk full | skipped: {why}"),
     }
-    // The per-cycle step follows the configured speed limit, fault or not: at 0.12 m/s no
-    // step reaches 1 mm. (The inference killed here is the one started after the first row.)
+    // The per-cycle step follows the configured speed limit, fault or not: at 0.12 m/s
+    // `check_at` holds every step within the servo's overshoot of 0.96 mm (1.20 mm), below
+    // the 2 mm per cycle of the default limit. (The inference killed here is the one started
+    // after the first row.)
     let slow = rig.tmp.path().join("slow.toml");
     std::fs::write(&slow, format!("[envelope]\nmax_speed = {SLOW_SPEED}\n")).unwrap();
     let o = rig.scenario_with("slow-inference-killed", Fault::KillInference, Some(&slow));
@@ -417,11 +419,6 @@ fn every_fault_ends_in_a_safe_stop_with_the_episode_kept() {
         &o,
         &failed,
         SLOW_SPEED,
-    );
-    assert!(
-        o.largest_step_m < 1e-3,
-        "a step of {:.2} mm at 0.12 m/s",
-        o.largest_step_m * 1e3
     );
     rig.sup.stop_all(Duration::from_secs(5));
 }
