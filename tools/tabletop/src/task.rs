@@ -214,23 +214,29 @@ pub fn demo_placement(spread: Spread, k: usize, count: usize, rng: &mut impl Rng
             let cols = (n * WORKSPACE_X / WORKSPACE_Y).sqrt().round().max(1.0) as usize;
             let rows = count.max(1).div_ceil(cols);
             let (row, col) = ((k % count.max(1)) / cols, k % cols);
-            let x = WORKSPACE_CENTRE[0] - WORKSPACE_X / 2.0
-                + (col as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_X / cols as f64;
-            let y = WORKSPACE_CENTRE[1] - WORKSPACE_Y / 2.0
-                + (row as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_Y / rows as f64;
-            Placement::at(x, y)
+            cell_point((col, cols), (row, rows), rng)
         }
         Spread::Stagger => {
             let n = count.max(1);
             let step = stagger_step(n);
             let (row, col) = (k % n, (k % n) * step % n);
-            let x = WORKSPACE_CENTRE[0] - WORKSPACE_X / 2.0
-                + (col as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_X / n as f64;
-            let y = WORKSPACE_CENTRE[1] - WORKSPACE_Y / 2.0
-                + (row as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_Y / n as f64;
-            Placement::at(x, y)
+            cell_point((col, n), (row, n), rng)
         }
     }
+}
+
+/// A random point of the middle half (along each side) of cell `(col, row)` of a `cols × rows`
+/// division of the workspace; x is drawn before y.
+fn cell_point(
+    (col, cols): (usize, usize),
+    (row, rows): (usize, usize),
+    rng: &mut impl Rng,
+) -> Placement {
+    let x = WORKSPACE_CENTRE[0] - WORKSPACE_X / 2.0
+        + (col as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_X / cols as f64;
+    let y = WORKSPACE_CENTRE[1] - WORKSPACE_Y / 2.0
+        + (row as f64 + 0.25 + 0.5 * rng.random::<f64>()) * WORKSPACE_Y / rows as f64;
+    Placement::at(x, y)
 }
 
 /// The x-strip step of [`Spread::Stagger`] for `n` demonstrations: the integer nearest n/φ

@@ -160,22 +160,12 @@ impl PolicyTrainer {
         };
         let jitter = self.config.point_jitter as f32;
         let proprio_jitter = self.config.proprio_jitter as f32;
+        let per = K_OBS * PROPRIO_DIM;
         for &i in idx {
-            b.points
-                .extend(set.points[i * pts..(i + 1) * pts].iter().map(|v| {
-                    let n: f32 = StandardNormal.sample(&mut self.rng);
-                    v + jitter * n
-                }));
-            let proprio = &set.proprio[i * K_OBS * PROPRIO_DIM..(i + 1) * K_OBS * PROPRIO_DIM];
-            if proprio_jitter > 0.0 {
-                b.proprio.extend(proprio.iter().map(|v| {
-                    let n: f32 = StandardNormal.sample(&mut self.rng);
-                    v + proprio_jitter * n
-                }));
-            } else {
-                // No draw at all: a configuration without it trains exactly as before.
-                b.proprio.extend_from_slice(proprio);
-            }
+            let points = &set.points[i * pts..(i + 1) * pts];
+            extend_jittered(&mut b.points, points, jitter, &mut self.rng);
+            let proprio = &set.proprio[i * per..(i + 1) * per];
+            extend_jittered(&mut b.proprio, proprio, proprio_jitter, &mut self.rng);
             b.x1.extend_from_slice(&set.actions[i * CHUNK..(i + 1) * CHUNK]);
         }
         b
@@ -368,5 +358,19 @@ impl PolicyTrainer {
             last_epoch_loss: last,
             wall_s: start.elapsed().as_secs_f64(),
         })
+    }
+}
+
+/// Appends `src` to `dst` with Gaussian noise of standard deviation `std` on every value; with
+/// `std` 0 it appends `src` as it is and draws nothing, so a configuration without the jitter
+/// trains exactly as one written before it existed.
+fn extend_jittered(dst: &mut Vec<f32>, src: &[f32], std: f32, rng: &mut StdRng) {
+    if std > 0.0 {
+        dst.extend(src.iter().map(|v| {
+            let n: f32 = StandardNormal.sample(rng);
+            v + std * n
+        }));
+    } else {
+        dst.extend_from_slice(src);
     }
 }

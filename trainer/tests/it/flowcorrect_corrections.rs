@@ -382,6 +382,22 @@ fn rewrite(path: &std::path::Path, ep: &shm_types::episode::Episode) {
     w.finish(Outcome::Failure).unwrap();
 }
 
+/// Loads `d`'s corrections, asserts that none was taken and that a skipped one names
+/// `reason`; returns the set.
+fn nothing_but_skipped(
+    d: &std::path::Path,
+    reason: &str,
+) -> trainer::dataset::corrections::CorrectionSet {
+    let set = load_corrections(d, &Selection::default()).unwrap();
+    assert!(set.corrections.is_empty());
+    assert!(
+        set.skipped.iter().any(|s| s.contains(reason)),
+        "{:?}",
+        set.skipped
+    );
+    set
+}
+
 #[test]
 fn misstamped_steps_and_corrupt_files_are_reported() {
     let tmp = temp("bad");
@@ -391,13 +407,7 @@ fn misstamped_steps_and_corrupt_files_are_reported() {
     let mut ep = failed_corrected_episode(&path);
     ep.steps[2].stamp_ns += ACTION_PERIOD_NS;
     rewrite(&path, &ep);
-    let set = load_corrections(d, &Selection::default()).unwrap();
-    assert!(set.corrections.is_empty());
-    assert!(
-        set.skipped.iter().any(|s| s.contains("step 2 stamped")),
-        "{:?}",
-        set.skipped
-    );
+    let set = nothing_but_skipped(d, "step 2 stamped");
 
     // A corrupt file costs that file, not the folder: it is listed with its reason and the
     // readable episodes still load.
@@ -436,13 +446,5 @@ fn a_chunk_whose_seam_guide_is_malformed_is_skipped_with_the_reason() {
     assert!(chunk_guide(&bad).is_err());
     ep.chunks[0] = bad;
     rewrite(&path, &ep);
-    let set = load_corrections(d, &Selection::default()).unwrap();
-    assert!(set.corrections.is_empty());
-    assert!(
-        set.skipped
-            .iter()
-            .any(|s| s.contains("seam guide has 14 rows and 3 weights")),
-        "{:?}",
-        set.skipped
-    );
+    nothing_but_skipped(d, "seam guide has 14 rows and 3 weights");
 }
