@@ -90,6 +90,10 @@ struct Observed {
     safe_stop_s: Option<f64>,
     largest_step_m: f64,
     largest_step_after_m: f64,
+    /// The largest step per command period it spans (`trace::largest_step_per_command`): a
+    /// step after a controller cycle that held its target or skipped a command counts
+    /// against two cycles' travel.
+    largest_step_per_command_m: f64,
     /// The largest change of the per-cycle step (velocity change × cycle) over the episode.
     largest_change_m: f64,
     /// The largest change of the per-cycle step (velocity change × cycle), from the two
@@ -310,6 +314,7 @@ fn observe(
         safe_stop_s: safe.map(|t| t.saturating_sub(fault_ns) as f64 * 1e-9),
         largest_step_m: trace::largest_step(records),
         largest_step_after_m: trace::largest_step(after),
+        largest_step_per_command_m: trace::largest_step_per_command(records),
         largest_change_m: trace::largest_step_change(records),
         largest_change_after_m: trace::largest_step_change(around),
         episode,
@@ -328,12 +333,13 @@ fn check_at(name: &str, o: &Observed, exit: &dyn Fn(&Exited) -> bool, max_speed:
         (e.steps.len(), e.chunks.len(), e.truncated)
     });
     println!(
-        "fault matrix | {name} | {} | safe stop {} | largest TCP step {:.2} mm ({:.2} mm after the fault) | largest step change {:.2} mm ({:.2} mm after the fault) | episode {steps} steps, {chunks} chunks{} | {}",
+        "fault matrix | {name} | {} | safe stop {} | largest TCP step {:.2} mm ({:.2} mm after the fault, {:.2} mm per command period) | largest step change {:.2} mm ({:.2} mm after the fault) | episode {steps} steps, {chunks} chunks{} | {}",
         o.exit.describe(),
         o.safe_stop_s
             .map_or_else(|| "none".to_owned(), |s| format!("{s:.2} s")),
         o.largest_step_m * 1e3,
         o.largest_step_after_m * 1e3,
+        o.largest_step_per_command_m * 1e3,
         o.largest_change_m * 1e3,
         o.largest_change_after_m * 1e3,
         if truncated { ", truncated tail" } else { "" },
@@ -350,8 +356,9 @@ fn check_at(name: &str, o: &Observed, exit: &dyn Fn(&Exited) -> bool, max_speed:
     );
     let fastest = max_speed * CYCLE_S;
     assert!(
-        o.largest_step_m <= fastest * SERVO_OVERSHOOT,
-        "{name}: a TCP step of {:.2} mm in one cycle (the envelope allows {:.2} mm)",
+        o.largest_step_per_command_m <= fastest * SERVO_OVERSHOOT,
+        "{name}: a TCP step of {:.2} mm per command period (largest step {:.2} mm; the envelope allows {:.2} mm)",
+        o.largest_step_per_command_m * 1e3,
         o.largest_step_m * 1e3,
         fastest * 1e3
     );

@@ -98,6 +98,11 @@ impl CommandTiming {
         self.seen_command = true;
     }
 
+    /// Commands that arrived since the last controller cycle: what the next cycle takes.
+    pub fn commands_since_cycle(&self) -> u64 {
+        self.since_cycle
+    }
+
     /// A controller cycle ran and took the inputs, `late_ns` after it was due.
     pub fn on_cycle(&mut self, late_ns: u64) {
         if late_ns > CYCLE_NS / 2 {

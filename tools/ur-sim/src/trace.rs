@@ -12,7 +12,8 @@
 //! | 56 | 4 | `robot_mode` (i32) |
 //! | 60 | 4 | `safety_mode` (i32) |
 //! | 64 | 1 | flags: bit 0 a program runs, bit 1 the arm moves |
-//! | 65 | 7 | zero |
+//! | 65 | 1 | commands the cycle took, plus one (0: not recorded, as in older traces; saturates at 255) |
+//! | 66 | 6 | zero |
 //!
 //! The writer flushes once a second of cycles, so a reader sees all but the last second while
 //! the simulator runs and a trailing partial record (a killed simulator) is ignored.
@@ -43,6 +44,10 @@ pub struct TraceRecord {
     pub program_running: bool,
     /// The arm was moving (any joint speed above the simulator's rest threshold).
     pub moving: bool,
+    /// How many RTDE commands arrived since the cycle before (0: the cycle held the last
+    /// target; 2 or more: it used the newest and skipped the others), saturating at 254;
+    /// `None` in a trace written before the count was recorded.
+    pub commands: Option<u8>,
 }
 
 impl TraceRecord {
@@ -56,6 +61,7 @@ impl TraceRecord {
         b[56..60].copy_from_slice(&self.robot_mode.to_le_bytes());
         b[60..64].copy_from_slice(&self.safety_mode.to_le_bytes());
         b[64] = u8::from(self.program_running) | (u8::from(self.moving) << 1);
+        b[65] = self.commands.map_or(0, |n| n.min(254) + 1);
         b
     }
 
@@ -69,6 +75,7 @@ impl TraceRecord {
             safety_mode: i32::from_le_bytes(b[60..64].try_into().expect("4 bytes")),
             program_running: b[64] & 1 != 0,
             moving: b[64] & 2 != 0,
+            commands: b[65].checked_sub(1),
         }
     }
 
@@ -163,6 +170,46 @@ pub fn largest_step(records: &[TraceRecord]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Cycles after an irregular command cycle whose steps may still carry servoj's catch-up: its
+/// tracking (a 33 ms time constant at the defaults, 4 cycles) has made up most of a one-period
+/// jump of its target by then.
+const CATCH_UP_CYCLES: usize = 3;
+
+/// Whether cycle `i` took its command irregularly: two or more at once (it skipped one), or
+/// none while the client was sending (a command came within [`CATCH_UP_CYCLES`] after it).
+/// The end of a session (no command after) and records without a count are regular.
+fn irregular(records: &[TraceRecord], i: usize) -> bool {
+    match records[i].commands {
+        Some(0) => records[i + 1..records.len().min(i + 1 + CATCH_UP_CYCLES)]
+            .iter()
+            .any(|r| r.commands.is_some_and(|n| n > 0)),
+        Some(n) => n >= 2,
+        None => false,
+    }
+}
+
+/// The largest TCP step of `records` per command period it may span, m. A step counts
+/// against one cycle's travel, or two when it or one of the [`CATCH_UP_CYCLES`] cycles before
+/// it took its command irregularly ([`TraceRecord::commands`]): where a controller cycle held
+/// the target or skipped a command — on a shared host, the client's or the controller's
+/// thread was held up — the target moves by two commands' travel in one cycle, and a
+/// servoj that follows it is no jump. A trace without command counts gives
+/// [`largest_step`].
+pub fn largest_step_per_command(records: &[TraceRecord]) -> f64 {
+    let flagged: Vec<bool> = (0..records.len()).map(|i| irregular(records, i)).collect();
+    (1..records.len())
+        .map(|i| {
+            let from = i.saturating_sub(CATCH_UP_CYCLES);
+            let periods = if flagged[from..=i].iter().any(|f| *f) {
+                2.0
+            } else {
+                1.0
+            };
+            records[i].step_from(&records[i - 1]) / periods
+        })
+        .fold(0.0, f64::max)
+}
+
 /// The largest change of the TCP's per-cycle step from one cycle to the next, m: the
 /// velocity change in one cycle times the cycle (acceleration × dt²). Motion at any speed
 /// within limits changes its step by little; a jump — the arm teleported, or stopped or
@@ -207,6 +254,7 @@ mod tests {
             safety_mode: 1,
             program_running: true,
             moving: false,
+            commands: Some(1),
         }
     }
 
@@ -254,5 +302,69 @@ mod tests {
         assert_eq!(at_rest_from(&rs, 0, 1e-5), Some(16));
         assert_eq!(at_rest_from(&rs, 30, 1e-5), Some(32));
         assert_eq!(at_rest_from(&rs[..3], 0, 1e-5), None);
+    }
+
+    #[test]
+    fn a_trace_without_command_counts_reads_as_unknown() {
+        let mut b = rec(8, 0.1).encode();
+        b[65] = 0; // what every trace written before the count had there
+        assert_eq!(TraceRecord::decode(&b).commands, None);
+        for n in [0u8, 1, 2, 254] {
+            let r = TraceRecord {
+                commands: Some(n),
+                ..rec(8, 0.1)
+            };
+            assert_eq!(TraceRecord::decode(&r.encode()), r);
+        }
+    }
+
+    /// A trace at 1.8 mm per cycle whose cycle 3 took the commands given.
+    fn with_cycle_3(commands: Option<u8>, catch_up_mm: f64) -> Vec<TraceRecord> {
+        let mut x = 0.0;
+        (0..10)
+            .map(|i| {
+                x += match i {
+                    0 => 0.0,
+                    3 => 0.0012, // the held target: the arm slows
+                    4 => catch_up_mm * 1e-3,
+                    _ => 0.0018,
+                };
+                TraceRecord {
+                    commands: if i == 3 { commands } else { Some(1) },
+                    ..rec(i * 8, x)
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_step_after_a_held_or_skipped_command_counts_against_two_periods() {
+        // Cycle 3 held the target, cycle 4 caught up by 2.6 mm: 1.3 mm per period.
+        let held = with_cycle_3(Some(0), 2.6);
+        assert!((largest_step(&held) - 0.0026).abs() < 1e-12);
+        assert!((largest_step_per_command(&held) - 0.0018).abs() < 1e-12);
+        let skipped = with_cycle_3(Some(2), 2.6);
+        assert!((largest_step_per_command(&skipped) - 0.0018).abs() < 1e-12);
+        // The same step where every cycle took its one command is judged as it is.
+        let regular = with_cycle_3(Some(1), 2.6);
+        assert!((largest_step_per_command(&regular) - 0.0026).abs() < 1e-12);
+        // Older traces: nothing is excused.
+        let unknown: Vec<_> = held
+            .iter()
+            .map(|r| TraceRecord {
+                commands: None,
+                ..*r
+            })
+            .collect();
+        assert!((largest_step_per_command(&unknown) - 0.0026).abs() < 1e-12);
+        // A jump of 10 mm after a held command is still 5 mm per period.
+        let jump = with_cycle_3(Some(0), 10.0);
+        assert!((largest_step_per_command(&jump) - 0.005).abs() < 1e-12);
+        // The client stopped sending (no command after cycle 3): not excused.
+        let mut ended = with_cycle_3(Some(0), 2.6);
+        for r in &mut ended[3..] {
+            r.commands = Some(0);
+        }
+        assert!((largest_step_per_command(&ended) - 0.0026).abs() < 1e-12);
     }
 }

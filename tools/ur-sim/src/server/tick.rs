@@ -18,8 +18,9 @@ use crate::trace::{TraceRecord, TraceWriter};
 /// A controller cycle later than this (wake-up or lock), ms, is reported on stderr.
 const LATE_TICK_MS: f64 = 20.0;
 
-/// Appends this cycle to the trace; on a write error says so once and stops tracing.
-fn record_cycle(trace: &mut Option<TraceWriter>, sim: &UrSim) {
+/// Appends this cycle to the trace, with the `commands` it took; on a write error says so once
+/// and stops tracing.
+fn record_cycle(trace: &mut Option<TraceWriter>, sim: &UrSim, commands: u64) {
     let Some(w) = trace.as_mut() else {
         return;
     };
@@ -30,6 +31,7 @@ fn record_cycle(trace: &mut Option<TraceWriter>, sim: &UrSim) {
         safety_mode: sim.arm.safety_mode(),
         program_running: sim.program_running(),
         moving: sim.arm.moving(),
+        commands: Some(u8::try_from(commands).unwrap_or(u8::MAX)),
     };
     if let Err(e) = w.push(&r) {
         eprintln!("ur-sim: trace stopped: {e}");
@@ -71,7 +73,12 @@ pub(super) fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>, period_ns: f6
         let core = &mut *guard;
         let ran_late_ns = monotonic_now_ns().saturating_sub(next);
         core.sim.cycle();
-        record_cycle(&mut trace, &core.sim);
+        let commands = core
+            .conns
+            .iter()
+            .map(|(_, c)| c.timing.commands_since_cycle())
+            .sum();
+        record_cycle(&mut trace, &core.sim, commands);
         let cycle = core.sim.cycles();
         let mut dead = Vec::new();
         let msgs: Vec<_> = std::iter::from_fn(|| core.sim.pop_log()).collect();
