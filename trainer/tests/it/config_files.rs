@@ -58,3 +58,26 @@ fn a_negative_proprio_jitter_is_refused_naming_the_file() {
     let cfg = TrainerConfig::load(&path).unwrap();
     assert_eq!(cfg.train.proprio_jitter, 0.05);
 }
+
+#[test]
+fn a_shift_augmentation_outside_its_range_is_refused_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("shift.toml");
+    for bad in ["-0.01", "0.2", "nan"] {
+        std::fs::write(&path, format!("[train]\nshift_augment = {bad}\n")).unwrap();
+        let err = TrainerConfig::load(&path).unwrap_err();
+        let chain = format!("{err:#}");
+        assert!(chain.contains("shift.toml"), "{chain}");
+        assert!(
+            std::error::Error::source(&err)
+                .map(|s| s.to_string().contains("shift_augment"))
+                .unwrap_or(false),
+            "{bad}: {chain}"
+        );
+    }
+    std::fs::write(&path, "[train]\nshift_augment = 0.04\n").unwrap();
+    assert_eq!(
+        TrainerConfig::load(&path).unwrap().train.shift_augment,
+        0.04
+    );
+}
