@@ -1,6 +1,8 @@
 """Sets ur-rtde's RTDE watchdog (2 Hz: a stalled Python process must not trip it while it
-kicks), servos for 0.5 s, kicks it alone for 0.3 s, then stops writing and waits for the
-program to stop (5 s at most); prints JSON: running while kicked, running and joint speeds
+kicks), servos joint 0 by 0.124 rad over 0.5 s, kicks it alone for 0.3 s, then stops writing
+and waits for the program to stop (5 s at most); prints JSON: how far joint 0 moved while
+servoing (a distance, not a speed, so a host that stalls the simulator for tens of
+milliseconds does not hide the motion), running while kicked, running and joint speeds
 after."""
 import json
 import sys
@@ -21,7 +23,7 @@ for i in range(62):
     q[0] += 0.002 * (i + 1)
     c.servoJ(q, 0.5, 0.5, 0.008, 0.1, 300)
     c.waitPeriod(t0)
-moving_before = max(abs(v) for v in r.getActualQd())
+moved_before = abs(r.getActualQ()[0] - q0[0])
 running_while_kicked = True
 for i in range(40):
     t0 = c.initPeriod()
@@ -35,7 +37,7 @@ while c.isProgramRunning() and time.monotonic() < deadline:
 time.sleep(0.5)
 out = {
     "running_while_kicked": running_while_kicked,
-    "moving_before": moving_before,
+    "moved_before": moved_before,
     "running_after": c.isProgramRunning(),
     "runtime_state_after": r.getRuntimeState(),
     "qd_after": r.getActualQd(),

@@ -188,10 +188,11 @@ fn rtde_watchdog_that_is_not_kicked_stops_the_robot() {
     let (sim, host) = start_sim();
     let v = json(&run_py(&py, "ur_rtde_watchdog.py", &host));
     assert_eq!(v["running_while_kicked"], serde_json::Value::Bool(true));
+    // The servo loop's target moves joint 0 by 0.124 rad; the arm follows within its lag.
     assert!(
-        v["moving_before"].as_f64().unwrap() > 0.05,
-        "robot moved while kicked: {}",
-        v["moving_before"]
+        v["moved_before"].as_f64().unwrap() > 0.05,
+        "the servo loop moved joint 0 by only {} rad",
+        v["moved_before"]
     );
     assert_eq!(v["running_after"], serde_json::Value::Bool(false));
     assert_eq!(v["runtime_state_after"].as_i64(), Some(1));
