@@ -66,12 +66,6 @@ impl<const D: usize> Normalizer<D> {
         (range >= MIN_RANGE).then_some(range)
     }
 
-    /// Normalised units per data unit of dimension `i`: what [`Self::normalize`] turns a
-    /// change of 1 in that dimension into (2 / range, or 1 for a constant dimension).
-    pub fn gain(&self, i: usize) -> f32 {
-        self.scale(i).map_or(1.0, |r| 2.0 / r)
-    }
-
     /// Maps data to normalised space.
     pub fn normalize(&self, x: &[f32; D]) -> [f32; D] {
         let mut out = [0.0; D];

@@ -138,35 +138,6 @@ impl Normalization {
         })
     }
 
-    /// These ranges with the table-plane coordinates (x, y) of the points, the proprio's
-    /// position and the actions' position widened by `margin` (m) on each side: the fit of
-    /// data that training will shift by up to `margin` ([`TrainConfig::shift_augment`]
-    /// (crate::policy::config::TrainConfig::shift_augment)), so shifted samples stay in
-    /// [−1, 1]. A margin of 0 changes nothing.
-    #[must_use]
-    pub fn widened_planar(mut self, margin: f32) -> Self {
-        for i in 0..2 {
-            self.point.min[i] -= margin;
-            self.point.max[i] += margin;
-            self.proprio.min[i] -= margin;
-            self.proprio.max[i] += margin;
-            self.action.min[i] -= margin;
-            self.action.max[i] += margin;
-        }
-        self
-    }
-
-    /// Normalised units per metre of the table-plane coordinates (x, y): what moving the
-    /// whole scene by one metre adds to the points, the proprio's position and the actions'
-    /// position.
-    pub fn planar_gain(&self) -> PlanarGain {
-        PlanarGain {
-            point: [self.point.gain(0), self.point.gain(1)],
-            proprio: [self.proprio.gain(0), self.proprio.gain(1)],
-            action: [self.action.gain(0), self.action.gain(1)],
-        }
-    }
-
     /// The statistics as the policy package records them.
     pub fn to_stats(&self) -> NormalizationStats {
         NormalizationStats {
@@ -198,27 +169,11 @@ impl Normalization {
     }
 }
 
-/// Normalised units per metre of the table-plane coordinates (x, y) of each kind of value
-/// ([`Normalization::planar_gain`]); the proprio's and the actions' are those of their
-/// position (dimensions 0 and 1).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PlanarGain {
-    /// Of a point's x and y.
-    pub point: [f32; 2],
-    /// Of the proprio's x and y.
-    pub proprio: [f32; 2],
-    /// Of an action's x and y.
-    pub action: [f32; 2],
-}
-
 /// Downsampled, normalised samples as dense row-major arrays.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TrainingSet {
     /// Points per frame M.
     pub points_per_frame: usize,
-    /// How a shift of the scene in the table plane shows in these values (all zero: the set
-    /// cannot be shifted, as a default-built one).
-    pub planar_gain: PlanarGain,
     /// `[N, K, M, 3]`.
     pub points: Vec<f32>,
     /// `[N, K, P]`.
@@ -236,7 +191,6 @@ impl TrainingSet {
     ) -> Result<Self, TrainingSetError> {
         let mut set = TrainingSet {
             points_per_frame: m,
-            planar_gain: norm.planar_gain(),
             ..Self::default()
         };
         for (index, s) in samples.iter().enumerate() {

@@ -38,9 +38,9 @@ pub fn train_base(
         );
     }
     let samples = windows_of_all(&episodes, policy.points_per_frame);
-    let norm = Normalization::fit(&samples)
-        .ok_or_else(|| anyhow::anyhow!("{}: demonstrations hold no finite data", demos.display()))?
-        .widened_planar(train.shift_augment as f32);
+    let norm = Normalization::fit(&samples).ok_or_else(|| {
+        anyhow::anyhow!("{}: demonstrations hold no finite data", demos.display())
+    })?;
     let set = TrainingSet::from_samples(&samples, &norm, policy.points_per_frame)?;
     let model = PolicyModel::new(policy, train.seed)?;
     let mut trainer = PolicyTrainer::new(model, train)?;

@@ -49,15 +49,7 @@ pub enum ConfigError {
     /// The proprio jitter is negative or not finite.
     #[error("proprio_jitter must be a finite non-negative number")]
     ProprioJitter,
-    /// The shift augmentation is negative, not finite or larger than
-    /// [`MAX_SHIFT_AUGMENT`].
-    #[error("shift_augment must be in [0, {MAX_SHIFT_AUGMENT}] m")]
-    ShiftAugment,
 }
-
-/// Largest [`TrainConfig::shift_augment`], m: half the workspace's narrow side (15 cm); a
-/// larger shift moves demonstrations out of the workspace altogether.
-pub const MAX_SHIFT_AUGMENT: f64 = 0.075;
 
 /// Why a trainer configuration file could not be used; every variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -217,13 +209,6 @@ pub struct TrainConfig {
     /// states a little off the demonstrated path, as the robot's own are when it lags or
     /// overshoots. 0 (the default, as the bundled policies were trained) adds none.
     pub proprio_jitter: f64,
-    /// Largest shift of the whole scene in the table plane, m, drawn per sample and axis
-    /// uniformly in ±this: the points, the proprio's position and the actions' position move
-    /// by the same (x, y), so the policy sees each demonstration with the object (and the
-    /// rest of the scene) at positions between the demonstrated ones and learns to reach
-    /// for where it sees the object. The fit's x and y ranges are widened by it. 0 (the
-    /// default, as the bundled policies were trained) shifts nothing and draws nothing.
-    pub shift_augment: f64,
     /// Seed of initialisation, batching and noise.
     pub seed: u64,
 }
@@ -242,7 +227,6 @@ impl Default for TrainConfig {
             ema_max_decay: 0.999,
             point_jitter: 0.01,
             proprio_jitter: 0.0,
-            shift_augment: 0.0,
             seed: 0,
         }
     }
@@ -267,9 +251,6 @@ impl TrainConfig {
         }
         if !(self.proprio_jitter >= 0.0 && self.proprio_jitter.is_finite()) {
             return Err(ConfigError::ProprioJitter);
-        }
-        if !(0.0..=MAX_SHIFT_AUGMENT).contains(&self.shift_augment) {
-            return Err(ConfigError::ShiftAugment);
         }
         Ok(())
     }

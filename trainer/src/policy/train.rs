@@ -10,7 +10,7 @@
 
 use super::config::TrainConfig;
 use super::model::PolicyModel;
-use crate::dataset::{PlanarGain, TrainingSet};
+use crate::dataset::TrainingSet;
 use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::seq::SliceRandom;
@@ -160,27 +160,13 @@ impl PolicyTrainer {
         };
         let jitter = self.config.point_jitter as f32;
         let proprio_jitter = self.config.proprio_jitter as f32;
-        let shift = self.config.shift_augment as f32;
         let per = K_OBS * PROPRIO_DIM;
-        for (k, &i) in idx.iter().enumerate() {
+        for &i in idx {
             let points = &set.points[i * pts..(i + 1) * pts];
             extend_jittered(&mut b.points, points, jitter, &mut self.rng);
             let proprio = &set.proprio[i * per..(i + 1) * per];
             extend_jittered(&mut b.proprio, proprio, proprio_jitter, &mut self.rng);
             b.x1.extend_from_slice(&set.actions[i * CHUNK..(i + 1) * CHUNK]);
-            if shift > 0.0 {
-                let d = [
-                    self.rng.random_range(-shift..=shift),
-                    self.rng.random_range(-shift..=shift),
-                ];
-                shift_planar(
-                    &mut b.points[k * pts..(k + 1) * pts],
-                    &mut b.proprio[k * per..(k + 1) * per],
-                    &mut b.x1[k * CHUNK..(k + 1) * CHUNK],
-                    d,
-                    &set.planar_gain,
-                );
-            }
         }
         b
     }
@@ -375,30 +361,6 @@ impl PolicyTrainer {
     }
 }
 
-/// Moves one sample's scene by `d` (m) in the table plane: every point's x and y, every
-/// proprio frame's position and every action row's position, in normalised units
-/// (`gain`). The slices are the sample's (`[K, M, 3]`, `[K, P]`, `[H, A]`).
-fn shift_planar(
-    points: &mut [f32],
-    proprio: &mut [f32],
-    actions: &mut [f32],
-    d: [f32; 2],
-    gain: &PlanarGain,
-) {
-    for p in points.chunks_exact_mut(3) {
-        p[0] += d[0] * gain.point[0];
-        p[1] += d[1] * gain.point[1];
-    }
-    for f in proprio.chunks_exact_mut(PROPRIO_DIM) {
-        f[0] += d[0] * gain.proprio[0];
-        f[1] += d[1] * gain.proprio[1];
-    }
-    for a in actions.chunks_exact_mut(ACTION_DIM) {
-        a[0] += d[0] * gain.action[0];
-        a[1] += d[1] * gain.action[1];
-    }
-}
-
 /// Appends `src` to `dst` with Gaussian noise of standard deviation `std` on every value; with
 /// `std` 0 it appends `src` as it is and draws nothing, so a configuration without the jitter
 /// trains exactly as one written before it existed.
@@ -410,50 +372,5 @@ fn extend_jittered(dst: &mut Vec<f32>, src: &[f32], std: f32, rng: &mut StdRng) 
         }));
     } else {
         dst.extend_from_slice(src);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use shm_types::normalization::Normalizer;
-
-    #[test]
-    fn a_planar_shift_moves_points_proprio_and_actions_by_the_same_metres() {
-        let point = Normalizer::new([-0.1, -0.8, 0.0], [0.3, -0.6, 0.4]).unwrap();
-        let proprio = Normalizer::new([-0.2; PROPRIO_DIM], [0.4; PROPRIO_DIM]).unwrap();
-        let action = Normalizer::new([-0.05; ACTION_DIM], [0.25; ACTION_DIM]).unwrap();
-        let gain = crate::dataset::Normalization {
-            action,
-            proprio,
-            point,
-        }
-        .planar_gain();
-        let raw_p = [[0.1f32, -0.7, 0.05], [0.2, -0.65, 0.1]];
-        let raw_q = [[0.1f32; PROPRIO_DIM]; K_OBS];
-        let raw_a = [[0.12f32; ACTION_DIM]; H_PRED];
-        let mut pts: Vec<f32> = raw_p.iter().flat_map(|p| point.normalize(p)).collect();
-        let mut pro: Vec<f32> = raw_q.iter().flat_map(|q| proprio.normalize(q)).collect();
-        let mut act: Vec<f32> = raw_a.iter().flat_map(|a| action.normalize(a)).collect();
-        shift_planar(&mut pts, &mut pro, &mut act, [0.03, -0.02], &gain);
-        let moved = |raw: f32, now: f32, i: usize| {
-            let want = raw + [0.03, -0.02, 0.0][i.min(2)] * f32::from(u8::from(i < 2));
-            assert!(
-                (now - want).abs() < 1e-5,
-                "dimension {i}: {now} against {want}"
-            );
-        };
-        for (p, raw) in pts.chunks_exact(3).zip(&raw_p) {
-            let back = point.denormalize(p.try_into().unwrap());
-            (0..3).for_each(|i| moved(raw[i], back[i], i));
-        }
-        for (q, raw) in pro.chunks_exact(PROPRIO_DIM).zip(&raw_q) {
-            let back = proprio.denormalize(q.try_into().unwrap());
-            (0..PROPRIO_DIM).for_each(|i| moved(raw[i], back[i], i));
-        }
-        for (a, raw) in act.chunks_exact(ACTION_DIM).zip(&raw_a) {
-            let back = action.denormalize(a.try_into().unwrap());
-            (0..ACTION_DIM).for_each(|i| moved(raw[i], back[i], i));
-        }
     }
 }

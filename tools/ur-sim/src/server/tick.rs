@@ -18,12 +18,13 @@ use crate::trace::{TraceRecord, TraceWriter};
 /// A controller cycle later than this (wake-up or lock), ms, is reported on stderr.
 const LATE_TICK_MS: f64 = 20.0;
 
-/// Appends this cycle to the trace, with the `commands` it took; on a write error says so once
-/// and stops tracing.
-fn record_cycle(trace: &mut Option<TraceWriter>, sim: &UrSim, commands: u64) {
+/// Appends this cycle to the trace, with the commands it took (`commands`, asked only when
+/// tracing); on a write error says so once and stops tracing.
+fn record_cycle(trace: &mut Option<TraceWriter>, sim: &UrSim, commands: impl FnOnce() -> u64) {
     let Some(w) = trace.as_mut() else {
         return;
     };
+    let commands = commands();
     let r = TraceRecord {
         wall_ns: monotonic_now_ns(),
         tcp: sim.arm.tcp_pose(),
@@ -73,12 +74,12 @@ pub(super) fn tick(s: Arc<Shared>, mut trace: Option<TraceWriter>, period_ns: f6
         let core = &mut *guard;
         let ran_late_ns = monotonic_now_ns().saturating_sub(next);
         core.sim.cycle();
-        let commands = core
-            .conns
-            .iter()
-            .map(|(_, c)| c.timing.commands_since_cycle())
-            .sum();
-        record_cycle(&mut trace, &core.sim, commands);
+        record_cycle(&mut trace, &core.sim, || {
+            core.conns
+                .iter()
+                .map(|(_, c)| c.timing.commands_since_cycle())
+                .sum()
+        });
         let cycle = core.sim.cycles();
         let mut dead = Vec::new();
         let msgs: Vec<_> = std::iter::from_fn(|| core.sim.pop_log()).collect();
