@@ -259,6 +259,9 @@ pub struct BaseArgs {
     /// Override the configured epochs.
     #[arg(long)]
     pub epochs: Option<usize>,
+    /// Continue from this policy package's weights (same task and sizes) for `epochs` more.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
 }
 
 /// Runs a parsed command line.
@@ -453,11 +456,8 @@ fn base(a: BaseArgs) -> anyhow::Result<()> {
     let demos = a
         .demos
         .unwrap_or_else(|| PathBuf::from(&cfg.paths.demonstrations).join(&a.task));
-    let out = a.out.unwrap_or_else(|| {
-        PathBuf::from(&cfg.paths.packages)
-            .join(&a.task)
-            .join("base")
-    });
+    let packages = PathBuf::from(&cfg.paths.packages);
+    let out = a.out.unwrap_or_else(|| packages.join(&a.task).join("base"));
     let bar = step_bar();
     let mut progress = |p: &Progress| {
         bar.set_length(p.total_steps as u64);
@@ -476,6 +476,7 @@ fn base(a: BaseArgs) -> anyhow::Result<()> {
         &out,
         &cfg.policy,
         &cfg.train,
+        a.init.as_deref(),
         &mut progress,
     )?;
     bar.finish();
@@ -489,10 +490,7 @@ fn base(a: BaseArgs) -> anyhow::Result<()> {
         r.summary.last_epoch_loss,
         r.summary.wall_s
     );
-    println!(
-        "policy package written to {} (sha256 {})",
-        r.package.display(),
-        r.sha256
-    );
+    let (dir, sha) = (r.package.display(), r.sha256);
+    println!("policy package written to {dir} (sha256 {sha})");
     Ok(())
 }

@@ -3,7 +3,7 @@
 use super::{PolicyConfig, PolicyModel, PolicyTrainer, Progress, TrainConfig, TrainingSummary};
 use crate::dataset::demonstrations::{load_demonstrations, windows_of_all};
 use crate::dataset::{Normalization, TrainingSet};
-use crate::export::write_policy_package;
+use crate::export::{load_policy_model, write_policy_package};
 use std::path::{Path, PathBuf};
 
 /// What a base-policy run produced.
@@ -21,12 +21,18 @@ pub struct BaseResult {
 
 /// Trains a base policy for `task` from the demonstrations in `demos` and writes its package to
 /// `out`.
+///
+/// With `init`, training continues from that package's weights and normalisation (a warm
+/// restart: a fresh optimiser and learning-rate schedule, `train.epochs` more epochs) instead
+/// of a random initialisation; the package must be of `task` and of the sizes in `policy`, and
+/// the new manifest records it (`init_sha256`, `init_epochs`).
 pub fn train_base(
     task: &str,
     demos: &Path,
     out: &Path,
     policy: &PolicyConfig,
     train: &TrainConfig,
+    init: Option<&Path>,
     progress: &mut dyn FnMut(&Progress),
 ) -> anyhow::Result<BaseResult> {
     let episodes = load_demonstrations(demos)?;
@@ -38,14 +44,51 @@ pub fn train_base(
         );
     }
     let samples = windows_of_all(&episodes, policy.points_per_frame);
-    let norm = Normalization::fit(&samples).ok_or_else(|| {
-        anyhow::anyhow!("{}: demonstrations hold no finite data", demos.display())
-    })?;
+    let (model, norm, lineage) = match init {
+        None => {
+            let norm = Normalization::fit(&samples).ok_or_else(|| {
+                anyhow::anyhow!("{}: demonstrations hold no finite data", demos.display())
+            })?;
+            (PolicyModel::new(policy, train.seed)?, norm, None)
+        }
+        Some(dir) => {
+            let (model, norm, pkg) = load_policy_model(dir)?;
+            if pkg.manifest.name != task {
+                anyhow::bail!(
+                    "{}: a policy of task {:?}, cannot continue it for {task:?}",
+                    dir.display(),
+                    pkg.manifest.name
+                );
+            }
+            if model.config != *policy {
+                anyhow::bail!(
+                    "{}: its architecture differs from the configured [policy] sizes",
+                    dir.display()
+                );
+            }
+            let epochs = pkg
+                .manifest
+                .training
+                .get("epochs")
+                .and_then(|v| v.as_integer());
+            let before = epochs.unwrap_or(0)
+                + pkg
+                    .manifest
+                    .training
+                    .get("init_epochs")
+                    .and_then(|v| v.as_integer())
+                    .unwrap_or(0);
+            (model, norm, Some((pkg.sha256, before)))
+        }
+    };
     let set = TrainingSet::from_samples(&samples, &norm, policy.points_per_frame)?;
-    let model = PolicyModel::new(policy, train.seed)?;
     let mut trainer = PolicyTrainer::new(model, train)?;
     let summary = trainer.train(&set, progress)?;
     let mut t = summary_table(&summary, train);
+    if let Some((sha, before)) = lineage {
+        t.insert("init_sha256".into(), sha.into());
+        t.insert("init_epochs".into(), toml::Value::Integer(before));
+    }
     t.insert("task".into(), task.into());
     t.insert(
         "demonstrations".into(),

@@ -114,9 +114,15 @@ fn base_trains_from_demonstration_files_and_writes_a_package() {
     };
     let out = root.join("package");
     let mut steps = 0;
-    let r = train_base("pick-place", &demos, &out, &policy, &train, &mut |p| {
-        steps = p.step
-    })
+    let r = train_base(
+        "pick-place",
+        &demos,
+        &out,
+        &policy,
+        &train,
+        None,
+        &mut |p| steps = p.step,
+    )
     .unwrap();
     assert_eq!(r.demonstrations, 3);
     assert_eq!(r.summary.samples, 90);
@@ -145,6 +151,69 @@ fn base_trains_from_demonstration_files_and_writes_a_package() {
     let (model, _, _) = load_policy_model(&out).unwrap();
     assert_eq!(model.config, policy);
 
+    // A warm restart (`--init`) starts from the package's weights and normalisation: at a
+    // vanishing learning rate its weights stay the package's, and its manifest names them.
+    let still = TrainConfig {
+        epochs: 1,
+        learning_rate: 1e-12,
+        ..train.clone()
+    };
+    let more = root.join("package-more");
+    train_base(
+        "pick-place",
+        &demos,
+        &more,
+        &policy,
+        &still,
+        Some(&out),
+        &mut |_| {},
+    )
+    .unwrap();
+    let pkg2 = PolicyPackage::load(&more).unwrap();
+    let field = |k: &str| pkg2.manifest.training.get(k).cloned();
+    assert_eq!(field("init_sha256"), Some(r.sha256.clone().into()));
+    assert_eq!(field("init_epochs"), Some(toml::Value::Integer(3)));
+    assert_eq!(&pkg2.manifest.normalization, n);
+    let (continued, _, _) = load_policy_model(&more).unwrap();
+    let values = |m: &trainer::policy::PolicyModel| -> Vec<f32> {
+        m.named_vars()
+            .iter()
+            .flat_map(|(_, v)| v.flatten_all().unwrap().to_vec1::<f32>().unwrap())
+            .collect()
+    };
+    let (a, b) = (values(&model), values(&continued));
+    assert_eq!(a.len(), b.len());
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    assert!(
+        worst < 1e-6,
+        "continued weights moved {worst} from the package's"
+    );
+    // Other sizes than the package's are refused, naming it.
+    let wider = PolicyConfig {
+        hidden_dim: 32,
+        ..policy.clone()
+    };
+    let dir = root.join("p3");
+    let e = train_base(
+        "pick-place",
+        &demos,
+        &dir,
+        &wider,
+        &train,
+        Some(&out),
+        &mut |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains(&out.display().to_string()) && e.contains("architecture"),
+        "{e}"
+    );
+
     // Another task's demonstrations are refused.
     write_demo(&demos.join("other.mcap"), 9, "pour");
     let e = train_base(
@@ -153,6 +222,7 @@ fn base_trains_from_demonstration_files_and_writes_a_package() {
         &root.join("p2"),
         &policy,
         &train,
+        None,
         &mut |_| {},
     )
     .unwrap_err()
