@@ -3,11 +3,12 @@
 use crate::flowcorrect::command::correct;
 use crate::flowcorrect::config::{CorrectConfigError, FlowCorrectConfig};
 use crate::policy::base::train_base;
-use crate::policy::{Progress, TrainerConfig};
+use crate::policy::{EpochLog, Progress, TrainerConfig};
 use crate::retrain::{RetrainArgs, run_retrain};
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
 use std::path::PathBuf;
 
 /// FlowCorrect-rs trainer.
@@ -449,9 +450,7 @@ fn base(a: BaseArgs) -> anyhow::Result<()> {
         );
         TrainerConfig::default()
     };
-    if let Some(e) = a.epochs {
-        cfg.train.epochs = e;
-    }
+    cfg.train.epochs = a.epochs.unwrap_or(cfg.train.epochs);
     cfg.validate()?;
     let demos = a
         .demos
@@ -459,7 +458,11 @@ fn base(a: BaseArgs) -> anyhow::Result<()> {
     let packages = PathBuf::from(&cfg.paths.packages);
     let out = a.out.unwrap_or_else(|| packages.join(&a.task).join("base"));
     let bar = step_bar();
+    let mut log = (!std::io::stderr().is_terminal()).then(|| EpochLog::new(10));
     let mut progress = |p: &Progress| {
+        if let Some(line) = log.as_mut().and_then(|l| l.line(p)) {
+            eprintln!("trainer: {line}");
+        }
         bar.set_length(p.total_steps as u64);
         bar.set_position(p.step as u64);
         bar.set_message(format!(

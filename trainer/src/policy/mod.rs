@@ -13,4 +13,4 @@ pub mod trunk;
 
 pub use config::{PolicyConfig, TrainConfig, TrainerConfig};
 pub use model::PolicyModel;
-pub use train::{PolicyTrainer, Progress, TrainingSummary};
+pub use train::{EpochLog, PolicyTrainer, Progress, TrainingSummary};

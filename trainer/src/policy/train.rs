@@ -374,3 +374,77 @@ fn extend_jittered(dst: &mut Vec<f32>, src: &[f32], std: f32, rng: &mut StdRng) 
         dst.extend_from_slice(src);
     }
 }
+
+/// Progress as a line now and then, for a run whose progress bar is not drawn (standard error
+/// not a terminal: a log file, a service, a job in the background).
+#[derive(Debug)]
+pub struct EpochLog {
+    every: usize,
+    next: usize,
+    start: std::time::Instant,
+}
+
+impl EpochLog {
+    /// A line at the start of every `every`-th epoch and one at the last step.
+    pub fn new(every: usize) -> Self {
+        Self {
+            every: every.max(1),
+            next: 0,
+            start: std::time::Instant::now(),
+        }
+    }
+
+    /// The line to print after the step `p` reports, if it is due.
+    pub fn line(&mut self, p: &Progress) -> Option<String> {
+        let last = p.step >= p.total_steps;
+        if p.epoch < self.next && !last {
+            return None;
+        }
+        self.next = (p.epoch / self.every + 1) * self.every;
+        let elapsed = self.start.elapsed().as_secs_f64();
+        let left = elapsed * (p.total_steps.saturating_sub(p.step)) as f64 / p.step.max(1) as f64;
+        Some(format!(
+            "epoch {}/{}  step {}/{}  loss {:.4}  {:.0} s elapsed, about {:.0} s left",
+            p.epoch + 1,
+            p.epochs,
+            p.step,
+            p.total_steps,
+            p.loss,
+            elapsed,
+            left
+        ))
+    }
+}
+
+#[cfg(test)]
+mod epoch_log_tests {
+    use super::{EpochLog, Progress};
+
+    #[test]
+    fn a_line_every_nth_epoch_and_at_the_end() {
+        let mut log = EpochLog::new(10);
+        let mut lines = Vec::new();
+        for step in 1..=250 {
+            let p = Progress {
+                step,
+                total_steps: 250,
+                epoch: (step - 1) / 5,
+                epochs: 50,
+                loss: 0.5,
+                epoch_loss: 0.5,
+            };
+            if let Some(l) = log.line(&p) {
+                lines.push(l);
+            }
+        }
+        let epochs: Vec<&str> = lines
+            .iter()
+            .map(|l| l.split_whitespace().nth(1).unwrap())
+            .collect();
+        assert_eq!(
+            epochs,
+            ["1/50", "11/50", "21/50", "31/50", "41/50", "50/50"]
+        );
+        assert!(lines[5].contains("step 250/250"), "{}", lines[5]);
+    }
+}
