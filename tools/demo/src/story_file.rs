@@ -38,6 +38,9 @@ pub struct StoryFacts {
     pub announce_to_adapted_s: Option<f64>,
     /// Deadline misses from 1 s before to 1 s after the first adapted chunk.
     pub swap_deadline_misses: Option<u64>,
+    /// Of those, the misses in telemetry windows whose latest wake-up came more than half a
+    /// period late: the host holding the SCHED_FIFO loop off, not the loop's own work.
+    pub swap_late_start_misses: Option<u64>,
     /// Deadline misses in the whole swap rollout.
     pub swap_rollout_deadline_misses: Option<u64>,
     /// Chunk sequence gaps in the swap rollout (a chunk rt-loop requested but never ran).

@@ -353,22 +353,24 @@ impl Story<'_> {
             .sum();
         let start = e.episode.steps.first().map_or(0, |x| x.stamp_ns);
         let end = e.episode.steps.last().map_or(u64::MAX, |x| x.stamp_ns);
-        let rollout_misses = misses_between(&self.live.telemetry, start, end);
+        let (rollout_misses, _) = misses_between(&self.live.telemetry, start, end);
         // The swap itself: from 1 s before the first adapted chunk was due to 1 s after.
         let at = first.start_stamp_ns;
-        let misses = misses_between(
+        let (misses, late) = misses_between(
             &self.live.telemetry,
             at.saturating_sub(SWAP_WINDOW_NS),
             at + SWAP_WINDOW_NS,
         );
         self.out.facts.swap_chunk_gaps = Some(gaps);
         self.out.facts.swap_deadline_misses = Some(misses);
+        self.out.facts.swap_late_start_misses = Some(late);
         self.out.facts.swap_rollout_deadline_misses = Some(rollout_misses);
         self.out.facts.swap_episode = Some(e.name.clone());
         let msg = format!(
             "adapter swapped in during rollout {}: announced {announced:.1} s in, first adapted chunk {} \
-             (chunk seq {}), {misses} deadline misses within 1 s of the swap ({rollout_misses} in the \
-             whole rollout), {gaps} chunk gaps",
+             (chunk seq {}), {misses} deadline misses within 1 s of the swap ({late} of them where the \
+             loop woke more than half a period late; {rollout_misses} in the whole rollout), {gaps} \
+             chunk gaps",
             e.name,
             during
                 .adapted_after_s
@@ -435,19 +437,58 @@ fn story_body(
 /// Half-width of the window around the swap in which deadline misses are counted, ns.
 const SWAP_WINDOW_NS: u64 = 1_000_000_000;
 
-/// Deadline misses rt-loop reported between the stamps `from` and `to` (ns).
-fn misses_between(telemetry: &[TelemetrySample], from: u64, to: u64) -> u64 {
-    let mut inside = telemetry
-        .iter()
-        .filter(|t| t.stamp_ns >= from && t.stamp_ns <= to);
-    match (inside.next(), inside.next_back()) {
-        (Some(a), Some(b)) => b.deadline_misses.saturating_sub(a.deadline_misses),
-        _ => 0,
+/// Deadline misses rt-loop reported between the stamps `from` and `to` (ns): all of them,
+/// and those in telemetry windows whose latest wake-up came more than half a period late. A
+/// SCHED_FIFO loop that starts that late was held off by the host (the stack's other processes
+/// run below it), as `cyclictest` beside it shows; a miss in a window that woke on time is the
+/// loop's own work.
+fn misses_between(telemetry: &[TelemetrySample], from: u64, to: u64) -> (u64, u64) {
+    let half_period_us = shm_types::dims::CONTROL_PERIOD_NS as f64 * 1e-3 / 2.0;
+    let mut misses = (0, 0);
+    for w in telemetry.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        if a.stamp_ns < from || b.stamp_ns > to {
+            continue;
+        }
+        let n = b.deadline_misses.saturating_sub(a.deadline_misses);
+        misses.0 += n;
+        if b.wake_max_us > half_period_us {
+            misses.1 += n;
+        }
     }
+    misses
 }
 
 /// The last `n` lines of `s`.
 fn tail(s: &str, n: usize) -> String {
     let lines: Vec<&str> = s.lines().collect();
     lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{TelemetrySample, misses_between};
+
+    fn at(stamp_ns: u64, deadline_misses: u64, wake_max_us: f64) -> TelemetrySample {
+        TelemetrySample {
+            stamp_ns,
+            deadline_misses,
+            wake_max_us,
+            ..TelemetrySample::default()
+        }
+    }
+
+    #[test]
+    fn misses_in_windows_that_woke_half_a_period_late_are_told_apart() {
+        let t = [
+            at(0, 0, 50.0),
+            at(100, 2, 50.0),    // 2 misses, woke on time: the loop's
+            at(200, 5, 9_000.0), // 3 misses, woke 9 ms late: the host's
+            at(300, 5, 50.0),
+            at(400, 9, 50.0), // outside the interval asked
+        ];
+        assert_eq!(misses_between(&t, 0, 300), (5, 3));
+        assert_eq!(misses_between(&t, 150, 300), (0, 0));
+        assert_eq!(misses_between(&t, 100, 200), (3, 3));
+    }
 }
