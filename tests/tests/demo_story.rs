@@ -10,7 +10,8 @@
 //! - inference validated and installed it (its log says so) and rt-loop ran it from between
 //!   two chunks of a running rollout: base chunks first, adapted chunks after, no sequence gap,
 //!   no deadline miss within 1 s of the swap but where the loop woke more than half a period
-//!   late (the host holding a SCHED_FIFO thread off, which no process of the stack can);
+//!   late while cyclictest beside the story was also held off that long at some point (the
+//!   host stalling);
 //! - adapted chunks ran at the easy position too, and every chunk's gate decision is its α
 //!   against the package's threshold;
 //! - the replay invariant: every chunk, base and adapted, re-run from its logged x0 on its
@@ -244,8 +245,10 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
         "a chunk was lost in the swap rollout {kept}"
     );
     assert_eq!(story.facts.swap_chunk_gaps, Some(0), "{kept}");
-    // A miss where the loop woke more than half a period late is the host's (cyclictest beside
-    // the story sees the same stalls); every other miss near the swap is the stack's.
+    // A miss where the loop woke more than half a period late is taken for the host's when
+    // cyclictest, beside the story at the loop's priority, was also held off more than half a
+    // period at some point of it (without cyclictest nothing is excused); every other miss
+    // near the swap is the stack's.
     let misses = story
         .facts
         .swap_deadline_misses
@@ -254,10 +257,18 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
         .facts
         .swap_late_start_misses
         .expect("late starts counted");
+    let half_period_us = shm_types::dims::CONTROL_PERIOD_NS as f64 * 1e-3 / 2.0;
+    let host_stalled = story
+        .facts
+        .cyclictest_max_us
+        .is_some_and(|m| m > half_period_us);
+    let excused = if host_stalled { late } else { 0 };
     assert_eq!(
-        misses - late,
+        misses - excused,
         0,
-        "deadline misses within 1 s of the swap, not from a late start ({late} were) {kept}"
+        "deadline misses within 1 s of the swap ({late} from a late start; cyclictest's latest \
+         wake-up {:?} µs) {kept}",
+        story.facts.cyclictest_max_us
     );
 
     // Where the edit applies: at the easy position, before the grasp (the gripper measured

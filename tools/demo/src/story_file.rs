@@ -41,6 +41,9 @@ pub struct StoryFacts {
     /// Of those, the misses in telemetry windows whose latest wake-up came more than half a
     /// period late: the host holding the SCHED_FIFO loop off, not the loop's own work.
     pub swap_late_start_misses: Option<u64>,
+    /// The latest wake-up of `cyclictest` run beside the whole story, µs (none when it could
+    /// not run): whether the host held SCHED_FIFO threads off while the story ran.
+    pub cyclictest_max_us: Option<f64>,
     /// Deadline misses in the whole swap rollout.
     pub swap_rollout_deadline_misses: Option<u64>,
     /// Chunk sequence gaps in the swap rollout (a chunk rt-loop requested but never ran).

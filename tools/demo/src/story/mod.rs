@@ -154,7 +154,9 @@ pub fn run_story(
     // The reference beside the whole story (an hour at most; stopped when the story ends).
     let reference = ReferenceLatency::start(3600);
     let result = story_body(s, sup, world, stop, &mut live, &mut out);
-    out.report.cyclictest = Some(reference.finish());
+    let reference = reference.finish();
+    out.facts.cyclictest_max_us = reference.as_ref().ok().map(|r| r.max_us);
+    out.report.cyclictest = Some(reference);
     out.report.telemetry = std::mem::take(&mut live.telemetry);
     let lines = crate::report::summary::control_lines(&out.report);
     out.report.log.extend(lines);
@@ -438,10 +440,10 @@ fn story_body(
 const SWAP_WINDOW_NS: u64 = 1_000_000_000;
 
 /// Deadline misses rt-loop reported between the stamps `from` and `to` (ns): all of them,
-/// and those in telemetry windows whose latest wake-up came more than half a period late. A
-/// SCHED_FIFO loop that starts that late was held off by the host (the stack's other processes
-/// run below it), as `cyclictest` beside it shows; a miss in a window that woke on time is the
-/// loop's own work.
+/// and those in telemetry windows whose latest wake-up came more than half a period late: a
+/// SCHED_FIFO loop held off that long (the stack's other processes run below it), which the
+/// live story test takes for the host's when `cyclictest` beside the story was held off as
+/// long too. A miss in a window that woke on time is the loop's own work.
 fn misses_between(telemetry: &[TelemetrySample], from: u64, to: u64) -> (u64, u64) {
     let half_period_us = shm_types::dims::CONTROL_PERIOD_NS as f64 * 1e-3 / 2.0;
     let mut misses = (0, 0);
