@@ -39,7 +39,7 @@
 #[path = "demo_story/targets.rs"]
 mod targets;
 
-use demo::story_file::StoryFile;
+use demo::story_file::{LATE_START_US, StoryFile};
 use policy::package::AdapterPackage;
 use shm_types::episode::{Episode, EpisodeKind, list_episodes};
 use std::collections::BTreeSet;
@@ -257,11 +257,10 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
         .facts
         .swap_late_start_misses
         .expect("late starts counted");
-    let half_period_us = shm_types::dims::CONTROL_PERIOD_NS as f64 * 1e-3 / 2.0;
     let host_stalled = story
         .facts
         .cyclictest_max_us
-        .is_some_and(|m| m > half_period_us);
+        .is_some_and(|m| m > LATE_START_US);
     let excused = if host_stalled { late } else { 0 };
     assert_eq!(
         misses - excused,

@@ -6,6 +6,12 @@ use serde::{Deserialize, Serialize};
 use shm_types::trainer_progress::{TrainerProgress, WrittenAdapter};
 use std::path::Path;
 
+/// A wake-up later than this, µs (half of rt-loop's 8 ms period), is a late start: the
+/// SCHED_FIFO thread was held off, rt-loop's in a telemetry window
+/// ([`StoryFacts::swap_late_start_misses`]) or cyclictest's beside the story
+/// ([`StoryFacts::cyclictest_max_us`]).
+pub const LATE_START_US: f64 = shm_types::dims::CONTROL_PERIOD_NS as f64 * 1e-3 / 2.0;
+
 /// One episode of the story.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StoryFileEpisode {
@@ -38,8 +44,8 @@ pub struct StoryFacts {
     pub announce_to_adapted_s: Option<f64>,
     /// Deadline misses from 1 s before to 1 s after the first adapted chunk.
     pub swap_deadline_misses: Option<u64>,
-    /// Of those, the misses in telemetry windows whose latest wake-up came more than half a
-    /// period late: the host holding the SCHED_FIFO loop off, not the loop's own work.
+    /// Of those, the misses in telemetry windows whose latest wake-up came later than
+    /// [`LATE_START_US`]: the loop held off, not its own work running long.
     pub swap_late_start_misses: Option<u64>,
     /// The latest wake-up of `cyclictest` run beside the whole story, µs (none when it could
     /// not run): whether the host held SCHED_FIFO threads off while the story ran.

@@ -66,18 +66,8 @@ pub fn train_base(
                     dir.display()
                 );
             }
-            let epochs = pkg
-                .manifest
-                .training
-                .get("epochs")
-                .and_then(|v| v.as_integer());
-            let before = epochs.unwrap_or(0)
-                + pkg
-                    .manifest
-                    .training
-                    .get("init_epochs")
-                    .and_then(|v| v.as_integer())
-                    .unwrap_or(0);
+            let count = |k: &str| pkg.manifest.training.get(k).and_then(|v| v.as_integer());
+            let before = count("epochs").unwrap_or(0) + count("init_epochs").unwrap_or(0);
             (model, norm, Some((pkg.sha256, before)))
         }
     };

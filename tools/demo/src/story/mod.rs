@@ -20,7 +20,7 @@ pub mod training;
 
 use super::reference_latency::ReferenceLatency;
 use super::stack::RunLayout;
-use super::story_file::StoryFacts;
+use super::story_file::{LATE_START_US, StoryFacts};
 use super::supervisor::{ChildId, Supervisor};
 use super::telemetry_tap::TelemetryTap;
 use crate::report::{Phase, ReportInput, TelemetrySample};
@@ -440,12 +440,11 @@ fn story_body(
 const SWAP_WINDOW_NS: u64 = 1_000_000_000;
 
 /// Deadline misses rt-loop reported between the stamps `from` and `to` (ns): all of them,
-/// and those in telemetry windows whose latest wake-up came more than half a period late: a
-/// SCHED_FIFO loop held off that long (the stack's other processes run below it), which the
-/// live story test takes for the host's when `cyclictest` beside the story was held off as
-/// long too. A miss in a window that woke on time is the loop's own work.
+/// and those in telemetry windows whose latest wake-up came later than [`LATE_START_US`] (the
+/// SCHED_FIFO loop held off; the live story test takes them for the host's when `cyclictest`
+/// beside the story was held off that long too). A miss in a window that woke on time is the
+/// loop's own work.
 fn misses_between(telemetry: &[TelemetrySample], from: u64, to: u64) -> (u64, u64) {
-    let half_period_us = shm_types::dims::CONTROL_PERIOD_NS as f64 * 1e-3 / 2.0;
     let mut misses = (0, 0);
     for w in telemetry.windows(2) {
         let (a, b) = (&w[0], &w[1]);
@@ -454,7 +453,7 @@ fn misses_between(telemetry: &[TelemetrySample], from: u64, to: u64) -> (u64, u6
         }
         let n = b.deadline_misses.saturating_sub(a.deadline_misses);
         misses.0 += n;
-        if b.wake_max_us > half_period_us {
+        if b.wake_max_us > LATE_START_US {
             misses.1 += n;
         }
     }
