@@ -129,6 +129,12 @@ fn the_story_records_corrections_trains_on_them_and_swaps_the_adapter_in_live() 
         story.facts.training_rollouts,
         story.facts.trainer.as_ref().map(|t| t.elapsed_s)
     );
+    for t in &story.facts.stopped_tries {
+        println!(
+            "rt-loop stopped by itself in episode {}: the machine held real-time threads off {:?} ms before (counted as the machine's: {})",
+            t.episode, t.host_stall_ms, t.host_caused
+        );
+    }
     assert!(
         story.facts.complete && status.success(),
         "story incomplete (exit {status}): {:?} {kept}",

@@ -17,6 +17,7 @@
 
 pub mod episode_join;
 pub mod foxglove;
+pub mod host_stall;
 pub mod options;
 pub mod policy_setup;
 pub mod reference_latency;

@@ -27,6 +27,24 @@ pub struct StoryFileEpisode {
     pub corrected_steps: usize,
 }
 
+/// A try of a rollout that rt-loop stopped by itself (stale robot state, a lost chunk
+/// source, a protective stop); the rollout was repeated.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StoppedTry {
+    /// Its episode number (the recording is in `episodes/stopped/`).
+    pub episode: u64,
+    /// The latest wake-up of the demo's SCHED_FIFO meter in the seconds before the stop, ms
+    /// (`None` when the meter could not run): the machine held real-time threads off.
+    pub host_stall_ms: Option<f64>,
+    /// Whether it was taken for the machine's (a stall beyond
+    /// [`HOST_STALL_MS`]) and so did not count against the rollout's tries.
+    pub host_caused: bool,
+}
+
+/// A SCHED_FIFO thread held off longer than this, ms (one control period), is a stall of the
+/// machine: no controller holds a real-time thread off for a whole period.
+pub const HOST_STALL_MS: f64 = shm_types::dims::CONTROL_PERIOD_NS as f64 * 1e-6;
+
 /// What the story states about its run: the part of `story.json` the story itself fills in.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StoryFacts {
@@ -50,6 +68,9 @@ pub struct StoryFacts {
     /// The latest wake-up of `cyclictest` run beside the whole story, µs (none when it could
     /// not run): whether the host held SCHED_FIFO threads off while the story ran.
     pub cyclictest_max_us: Option<f64>,
+    /// Every try of a rollout that rt-loop stopped by itself, in story order.
+    #[serde(default)]
+    pub stopped_tries: Vec<StoppedTry>,
     /// Deadline misses in the whole swap rollout.
     pub swap_rollout_deadline_misses: Option<u64>,
     /// Chunk sequence gaps in the swap rollout (a chunk rt-loop requested but never ran).

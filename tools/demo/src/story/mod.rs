@@ -18,6 +18,7 @@ mod rollout;
 mod start;
 pub mod training;
 
+use super::host_stall::Stalls;
 use super::reference_latency::ReferenceLatency;
 use super::stack::RunLayout;
 use super::story_file::{LATE_START_US, StoryFacts};
@@ -177,6 +178,8 @@ struct Story<'a> {
     stop: &'a AtomicBool,
     /// Number of the next episode.
     next: u64,
+    /// Whether the machine holds real-time threads off (evidence for a stopped try).
+    stalls: Stalls,
 }
 
 impl Story<'_> {

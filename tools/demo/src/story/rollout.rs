@@ -8,13 +8,24 @@ use super::super::supervisor::ChildId;
 use super::training::{Training, TrainingState};
 use super::{RolloutPlan, Story, tail};
 use crate::report::StoryEpisode;
+use crate::story_file::{HOST_STALL_MS, StoppedTry};
 use shm_types::episode::{Outcome, list_episodes};
 use shm_types::trainer_progress::WrittenAdapter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// Tries of one rollout when rt-loop stopped by itself.
+/// Tries of one rollout when rt-loop stopped by itself ...
 const ROLLOUT_TRIES: u32 = 3;
+/// ... not counting up to this many tries in which the machine held real-time threads off
+/// beyond [`HOST_STALL_MS`] within [`STALL_SPAN`] before the stop.
+const HOST_STALL_TRIES: u32 = 6;
+/// How far before rt-loop's stop the story looks for a stall of the machine (the state
+/// watchdog's 50 ms, the exit and the poll that notices it fit well inside).
+const STALL_SPAN: Duration = Duration::from_secs(3);
+/// After a stall of the machine the next try waits for this long a quiet spell ...
+const SETTLE_QUIET: Duration = Duration::from_secs(1);
+/// ... but no longer than this.
+const SETTLE_MAX: Duration = Duration::from_secs(10);
 
 /// The adapter is announced once the rollout has run this long and rt-loop has received
 /// [`ANNOUNCE_AFTER_CHUNKS`] base chunks of it.
@@ -150,6 +161,9 @@ impl<'t> During<'t> {
 struct Drive {
     /// rt-loop ended by itself.
     died: bool,
+    /// When it did: the latest wake-up of a SCHED_FIFO thread within [`STALL_SPAN`] before,
+    /// ms (`None` without the meter).
+    host_stall_ms: Option<f64>,
     /// Why the story cannot go on (inference ended).
     fatal: Option<String>,
 }
@@ -159,7 +173,10 @@ enum Try {
     /// It ran; its joined episode.
     Finished(Box<shm_types::episode::Episode>),
     /// rt-loop stopped by itself (its recording, if any, kept aside): try again.
-    RtLoopStopped,
+    RtLoopStopped {
+        /// See [`Drive::host_stall_ms`].
+        host_stall_ms: Option<f64>,
+    },
     /// The story cannot go on (the reason said).
     CannotGoOn,
 }
@@ -169,18 +186,22 @@ impl Story<'_> {
     /// itself (stale robot state after a stall of the machine, a protective stop) the rollout
     /// is repeated as the next episode number, up to [`ROLLOUT_TRIES`] tries, the stopped
     /// try's recording kept aside in `episodes/stopped/` (an announcement made during it is
-    /// undone and made again in the next try). `None` when the story cannot go on (the
-    /// reason said).
+    /// undone and made again in the next try). A try in which the machine itself held
+    /// real-time threads off just before the stop ([`HOST_STALL_MS`], measured by the demo's
+    /// own SCHED_FIFO meter) does not count, up to [`HOST_STALL_TRIES`] of them; the next one
+    /// waits for a quiet spell. Every stopped try goes into `story.json`. `None` when the
+    /// story cannot go on (the reason said).
     pub(super) fn rollout(
         &mut self,
         p: &RolloutPlan,
         during: &mut During<'_>,
     ) -> anyhow::Result<Option<StoryEpisode>> {
         let announce_spec = during.announce.clone();
-        for attempt in 1..=ROLLOUT_TRIES {
+        let (mut own, mut host) = (0u32, 0u32);
+        loop {
             let n = self.next;
             self.next += 1;
-            match self.one_try(n, p, during)? {
+            let host_stall_ms = match self.one_try(n, p, during)? {
                 Try::Finished(episode) => {
                     return Ok(Some(StoryEpisode {
                         name: format!("{n:02}-{}-{}", p.phase.name(), p.position),
@@ -190,9 +211,26 @@ impl Story<'_> {
                     }));
                 }
                 Try::CannotGoOn => return Ok(None),
-                Try::RtLoopStopped => {}
+                Try::RtLoopStopped { host_stall_ms } => host_stall_ms,
+            };
+            let host_caused =
+                host_stall_ms.is_some_and(|ms| ms > HOST_STALL_MS) && host < HOST_STALL_TRIES;
+            self.out.facts.stopped_tries.push(StoppedTry {
+                episode: n,
+                host_stall_ms,
+                host_caused,
+            });
+            if host_caused {
+                host += 1;
+                self.say(format!(
+                    "rollout {n}: a real-time thread of this machine was held off {:.0} ms just before rt-loop stopped (the machine stalled, not the stack): the try does not count",
+                    host_stall_ms.unwrap_or_default()
+                ));
+                self.settle();
+            } else {
+                own += 1;
             }
-            if attempt >= ROLLOUT_TRIES || self.stopped() {
+            if own >= ROLLOUT_TRIES || self.stopped() {
                 self.fail(format!(
                     "rollout {n}: rt-loop stopped by itself in {ROLLOUT_TRIES} tries"
                 ));
@@ -206,11 +244,28 @@ impl Story<'_> {
                 during.reset_announcement(adapter);
             }
             self.say(format!(
-                "rollout {n} is repeated (try {} of {ROLLOUT_TRIES})",
-                attempt + 1
+                "rollout {n} is repeated (try {} of {ROLLOUT_TRIES} that count)",
+                own + 1
             ));
         }
-        Ok(None)
+    }
+
+    /// Waits (at most [`SETTLE_MAX`]) until the machine has held no real-time thread off
+    /// beyond [`HOST_STALL_MS`] for [`SETTLE_QUIET`].
+    fn settle(&mut self) {
+        let started = Instant::now();
+        while !self.stopped() && started.elapsed() < SETTLE_MAX {
+            std::thread::sleep(Duration::from_millis(100));
+            self.tick();
+            let quiet = started.elapsed() >= SETTLE_QUIET
+                && self
+                    .stalls
+                    .worst_ms_within(Instant::now(), SETTLE_QUIET)
+                    .is_none_or(|ms| ms <= HOST_STALL_MS);
+            if quiet {
+                return;
+            }
+        }
     }
 
     /// One try of a rollout as episode `n`.
@@ -244,7 +299,9 @@ impl Story<'_> {
         let Some(rt_file) = rt_files.last() else {
             self.say(format!("rollout {n}: rt-loop recorded nothing"));
             if drive.died && drive.fatal.is_none() {
-                return Ok(Try::RtLoopStopped);
+                return Ok(Try::RtLoopStopped {
+                    host_stall_ms: drive.host_stall_ms,
+                });
             }
             self.fail(
                 drive
@@ -270,7 +327,9 @@ impl Story<'_> {
             return Ok(Try::CannotGoOn);
         }
         Ok(if drive.died {
-            Try::RtLoopStopped
+            Try::RtLoopStopped {
+                host_stall_ms: drive.host_stall_ms,
+            }
         } else {
             Try::Finished(Box::new(episode))
         })
@@ -318,12 +377,14 @@ impl Story<'_> {
         let mut success_since: Option<Instant> = None;
         let mut drive = Drive {
             died: false,
+            host_stall_ms: None,
             fatal: None,
         };
         while !self.stopped() {
             self.tick();
             if !self.sup.alive(rt) {
                 drive.died = true;
+                drive.host_stall_ms = self.stalls.worst_ms_within(Instant::now(), STALL_SPAN);
                 break;
             }
             if !self.sup.alive(self.inference) {
@@ -427,6 +488,7 @@ impl Story<'_> {
     /// One tick of the live status.
     fn tick(&mut self) {
         self.live.tick(&mut self.tap);
+        self.stalls.read(Instant::now());
     }
 }
 

@@ -4,6 +4,7 @@
 
 use super::live::Live;
 use super::{EpisodeWorld, RolloutPlan, Story, StoryOutcome, StorySettings};
+use crate::host_stall::Stalls;
 use crate::supervisor::Supervisor;
 use crate::telemetry_tap::{Readiness, TelemetryTap};
 use shm_types::bus::AdapterAnnouncer;
@@ -63,6 +64,13 @@ pub(super) fn begin<'a>(
         },
     );
     let announcer = AdapterAnnouncer::open(&s.layout.prefix)?;
+    let stalls = Stalls::start();
+    if let Some(why) = stalls.not_running() {
+        live.say(
+            &mut out.report,
+            format!("the machine's stalls are not measured ({why}): every stopped try counts"),
+        );
+    }
     Ok(Some(Story {
         s,
         sup,
@@ -74,6 +82,7 @@ pub(super) fn begin<'a>(
         out,
         stop,
         next: 1,
+        stalls,
     }))
 }
 
