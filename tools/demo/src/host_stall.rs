@@ -199,6 +199,73 @@ mod tests {
         );
     }
 
+    /// Holds every CPU of this process with a SCHED_FIFO 99 busy loop for `hold`: what a
+    /// host that takes the machine's CPUs away does to real-time threads below it.
+    fn stall_every_cpu(hold: Duration) {
+        // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity fills it for
+        // this thread (pid 0) and reads no more than the size given.
+        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        let rc = unsafe { libc::sched_getaffinity(0, std::mem::size_of_val(&set), &mut set) };
+        assert_eq!(rc, 0, "sched_getaffinity");
+        let cpus: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+            // SAFETY: `i` is below CPU_SETSIZE, the set's capacity.
+            .filter(|&i| unsafe { libc::CPU_ISSET(i, &set) })
+            .collect();
+        let start = std::sync::Barrier::new(cpus.len());
+        std::thread::scope(|scope| {
+            for &cpu in &cpus {
+                let start = &start;
+                scope.spawn(move || {
+                    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET adds `cpu`
+                    // (below CPU_SETSIZE); both calls act on this thread and read only the
+                    // values passed for the call's duration.
+                    unsafe {
+                        let mut one: libc::cpu_set_t = std::mem::zeroed();
+                        libc::CPU_SET(cpu, &mut one);
+                        assert_eq!(
+                            libc::sched_setaffinity(0, std::mem::size_of_val(&one), &one),
+                            0
+                        );
+                        let param = libc::sched_param { sched_priority: 99 };
+                        assert_eq!(
+                            libc::pthread_setschedparam(
+                                libc::pthread_self(),
+                                libc::SCHED_FIFO,
+                                &param
+                            ),
+                            0
+                        );
+                    }
+                    start.wait();
+                    let until = Instant::now() + hold;
+                    while Instant::now() < until {
+                        std::hint::spin_loop();
+                    }
+                });
+            }
+        });
+    }
+
+    #[test]
+    fn the_meter_sees_real_time_threads_held_off_when_every_cpu_is_taken() {
+        // SAFETY: geteuid has no preconditions and cannot fail.
+        if unsafe { libc::geteuid() } != 0 {
+            eprintln!("skipped: SCHED_FIFO needs root (CI runs as root)");
+            return;
+        }
+        let meter = HostStallMeter::start(crate::reference_latency::priority()).unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        meter.take_worst_ns();
+        stall_every_cpu(Duration::from_millis(40));
+        std::thread::sleep(Duration::from_millis(30));
+        let worst_ms = meter.take_worst_ns() as f64 * 1e-6;
+        assert!(
+            worst_ms >= 30.0,
+            "every CPU held 40 ms by SCHED_FIFO 99, the meter saw {worst_ms:.1} ms"
+        );
+        assert!(worst_ms > crate::story_file::HOST_STALL_MS);
+    }
+
     #[test]
     fn an_empty_window_saw_no_stall() {
         assert_eq!(
