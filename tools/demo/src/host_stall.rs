@@ -202,9 +202,9 @@ mod tests {
     /// Holds every CPU of this process with a SCHED_FIFO 99 busy loop for `hold`: what a
     /// host that takes the machine's CPUs away does to real-time threads below it.
     fn stall_every_cpu(hold: Duration) {
-        // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity fills it for
-        // this thread (pid 0) and reads no more than the size given.
+        // SAFETY: a zeroed cpu_set_t is a valid empty set.
         let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        // SAFETY: fills `set` for this thread (pid 0), writing no more than its size.
         let rc = unsafe { libc::sched_getaffinity(0, std::mem::size_of_val(&set), &mut set) };
         assert_eq!(rc, 0, "sched_getaffinity");
         let cpus: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
@@ -215,7 +215,8 @@ mod tests {
         std::thread::scope(|scope| {
             for &cpu in &cpus {
                 let start = &start;
-                scope.spawn(move || {
+                let hog = std::thread::Builder::new().name(format!("stall-cpu{cpu}"));
+                hog.spawn_scoped(scope, move || {
                     // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET adds `cpu`
                     // (below CPU_SETSIZE); both calls act on this thread and read only the
                     // values passed for the call's duration.
@@ -241,7 +242,8 @@ mod tests {
                     while Instant::now() < until {
                         std::hint::spin_loop();
                     }
-                });
+                })
+                .unwrap();
             }
         });
     }
