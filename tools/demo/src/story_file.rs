@@ -83,6 +83,18 @@ pub struct StoryFacts {
     pub adapter: Option<WrittenAdapter>,
 }
 
+impl StoryFacts {
+    /// The report's line on the tries rt-loop stopped by itself.
+    pub fn stopped_tries_line(&self) -> String {
+        let tries = &self.stopped_tries;
+        let host = tries.iter().filter(|t| t.host_caused).count();
+        format!(
+            "rt-loop stopped by itself in {} tries (stale robot state, a lost chunk source, a protective stop), {host} of them just after the machine held real-time threads off beyond a control period; each such rollout was repeated",
+            tries.len()
+        )
+    }
+}
+
 /// The whole file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StoryFile {

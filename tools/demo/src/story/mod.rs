@@ -161,6 +161,7 @@ pub fn run_story(
     out.report.telemetry = std::mem::take(&mut live.telemetry);
     let lines = crate::report::summary::control_lines(&out.report);
     out.report.log.extend(lines);
+    out.report.log.push(out.facts.stopped_tries_line());
     result.map(|()| out)
 }
 
