@@ -230,9 +230,12 @@ impl Story<'_> {
             } else {
                 own += 1;
             }
-            if own >= ROLLOUT_TRIES || self.stopped() {
+            if self.stopped() {
+                return Ok(None);
+            }
+            if own >= ROLLOUT_TRIES {
                 self.fail(format!(
-                    "rollout {n}: rt-loop stopped by itself in {ROLLOUT_TRIES} tries"
+                    "rollout {n}: rt-loop stopped by itself in {ROLLOUT_TRIES} tries ({host} more after stalls of the machine did not count)"
                 ));
                 return Ok(None);
             }
