@@ -364,12 +364,24 @@ impl RunLayout {
     }
 }
 
-/// A UDP port free on loopback now (30110 if none could be asked for).
+/// First port [`free_udp_port`] tries; it tries upwards in steps of 10, staying below
+/// [`EPHEMERAL_START`].
+const NUDGE_PORT_BASE: u16 = 30110;
+/// Where Linux's default range of ephemeral ports begins (`net.ipv4.ip_local_port_range`).
+const EPHEMERAL_START: u16 = 32768;
+
+/// A UDP port free on loopback now, below the kernel's ephemeral ports, for rt-loop's nudge
+/// input in every rollout of the run. A port from the ephemeral range is free again between
+/// two rt-loop runs, and any socket bound to port 0 meanwhile can be handed it: a fresh-clone
+/// run of the main job lost a try of a rollout so, rt-loop failing to start with "Address
+/// already in use". The process id picks the first candidate, so two demos started together
+/// try different ports.
 pub fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .map(|a| a.port())
-        .unwrap_or(30110)
+    let first = NUDGE_PORT_BASE + (std::process::id() % 10) as u16;
+    (first..EPHEMERAL_START)
+        .step_by(10)
+        .find(|p| std::net::UdpSocket::bind(("127.0.0.1", *p)).is_ok())
+        .unwrap_or(NUDGE_PORT_BASE)
 }
 
 /// A port offset whose simulator ports (29999, 30002–30004 + offset) are free now.
@@ -384,4 +396,27 @@ pub fn free_port_offset() -> u16 {
         }
     }
     0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_nudge_port_lies_below_the_ephemeral_ports_and_skips_a_taken_one() {
+        let first = free_udp_port();
+        assert!(first < EPHEMERAL_START, "{first}");
+        assert_eq!(
+            (first - NUDGE_PORT_BASE) % 10,
+            (std::process::id() % 10) as u16
+        );
+        let held = std::net::UdpSocket::bind(("127.0.0.1", first)).unwrap();
+        let next = free_udp_port();
+        assert!(
+            next != first && next < EPHEMERAL_START,
+            "{first} then {next}"
+        );
+        assert!(std::net::UdpSocket::bind(("127.0.0.1", next)).is_ok());
+        drop(held);
+    }
 }
