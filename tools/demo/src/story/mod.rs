@@ -17,6 +17,7 @@ mod live;
 mod rollout;
 mod start;
 pub mod training;
+mod tries;
 
 use super::host_stall::Stalls;
 use super::reference_latency::ReferenceLatency;
