@@ -58,6 +58,24 @@ pub struct CycleTiming {
     pub compute_ns: u64,
     /// The core's `step` alone, the pure computation within `compute_ns`, ns.
     pub core_step_ns: u64,
+    /// Where the rest of `compute_ns` went.
+    pub io: IoSplit,
+}
+
+/// The IO of one cycle, part by part (the parts and the core's step add up to the cycle's
+/// `compute_ns` but for the few clock reads between them), ns.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct IoSplit {
+    /// Reading the robot's state from the link (RTDE: `recv` and decode).
+    pub state_ns: u64,
+    /// Polling the nudge socket (UDP `recvfrom`, authentication, the filter's intake).
+    pub nudge_ns: u64,
+    /// Taking a chunk from its port (iceoryx2).
+    pub chunk_ns: u64,
+    /// Sending the command to the link (RTDE: encode and `send`).
+    pub send_ns: u64,
+    /// Queueing the records, publishing state, request and telemetry (iceoryx2).
+    pub publish_ns: u64,
 }
 
 /// The loop and everything it owns.
@@ -86,6 +104,8 @@ pub struct ControlLoop<'q, L: RobotLink> {
     pub compute_histogram: RunHistogram,
     /// The core's `step` in the last cycle, ns.
     last_core_step_ns: u64,
+    /// The last cycle's IO, part by part.
+    last_io: IoSplit,
     /// Wake-up latency of every cycle since start (whole-run percentiles, as cyclictest's).
     pub wake_histogram: RunHistogram,
     /// Counters.
@@ -145,6 +165,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             core_step_histogram: RunHistogram::new(),
             compute_histogram: RunHistogram::new(),
             last_core_step_ns: 0,
+            last_io: IoSplit::default(),
             wake_histogram: RunHistogram::new(),
             counters: LoopCounters::default(),
             panic_after_cycles: None,
@@ -220,13 +241,16 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
     /// One cycle at `now_ns`.
     pub fn cycle(&mut self, now_ns: u64) -> CycleOutput {
         self.counters.cycles += 1;
+        let t_state = monotonic_now_ns();
         match self.link.poll_state(&mut self.state) {
             Ok(_) => {}
             Err(_) => self.counters.link_errors += 1,
         }
+        let t_nudge = monotonic_now_ns();
         if let Some(n) = self.nudge.as_mut() {
             n.poll(&mut self.intake, now_ns);
         }
+        let t_chunk = monotonic_now_ns();
         let got_chunk = self
             .ports
             .as_mut()
@@ -242,13 +266,15 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             nudge: self.intake.latest(),
             chunk: got_chunk.then_some(&self.chunk),
         });
-        self.last_core_step_ns = monotonic_now_ns() - step_start;
+        let step_end = monotonic_now_ns();
+        self.last_core_step_ns = step_end - step_start;
         // Idle too: a link whose controller wants a command every cycle (RTDE's servo program
         // and its watchdog) sends a hold now, in this controller cycle, not before the next
         // cycle's own command (which would give that controller cycle two).
         if self.link.send(&out.command).is_err() {
             self.counters.link_errors += 1;
         }
+        let t_publish = monotonic_now_ns();
         if out.chunk_accepted {
             self.last_chunk_seq = self.chunk.request_seq;
             self.last_adapter = self.chunk.adapter_id;
@@ -285,6 +311,13 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
                 }
             }
         }
+        self.last_io = IoSplit {
+            state_ns: t_nudge - t_state,
+            nudge_ns: t_chunk - t_nudge,
+            chunk_ns: step_start - t_chunk,
+            send_ns: t_publish - step_end,
+            publish_ns: monotonic_now_ns() - t_publish,
+        };
         out
     }
 
@@ -401,6 +434,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
                 wake_latency_ns: latency,
                 compute_ns: done - wake,
                 core_step_ns: self.last_core_step_ns,
+                io: self.last_io,
             });
             if done > due + CONTROL_PERIOD_NS {
                 self.counters.deadline_misses += 1;

@@ -16,7 +16,7 @@ use crate::jitter::{
     spawn_cyclictest, thread_cpu_ns,
 };
 use rt_loop::control_core::CoreConfig;
-use rt_loop::control_loop::{ControlLoop, LoopCounters};
+use rt_loop::control_loop::{ControlLoop, CycleTiming, LoopCounters};
 use rt_loop::nudge_input::NudgeInput;
 use rt_loop::ports::LoopPorts;
 use rt_loop::recorder::{RecordSink, new_queue};
@@ -84,6 +84,8 @@ pub struct LoopFigures {
     pub cycle: LatencySummary,
     /// The core's `step` alone.
     pub core_step: LatencySummary,
+    /// The cycle's IO part by part.
+    pub io: IoFigures,
     /// The loop's counters.
     pub counters: LoopCounters,
     /// The pacing the loop ran with.
@@ -100,6 +102,37 @@ pub struct LoopFigures {
     pub timing: Option<CommandTimingStats>,
     /// cyclictest's latency over the same time, when it ran; `Err` says why not.
     pub cyclictest: Result<LatencySummary, String>,
+}
+
+/// A run's figures for each part of a cycle's IO ([`rt_loop::control_loop::IoSplit`]).
+#[derive(Clone, Debug)]
+pub struct IoFigures {
+    /// Reading the robot's state (RTDE recv and decode).
+    pub state: LatencySummary,
+    /// Polling the nudge socket (UDP).
+    pub nudge: LatencySummary,
+    /// Taking a chunk from its port (iceoryx2).
+    pub chunk: LatencySummary,
+    /// Sending the command (RTDE encode and send).
+    pub send: LatencySummary,
+    /// Records, state, request and telemetry out (iceoryx2).
+    pub publish: LatencySummary,
+}
+
+impl IoFigures {
+    /// The parts in cycle order, each with the name the tables give it.
+    pub fn parts(&self) -> [(&'static str, &LatencySummary); 5] {
+        [
+            ("robot state in (RTDE recv, decode)", &self.state),
+            ("nudge socket poll (UDP)", &self.nudge),
+            ("chunk port (iceoryx2)", &self.chunk),
+            ("command out (RTDE encode, send)", &self.send),
+            (
+                "records, state, request, telemetry out (iceoryx2)",
+                &self.publish,
+            ),
+        ]
+    }
 }
 
 /// Runs the loop as configured, in a thread of its own (which takes the real-time priority,
@@ -205,9 +238,7 @@ fn measure<L: RobotLink>(
     let mut queue = new_queue();
     let (producer, mut consumer) = queue.split();
     let cycles = (cfg.duration.as_nanos() / u128::from(CONTROL_PERIOD_NS)) as usize + 1_000;
-    let mut wake: Vec<u32> = Vec::with_capacity(cycles);
-    let mut compute: Vec<u32> = Vec::with_capacity(cycles);
-    let mut core_step: Vec<u32> = Vec::with_capacity(cycles);
+    let mut series = Series::with_capacity(cycles);
     let mut lp = ControlLoop::new(
         CoreConfig::default(),
         link,
@@ -240,16 +271,12 @@ fn measure<L: RobotLink>(
         let reason = lp.run_observed(&stop, |t| {
             // The simulator's figures start once the loop's own pacing settled (the set-up
             // fed the servo program from another phase).
-            if wake.len() == 10
+            if series.len() == 10
                 && let Some(s) = sim
             {
                 s.reset_command_timing();
             }
-            if wake.len() < wake.capacity() {
-                wake.push(t.wake_latency_ns.min(u32::MAX as u64) as u32);
-                compute.push(t.compute_ns.min(u32::MAX as u64) as u32);
-                core_step.push(t.core_step_ns.min(u32::MAX as u64) as u32);
-            }
+            series.push(&t);
         });
         let cpu = thread_cpu_ns() - cpu0;
         let wall = shm_types::clock::monotonic_now_ns() - wall0;
@@ -265,11 +292,18 @@ fn measure<L: RobotLink>(
         .join()
         .map_err(|_| anyhow::anyhow!("chunk source panicked"))??;
     let cyclictest = cyclictest.and_then(finish_cyclictest);
-    let period = CONTROL_PERIOD_NS;
+    let [wake, cycle, core_step, state, nudge, chunk, send, publish] = series.summaries();
     Ok(LoopFigures {
-        wake: LatencySummary::from_ns(&mut wake, period),
-        cycle: LatencySummary::from_ns(&mut compute, period),
-        core_step: LatencySummary::from_ns(&mut core_step, period),
+        wake,
+        cycle,
+        core_step,
+        io: IoFigures {
+            state,
+            nudge,
+            chunk,
+            send,
+            publish,
+        },
         counters: lp.counters,
         pacing: lp.pacing(),
         clamps: lp.core().envelope().clamps,
@@ -279,6 +313,46 @@ fn measure<L: RobotLink>(
         timing,
         cyclictest,
     })
+}
+
+/// Every cycle's timings, preallocated for the run (a full series drops the rest): wake-up,
+/// whole cycle, core step and the five IO parts, ns.
+struct Series([Vec<u32>; 8]);
+
+impl Series {
+    fn with_capacity(cycles: usize) -> Self {
+        Self(std::array::from_fn(|_| Vec::with_capacity(cycles)))
+    }
+
+    /// Cycles recorded.
+    fn len(&self) -> usize {
+        self.0[0].len()
+    }
+
+    fn push(&mut self, t: &CycleTiming) {
+        if self.0[0].len() == self.0[0].capacity() {
+            return;
+        }
+        let io = &t.io;
+        let values = [
+            t.wake_latency_ns,
+            t.compute_ns,
+            t.core_step_ns,
+            io.state_ns,
+            io.nudge_ns,
+            io.chunk_ns,
+            io.send_ns,
+            io.publish_ns,
+        ];
+        for (v, ns) in self.0.iter_mut().zip(values) {
+            v.push(ns.min(u64::from(u32::MAX)) as u32);
+        }
+    }
+
+    fn summaries(self) -> [LatencySummary; 8] {
+        self.0
+            .map(|mut v| LatencySummary::from_ns(&mut v, CONTROL_PERIOD_NS))
+    }
 }
 
 /// Says on stderr how the loop runs.

@@ -87,6 +87,9 @@ fn print_figures(f: &LoopFigures, cyclictest_asked: bool) {
     println!("{}", f.wake.row("rt-loop wake-up latency"));
     println!("{}", f.cycle.row("rt-loop whole cycle (core + IO)"));
     println!("{}", f.core_step.row("rt-loop core step (no IO)"));
+    for (name, part) in f.io.parts() {
+        println!("{}", part.row(&format!("  IO: {name}")));
+    }
     println!(
         "IO and bookkeeping around the core: p50 {:.1} µs",
         (f.cycle.p50_us - f.core_step.p50_us).max(0.0)

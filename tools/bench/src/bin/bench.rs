@@ -13,7 +13,8 @@
 //! 5. FlowCorrect's training against the retrain baseline's, same generated data.
 
 use bench::fc_rt::{GenerateOptions, Method, MethodOptions, generate, run_method};
-use bench::loop_run::{LoopBenchConfig, run as run_loop};
+use bench::jitter::TABLE_HEADER;
+use bench::loop_run::{LoopBenchConfig, LoopFigures, run as run_loop};
 use clap::Parser;
 use rt_loop::rt_setup::Pacing;
 use std::path::PathBuf;
@@ -101,36 +102,8 @@ fn loop_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
         pacing: Pacing::Robot,
         ..loop_cfg.clone()
     })?;
-    let ct = robot
-        .cyclictest
-        .as_ref()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    rows.push(Row {
-        what: "loop wake-up p99, robot-paced, vs cyclictest beside it".into(),
-        ours: us(robot.wake.p99_us),
-        other: us(ct.p99_us),
-        ratio: robot.wake.p99_us / ct.p99_us,
-        target: "≤ 1.1",
-    });
-    for (what, p99_us, target_us) in [
-        (
-            "loop whole cycle (core and IO) p99",
-            robot.cycle.p99_us,
-            30.0,
-        ),
-        ("loop core step p99", robot.core_step.p99_us, 10.0),
-    ] {
-        rows.push(Row {
-            what: format!("{what}, vs the target"),
-            ours: us(p99_us),
-            other: us(target_us),
-            ratio: p99_us / target_us,
-            target: "< 1",
-        });
-    }
-    if let Some(t) = &robot.timing {
-        eprintln!("bench: simulator, robot pacing: {}", t.line());
-    }
+    robot_rows(&robot, rows)?;
+    print_cycle_parts(&robot);
     eprintln!("bench: 1/5 the loop, robot-paced, its core not warmed before the cycles");
     let cold = run_loop(&LoopBenchConfig {
         pacing: Pacing::Robot,
@@ -172,6 +145,58 @@ fn loop_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
     });
 
     Ok(())
+}
+
+/// The robot-paced run's rows: wake-up against cyclictest, the cycle and its core against
+/// their targets, the command's send against the cycle's target.
+fn robot_rows(robot: &LoopFigures, rows: &mut Vec<Row>) -> anyhow::Result<()> {
+    let ct = robot
+        .cyclictest
+        .as_ref()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    rows.push(Row {
+        what: "loop wake-up p99, robot-paced, vs cyclictest beside it".into(),
+        ours: us(robot.wake.p99_us),
+        other: us(ct.p99_us),
+        ratio: robot.wake.p99_us / ct.p99_us,
+        target: "≤ 1.1",
+    });
+    for (what, p99_us, target_us) in [
+        (
+            "loop whole cycle (core and IO) p99",
+            robot.cycle.p99_us,
+            30.0,
+        ),
+        ("loop core step p99", robot.core_step.p99_us, 10.0),
+    ] {
+        rows.push(Row {
+            what: format!("{what}, vs the target"),
+            ours: us(p99_us),
+            other: us(target_us),
+            ratio: p99_us / target_us,
+            target: "< 1",
+        });
+    }
+    rows.push(Row {
+        what: "loop command out alone (RTDE encode, send over loopback) p99, vs the whole cycle's target".into(),
+        ours: us(robot.io.send.p99_us),
+        other: us(30.0),
+        ratio: robot.io.send.p99_us / 30.0,
+        target: "",
+    });
+    Ok(())
+}
+
+/// The simulator's command timing and the robot-paced cycle part by part, on stderr.
+fn print_cycle_parts(robot: &LoopFigures) {
+    if let Some(t) = &robot.timing {
+        eprintln!("bench: simulator, robot pacing: {}", t.line());
+    }
+    eprintln!("bench: the robot-paced cycle part by part:\n{TABLE_HEADER}");
+    eprintln!("{}", robot.core_step.row("core step"));
+    for (name, part) in robot.io.parts() {
+        eprintln!("{}", part.row(&format!("IO: {name}")));
+    }
 }
 
 /// iceoryx2 against a Unix socket pair.
