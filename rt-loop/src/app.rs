@@ -66,6 +66,10 @@ pub struct Cli {
     /// (0: never).
     #[arg(long)]
     pub warm_up_us: Option<u32>,
+    /// Override `rt.spin_us`: robot pacing, how long before the state is due the loop polls
+    /// for it instead of sleeping, µs (0: never).
+    #[arg(long)]
+    pub spin_us: Option<u32>,
     /// Do not lock memory.
     #[arg(long)]
     pub no_mlock: bool,
@@ -118,6 +122,9 @@ impl Cli {
         }
         if let Some(v) = self.warm_up_us {
             c.rt.warm_up_us = v;
+        }
+        if let Some(v) = self.spin_us {
+            c.rt.spin_us = v;
         }
         if self.no_mlock {
             c.rt.lock_memory = false;
@@ -305,6 +312,7 @@ fn run_loop<L: RobotLink>(
     apply_rt_setup(&config.rt);
     let pacing = lp.set_pacing(config.rt.pacing);
     lp.set_warm_up(config.rt.warm_up_us);
+    lp.set_spin(config.rt.spin_us);
     eprintln!(
         "rt-loop: running at 125 Hz, {}",
         match pacing {

@@ -190,6 +190,12 @@ impl LoopConfig {
                 self.rt.warm_up_us
             )));
         }
+        if u64::from(self.rt.spin_us) >= period_us / 4 {
+            return Err(ConfigError::Invalid(format!(
+                "rt.spin_us must be below a quarter of the {period_us} µs period, got {}",
+                self.rt.spin_us
+            )));
+        }
         Ok(())
     }
 

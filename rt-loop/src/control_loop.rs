@@ -1,7 +1,8 @@
 //! The process loop around the core: one cycle reads the robot, the nudge socket and the chunk
 //! port, runs the core, sends the command, publishes state, request and telemetry, and pushes
-//! records; [`ControlLoop::run`] paces cycles with absolute-deadline sleeps. Everything is
-//! allocated in [`ControlLoop::new`]; a cycle allocates nothing.
+//! records; [`ControlLoop::run`] paces cycles on the loop's own absolute deadlines or on the
+//! robot's state packages (`wait`). Everything is allocated in [`ControlLoop::new`]; a cycle
+//! allocates nothing.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -24,6 +25,8 @@ use crate::ports::LoopPorts;
 use crate::recorder::{RecordItem, RecordSink};
 use crate::robot_link::{LinkError, RobotLink, feedback_of};
 use crate::rt_setup::Pacing;
+
+mod wait;
 
 /// Cycles between two telemetry samples (5 Hz).
 pub const TELEMETRY_EVERY: u64 = 25;
@@ -116,6 +119,8 @@ pub struct ControlLoop<'q, L: RobotLink> {
     pacing: Pacing,
     /// How long before a cycle is due the core is warmed (0: never), ns.
     warm_up_ns: u64,
+    /// Robot pacing: how long before the state is due the loop polls for it (0: never), ns.
+    spin_ns: u64,
     /// The copy of the core the warm-up steps (and discards).
     scratch: ControlCore,
 }
@@ -171,6 +176,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             panic_after_cycles: None,
             pacing: Pacing::Timer,
             warm_up_ns: 0,
+            spin_ns: 0,
             scratch,
         })
     }
@@ -196,6 +202,13 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
     /// [`crate::rt_setup::RtConfig::warm_up_us`].
     pub fn set_warm_up(&mut self, lead_us: u32) {
         self.warm_up_ns = u64::from(lead_us) * 1_000;
+    }
+
+    /// Robot pacing: polls the link for the state from `window_us` before it is due until
+    /// it comes or as long after (then sleeps on it), yielding the CPU between polls
+    /// (`rt.spin_us`; 0: sleeps throughout).
+    pub fn set_spin(&mut self, window_us: u32) {
+        self.spin_ns = u64::from(window_us) * 1_000;
     }
 
     /// What starts a cycle.
@@ -321,31 +334,6 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
         out
     }
 
-    /// Runs the core's step for `due_ns` on the scratch copy, with the last state and nudge
-    /// and no chunk, and discards it: nothing the loop does or sends changes, and the real
-    /// step that follows finds the core's code and data in the CPU's caches.
-    /// The loop calls it itself when [`Self::set_warm_up`] set a lead.
-    pub fn warm_up(&mut self, due_ns: u64) {
-        let feedback = feedback_of(&self.state);
-        self.core.warm(
-            &mut self.scratch,
-            &CycleInput {
-                now_ns: due_ns,
-                robot: &feedback,
-                nudge: self.intake.latest(),
-                chunk: None,
-            },
-        );
-        self.counters.warm_ups += 1;
-    }
-
-    /// When to warm the core for a cycle due at `due_ns`: `None` when the warm-up is off or
-    /// its time has passed.
-    fn warm_up_at(&self, due_ns: u64) -> Option<u64> {
-        let at = due_ns.checked_sub(self.warm_up_ns)?;
-        (self.warm_up_ns > 0 && monotonic_now_ns() < at).then_some(at)
-    }
-
     /// The telemetry sample for now.
     pub fn telemetry(&mut self, now_ns: u64, out: &CycleOutput) -> Telemetry {
         self.telemetry_seq += 1;
@@ -456,57 +444,6 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
                 }
             };
         }
-    }
-
-    /// Sleeps until the next cycle is due: the timer's `deadline`, or (robot pacing) the
-    /// state's arrival, at the latest [`ROBOT_WAIT_GRACE_NS`] after `deadline`. Returns the
-    /// wake-up time and whether a robot-paced wait timed out.
-    fn wait_for_cycle(&mut self, deadline: u64) -> (u64, bool) {
-        let warm_at = self.warm_up_at(deadline);
-        match self.pacing {
-            Pacing::Timer => {
-                if let Some(at) = warm_at {
-                    crate::rt_setup::sleep_until(at);
-                    self.warm_up(deadline);
-                }
-                crate::rt_setup::sleep_until(deadline);
-                (monotonic_now_ns(), false)
-            }
-            Pacing::Robot => {
-                let give_up = deadline + ROBOT_WAIT_GRACE_NS;
-                let waited = match warm_at {
-                    // A state before the warm-up's time is served at once, without it.
-                    Some(at) => match self.wait_state_until(at) {
-                        Ok(false) => {
-                            self.warm_up(deadline);
-                            self.wait_state_until(give_up)
-                        }
-                        came_or_failed => came_or_failed,
-                    },
-                    None => self.wait_state_until(give_up),
-                };
-                let timed_out = match waited {
-                    Ok(true) => false,
-                    Ok(false) => true,
-                    Err(_) => {
-                        // A dead link returns at once: keep the period (the state watchdog
-                        // stops the loop) instead of spinning.
-                        crate::rt_setup::sleep_until(give_up);
-                        true
-                    }
-                };
-                if timed_out {
-                    self.counters.state_timeouts += 1;
-                }
-                (monotonic_now_ns(), timed_out)
-            }
-        }
-    }
-
-    /// Waits for the robot's state until `until_ns` (CLOCK_MONOTONIC); whether it came.
-    fn wait_state_until(&mut self, until_ns: u64) -> Result<bool, LinkError> {
-        let left = until_ns.saturating_sub(monotonic_now_ns());
-        self.link.wait_state(left)
     }
 }
 

@@ -50,11 +50,23 @@ pub struct RtConfig {
     /// (discarded) just before the state is due, so the real step finds them cached. A state
     /// that arrives before the warm-up is served at once, without it.
     pub warm_up_us: u32,
+    /// Robot pacing: how long before the state is due the loop stops sleeping and polls the
+    /// link for it, yielding the CPU between polls, until it comes or as long again after
+    /// it was due (then it sleeps on the link as before), µs (0: it sleeps throughout).
+    /// A sleeping loop is woken by the kernel when the state arrives (on a virtual machine
+    /// an inter-processor interrupt, tens of microseconds); a polling one sees it at its next
+    /// poll, about a microsecond. It costs the CPU time of the window (about 1 % of a core
+    /// at 50 µs) and no other thread's: each poll yields to any thread of the same priority.
+    pub spin_us: u32,
 }
 
 /// The warm-up lead of [`RtConfig::warm_up_us`] by default, µs: longer than the step's cold
 /// time and the state's usual earliness, short enough that the CPU stays with the loop.
 pub const DEFAULT_WARM_UP_US: u32 = 200;
+
+/// The polling window of [`RtConfig::spin_us`] by default, µs: the state's usual lateness
+/// against the controller's period on a loaded host is a few tens of microseconds.
+pub const DEFAULT_SPIN_US: u32 = 50;
 
 impl Default for RtConfig {
     fn default() -> Self {
@@ -65,6 +77,7 @@ impl Default for RtConfig {
             lock_memory: true,
             prefault_stack_kib: 256,
             warm_up_us: DEFAULT_WARM_UP_US,
+            spin_us: DEFAULT_SPIN_US,
         }
     }
 }

@@ -423,6 +423,8 @@ fn paced_by_the_robot_every_controller_cycle_gets_one_command_and_nothing_alloca
     };
     let mut rig = Rig::with_server("robot-paced", fast.clone());
     assert_eq!(rig.lp.set_pacing(Pacing::Robot), Pacing::Robot);
+    // As rt-loop runs by default: polling for the state just before it is due.
+    rig.lp.set_spin(rt_loop::rt_setup::DEFAULT_SPIN_US);
     rig.drive(190, |_, _, _| {});
     assert_eq!(rig.lp.core().state(), LoopState::Running);
     let cycles_before = rig.lp.counters.cycles;

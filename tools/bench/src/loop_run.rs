@@ -54,6 +54,8 @@ pub struct LoopBenchConfig {
     pub sim_clock_ppm: f64,
     /// How long before a cycle is due the loop warms its core, µs (0: never).
     pub warm_up_us: u32,
+    /// Robot pacing: how long before the state is due the loop polls for it, µs (0: never).
+    pub spin_us: u32,
 }
 
 impl Default for LoopBenchConfig {
@@ -70,6 +72,7 @@ impl Default for LoopBenchConfig {
             sim_cpu: None,
             sim_clock_ppm: 50.0,
             warm_up_us: rt_loop::rt_setup::DEFAULT_WARM_UP_US,
+            spin_us: rt_loop::rt_setup::DEFAULT_SPIN_US,
         }
     }
 }
@@ -251,6 +254,7 @@ fn measure<L: RobotLink>(
     .map_err(|e| anyhow::anyhow!("{e}"))?;
     let pacing = lp.set_pacing(cfg.pacing);
     lp.set_warm_up(cfg.warm_up_us);
+    lp.set_spin(cfg.spin_us);
     let _load =
         (cfg.load_threads > 0).then(|| CpuLoad::start(cfg.load_threads, Some(cfg.load_cpu)));
     announce(cfg, pacing);
@@ -358,12 +362,14 @@ impl Series {
 /// Says on stderr how the loop runs.
 fn announce(cfg: &LoopBenchConfig, pacing: Pacing) {
     eprintln!(
-        "bench: loop {:.0} s at 125 Hz, {pacing:?} pacing, priority {}, CPU {}, load {} thread(s) on CPU {}",
+        "bench: loop {:.0} s at 125 Hz, {pacing:?} pacing, priority {}, CPU {}, load {} thread(s) on CPU {}, warm-up {} µs, polling window {} µs",
         cfg.duration.as_secs_f64(),
         cfg.priority,
         cfg.cpu,
         cfg.load_threads,
-        cfg.load_cpu
+        cfg.load_cpu,
+        cfg.warm_up_us,
+        cfg.spin_us
     );
 }
 

@@ -55,6 +55,10 @@ struct Cli {
     /// step after 8 ms asleep).
     #[arg(long, default_value_t = rt_loop::rt_setup::DEFAULT_WARM_UP_US)]
     warm_up_us: u32,
+    /// Robot pacing: how long before the state is due the loop polls for it instead of
+    /// sleeping, µs (0: it sleeps throughout, woken by the kernel).
+    #[arg(long, default_value_t = rt_loop::rt_setup::DEFAULT_SPIN_US)]
+    spin_us: u32,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -75,6 +79,7 @@ fn main() -> anyhow::Result<()> {
         sim_cpu: cli.sim_cpu,
         sim_clock_ppm: cli.sim_clock_ppm,
         warm_up_us: cli.warm_up_us,
+        spin_us: cli.spin_us,
     })?;
     print_figures(&f, !cli.no_cyclictest);
     Ok(())

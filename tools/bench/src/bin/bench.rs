@@ -104,6 +104,33 @@ fn loop_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
     })?;
     robot_rows(&robot, rows)?;
     print_cycle_parts(&robot);
+    eprintln!("bench: 1/5 the loop, robot-paced, asleep until the state comes (no polling window)");
+    let asleep = run_loop(&LoopBenchConfig {
+        pacing: Pacing::Robot,
+        spin_us: 0,
+        ..loop_cfg.clone()
+    })?;
+    let ct_asleep = asleep
+        .cyclictest
+        .as_ref()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    rows.push(Row {
+        what: "loop wake-up p99, robot-paced asleep throughout (no polling window), vs cyclictest beside it".into(),
+        ours: us(asleep.wake.p99_us),
+        other: us(ct_asleep.p99_us),
+        ratio: asleep.wake.p99_us / ct_asleep.p99_us,
+        target: "",
+    });
+    rows.push(Row {
+        what: format!(
+            "CPU of the loop's thread, robot-paced, polling {} µs before the state vs asleep",
+            loop_cfg.spin_us
+        ),
+        ours: format!("{:.1} %", 100.0 * robot.cpu_share),
+        other: format!("{:.1} %", 100.0 * asleep.cpu_share),
+        ratio: robot.cpu_share / asleep.cpu_share,
+        target: "",
+    });
     eprintln!("bench: 1/5 the loop, robot-paced, its core not warmed before the cycles");
     let cold = run_loop(&LoopBenchConfig {
         pacing: Pacing::Robot,
