@@ -104,33 +104,7 @@ fn loop_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
     })?;
     robot_rows(&robot, rows)?;
     print_cycle_parts(&robot);
-    eprintln!("bench: 1/5 the loop, robot-paced, asleep until the state comes (no polling window)");
-    let asleep = run_loop(&LoopBenchConfig {
-        pacing: Pacing::Robot,
-        spin_us: 0,
-        ..loop_cfg.clone()
-    })?;
-    let ct_asleep = asleep
-        .cyclictest
-        .as_ref()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    rows.push(Row {
-        what: "loop wake-up p99, robot-paced asleep throughout (no polling window), vs cyclictest beside it".into(),
-        ours: us(asleep.wake.p99_us),
-        other: us(ct_asleep.p99_us),
-        ratio: asleep.wake.p99_us / ct_asleep.p99_us,
-        target: "",
-    });
-    rows.push(Row {
-        what: format!(
-            "CPU of the loop's thread, robot-paced, polling {} µs before the state vs asleep",
-            loop_cfg.spin_us
-        ),
-        ours: format!("{:.1} %", 100.0 * robot.cpu_share),
-        other: format!("{:.1} %", 100.0 * asleep.cpu_share),
-        ratio: robot.cpu_share / asleep.cpu_share,
-        target: "",
-    });
+    baseline_rows(&loop_cfg, &robot, rows)?;
     eprintln!("bench: 1/5 the loop, robot-paced, its core not warmed before the cycles");
     let cold = run_loop(&LoopBenchConfig {
         pacing: Pacing::Robot,
@@ -174,20 +148,75 @@ fn loop_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The robot-paced run's rows: wake-up against cyclictest, the cycle and its core against
-/// their targets, the command's send against the cycle's target.
-fn robot_rows(robot: &LoopFigures, rows: &mut Vec<Row>) -> anyhow::Result<()> {
-    let ct = robot
+/// The robot-paced run against its baselines measured next: its command's send against a
+/// bare `send(2)`, its wake-up and CPU against the same loop asleep throughout.
+fn baseline_rows(
+    loop_cfg: &LoopBenchConfig,
+    robot: &LoopFigures,
+    rows: &mut Vec<Row>,
+) -> anyhow::Result<()> {
+    eprintln!(
+        "bench: 1/5 a bare send(2) of the command's bytes over loopback TCP, the same set-up"
+    );
+    let bare = bench::bare_send::run(loop_cfg)?;
+    eprintln!("{TABLE_HEADER}\n{}", bare.row("bare send(2), 68 bytes"));
+    rows.push(Row {
+        what: format!(
+            "loop command out p99, vs a bare send(2) of its {} bytes over loopback TCP once a period",
+            bench::bare_send::SEND_BYTES
+        ),
+        ours: us(robot.io.send.p99_us),
+        other: us(bare.p99_us),
+        ratio: robot.io.send.p99_us / bare.p99_us,
+        target: "",
+    });
+    eprintln!("bench: 1/5 the loop, robot-paced, asleep until the state comes (no polling window)");
+    let asleep = run_loop(&LoopBenchConfig {
+        pacing: Pacing::Robot,
+        spin_us: 0,
+        ..loop_cfg.clone()
+    })?;
+    rows.push(wake_row(
+        "loop wake-up p99, robot-paced asleep throughout (no polling window), vs cyclictest beside it",
+        &asleep,
+        "",
+    )?);
+    rows.push(Row {
+        what: format!(
+            "CPU of the loop's thread, robot-paced, polling {} µs before the state vs asleep",
+            loop_cfg.spin_us
+        ),
+        ours: format!("{:.1} %", 100.0 * robot.cpu_share),
+        other: format!("{:.1} %", 100.0 * asleep.cpu_share),
+        ratio: robot.cpu_share / asleep.cpu_share,
+        target: "",
+    });
+    Ok(())
+}
+
+/// A run's wake-up p99 against cyclictest's beside it; an error when cyclictest did not run.
+fn wake_row(what: &str, run: &LoopFigures, target: &'static str) -> anyhow::Result<Row> {
+    let ct = run
         .cyclictest
         .as_ref()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    rows.push(Row {
-        what: "loop wake-up p99, robot-paced, vs cyclictest beside it".into(),
-        ours: us(robot.wake.p99_us),
+    Ok(Row {
+        what: what.into(),
+        ours: us(run.wake.p99_us),
         other: us(ct.p99_us),
-        ratio: robot.wake.p99_us / ct.p99_us,
-        target: "≤ 1.1",
-    });
+        ratio: run.wake.p99_us / ct.p99_us,
+        target,
+    })
+}
+
+/// The robot-paced run's rows: wake-up against cyclictest, the cycle and its core against
+/// their targets, the command's send against the cycle's target.
+fn robot_rows(robot: &LoopFigures, rows: &mut Vec<Row>) -> anyhow::Result<()> {
+    rows.push(wake_row(
+        "loop wake-up p99, robot-paced, vs cyclictest beside it",
+        robot,
+        "≤ 1.1",
+    )?);
     for (what, p99_us, target_us) in [
         (
             "loop whole cycle (core and IO) p99",
