@@ -63,6 +63,8 @@ pub struct CycleTiming {
     pub core_step_ns: u64,
     /// Where the rest of `compute_ns` went.
     pub io: IoSplit,
+    /// Whether a chunk came from its port this cycle (the core converted and took it).
+    pub chunk: bool,
 }
 
 /// The IO of one cycle, part by part (the parts and the core's step add up to the cycle's
@@ -109,6 +111,8 @@ pub struct ControlLoop<'q, L: RobotLink> {
     last_core_step_ns: u64,
     /// The last cycle's IO, part by part.
     last_io: IoSplit,
+    /// Whether the last cycle got a chunk.
+    last_got_chunk: bool,
     /// Wake-up latency of every cycle since start (whole-run percentiles, as cyclictest's).
     pub wake_histogram: RunHistogram,
     /// Counters.
@@ -171,6 +175,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             compute_histogram: RunHistogram::new(),
             last_core_step_ns: 0,
             last_io: IoSplit::default(),
+            last_got_chunk: false,
             wake_histogram: RunHistogram::new(),
             counters: LoopCounters::default(),
             panic_after_cycles: None,
@@ -271,6 +276,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
         if got_chunk {
             self.counters.chunks_received += 1;
         }
+        self.last_got_chunk = got_chunk;
         let feedback = feedback_of(&self.state);
         let step_start = monotonic_now_ns();
         let out = self.core.step(&CycleInput {
@@ -423,6 +429,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
                 compute_ns: done - wake,
                 core_step_ns: self.last_core_step_ns,
                 io: self.last_io,
+                chunk: self.last_got_chunk,
             });
             if done > due + CONTROL_PERIOD_NS {
                 self.counters.deadline_misses += 1;

@@ -87,6 +87,10 @@ pub struct LoopFigures {
     pub cycle: LatencySummary,
     /// The core's `step` alone.
     pub core_step: LatencySummary,
+    /// The core's `step` in the cycles that took a new chunk (about one in a hundred).
+    pub core_step_chunk: LatencySummary,
+    /// The core's `step` in the other cycles.
+    pub core_step_no_chunk: LatencySummary,
     /// The cycle's IO part by part.
     pub io: IoFigures,
     /// The loop's counters.
@@ -296,11 +300,24 @@ fn measure<L: RobotLink>(
         .join()
         .map_err(|_| anyhow::anyhow!("chunk source panicked"))??;
     let cyclictest = cyclictest.and_then(finish_cyclictest);
-    let [wake, cycle, core_step, state, nudge, chunk, send, publish] = series.summaries();
+    let [
+        wake,
+        cycle,
+        core_step,
+        state,
+        nudge,
+        chunk,
+        send,
+        publish,
+        core_step_chunk,
+        core_step_no_chunk,
+    ] = series.summaries();
     Ok(LoopFigures {
         wake,
         cycle,
         core_step,
+        core_step_chunk,
+        core_step_no_chunk,
         io: IoFigures {
             state,
             nudge,
@@ -320,8 +337,9 @@ fn measure<L: RobotLink>(
 }
 
 /// Every cycle's timings, preallocated for the run (a full series drops the rest): wake-up,
-/// whole cycle, core step and the five IO parts, ns.
-struct Series([Vec<u32>; 8]);
+/// whole cycle, core step and the five IO parts, then the core step of the cycles that took
+/// a chunk and of the others, ns.
+struct Series([Vec<u32>; 10]);
 
 impl Series {
     fn with_capacity(cycles: usize) -> Self {
@@ -348,12 +366,14 @@ impl Series {
             io.send_ns,
             io.publish_ns,
         ];
+        let clip = |ns: u64| ns.min(u64::from(u32::MAX)) as u32;
         for (v, ns) in self.0.iter_mut().zip(values) {
-            v.push(ns.min(u64::from(u32::MAX)) as u32);
+            v.push(clip(ns));
         }
+        self.0[if t.chunk { 8 } else { 9 }].push(clip(t.core_step_ns));
     }
 
-    fn summaries(self) -> [LatencySummary; 8] {
+    fn summaries(self) -> [LatencySummary; 10] {
         self.0
             .map(|mut v| LatencySummary::from_ns(&mut v, CONTROL_PERIOD_NS))
     }
