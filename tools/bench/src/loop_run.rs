@@ -300,31 +300,14 @@ fn measure<L: RobotLink>(
         .join()
         .map_err(|_| anyhow::anyhow!("chunk source panicked"))??;
     let cyclictest = cyclictest.and_then(finish_cyclictest);
-    let [
-        wake,
-        cycle,
-        core_step,
-        state,
-        nudge,
-        chunk,
-        send,
-        publish,
-        core_step_chunk,
-        core_step_no_chunk,
-    ] = series.summaries();
+    let s = series.summaries();
     Ok(LoopFigures {
-        wake,
-        cycle,
-        core_step,
-        core_step_chunk,
-        core_step_no_chunk,
-        io: IoFigures {
-            state,
-            nudge,
-            chunk,
-            send,
-            publish,
-        },
+        wake: s.wake,
+        cycle: s.cycle,
+        core_step: s.core_step,
+        core_step_chunk: s.core_step_chunk,
+        core_step_no_chunk: s.core_step_no_chunk,
+        io: s.io,
         counters: lp.counters,
         pacing: lp.pacing(),
         clamps: lp.core().envelope().clamps,
@@ -373,10 +356,46 @@ impl Series {
         self.0[if t.chunk { 8 } else { 9 }].push(clip(t.core_step_ns));
     }
 
-    fn summaries(self) -> [LatencySummary; 10] {
-        self.0
-            .map(|mut v| LatencySummary::from_ns(&mut v, CONTROL_PERIOD_NS))
+    fn summaries(self) -> Summaries {
+        let [
+            wake,
+            cycle,
+            core_step,
+            state,
+            nudge,
+            chunk,
+            send,
+            publish,
+            core_step_chunk,
+            core_step_no_chunk,
+        ] = self
+            .0
+            .map(|mut v| LatencySummary::from_ns(&mut v, CONTROL_PERIOD_NS));
+        Summaries {
+            wake,
+            cycle,
+            core_step,
+            core_step_chunk,
+            core_step_no_chunk,
+            io: IoFigures {
+                state,
+                nudge,
+                chunk,
+                send,
+                publish,
+            },
+        }
     }
+}
+
+/// [`Series`] summarised, named as in [`LoopFigures`].
+struct Summaries {
+    wake: LatencySummary,
+    cycle: LatencySummary,
+    core_step: LatencySummary,
+    core_step_chunk: LatencySummary,
+    core_step_no_chunk: LatencySummary,
+    io: IoFigures,
 }
 
 /// Says on stderr how the loop runs.
