@@ -142,6 +142,25 @@ impl IoFigures {
     }
 }
 
+impl LoopFigures {
+    /// Table rows ([`crate::jitter::TABLE_HEADER`]'s) of the cycle part by part: the core's
+    /// step, over all cycles and split by whether a chunk came, then each part of the IO;
+    /// every name after `prefix`.
+    pub fn part_rows(&self, prefix: &str) -> Vec<String> {
+        let mut rows = vec![
+            self.core_step.row(&format!("{prefix}core step")),
+            self.core_step_chunk
+                .row(&format!("{prefix}core step, cycles that took a chunk")),
+            self.core_step_no_chunk
+                .row(&format!("{prefix}core step, the other cycles")),
+        ];
+        for (name, part) in self.io.parts() {
+            rows.push(part.row(&format!("{prefix}IO: {name}")));
+        }
+        rows
+    }
+}
+
 /// Runs the loop as configured, in a thread of its own (which takes the real-time priority,
 /// the CPU and the memory lock: the caller's thread keeps its own), and returns what it
 /// measured. Progress goes to stderr.

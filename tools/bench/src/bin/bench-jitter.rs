@@ -92,17 +92,8 @@ fn print_figures(f: &LoopFigures, cyclictest_asked: bool) {
     println!("{}", f.wake.row("rt-loop wake-up latency"));
     println!("{}", f.cycle.row("rt-loop whole cycle (core + IO)"));
     println!("{}", f.core_step.row("rt-loop core step (no IO)"));
-    println!(
-        "{}",
-        f.core_step_chunk
-            .row("  core step, cycles that took a chunk")
-    );
-    println!(
-        "{}",
-        f.core_step_no_chunk.row("  core step, the other cycles")
-    );
-    for (name, part) in f.io.parts() {
-        println!("{}", part.row(&format!("  IO: {name}")));
+    for row in f.part_rows("  ").iter().skip(1) {
+        println!("{row}");
     }
     println!(
         "IO and bookkeeping around the core: p50 {:.1} µs",

@@ -249,19 +249,8 @@ fn print_cycle_parts(robot: &LoopFigures) {
         eprintln!("bench: simulator, robot pacing: {}", t.line());
     }
     eprintln!("bench: the robot-paced cycle part by part:\n{TABLE_HEADER}");
-    eprintln!("{}", robot.core_step.row("core step"));
-    eprintln!(
-        "{}",
-        robot
-            .core_step_chunk
-            .row("core step, cycles that took a chunk")
-    );
-    eprintln!(
-        "{}",
-        robot.core_step_no_chunk.row("core step, the other cycles")
-    );
-    for (name, part) in robot.io.parts() {
-        eprintln!("{}", part.row(&format!("IO: {name}")));
+    for row in robot.part_rows("") {
+        eprintln!("{row}");
     }
 }
 
