@@ -11,12 +11,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use crate::cycle_figures::{CycleFigures, Series};
 use crate::jitter::{
     CpuLoad, LatencySummary, ModelRobotLink, parse_cyclictest, run_chunk_source, serve_chunks,
     spawn_cyclictest, thread_cpu_ns,
 };
 use rt_loop::control_core::CoreConfig;
-use rt_loop::control_loop::{ControlLoop, CycleTiming, LoopCounters};
+use rt_loop::control_loop::{ControlLoop, LoopCounters};
 use rt_loop::nudge_input::NudgeInput;
 use rt_loop::ports::LoopPorts;
 use rt_loop::recorder::{RecordSink, new_queue};
@@ -80,19 +81,8 @@ impl Default for LoopBenchConfig {
 /// What one run measured.
 #[derive(Clone, Debug)]
 pub struct LoopFigures {
-    /// Wake-up latency: from the deadline (timer pacing) or the state package's kernel
-    /// receive stamp (robot pacing) to the loop running.
-    pub wake: LatencySummary,
-    /// The whole cycle, core and IO.
-    pub cycle: LatencySummary,
-    /// The core's `step` alone.
-    pub core_step: LatencySummary,
-    /// The core's `step` in the cycles that took a new chunk (about one in a hundred).
-    pub core_step_chunk: LatencySummary,
-    /// The core's `step` in the other cycles.
-    pub core_step_no_chunk: LatencySummary,
-    /// The cycle's IO part by part.
-    pub io: IoFigures,
+    /// The cycles' timings.
+    pub cycles: CycleFigures,
     /// The loop's counters.
     pub counters: LoopCounters,
     /// The pacing the loop ran with.
@@ -109,56 +99,6 @@ pub struct LoopFigures {
     pub timing: Option<CommandTimingStats>,
     /// cyclictest's latency over the same time, when it ran; `Err` says why not.
     pub cyclictest: Result<LatencySummary, String>,
-}
-
-/// A run's figures for each part of a cycle's IO ([`rt_loop::control_loop::IoSplit`]).
-#[derive(Clone, Debug)]
-pub struct IoFigures {
-    /// Reading the robot's state (RTDE recv and decode).
-    pub state: LatencySummary,
-    /// Polling the nudge socket (UDP).
-    pub nudge: LatencySummary,
-    /// Taking a chunk from its port (iceoryx2).
-    pub chunk: LatencySummary,
-    /// Sending the command (RTDE encode and send).
-    pub send: LatencySummary,
-    /// Records, state, request and telemetry out (iceoryx2).
-    pub publish: LatencySummary,
-}
-
-impl IoFigures {
-    /// The parts in cycle order, each with the name the tables give it.
-    pub fn parts(&self) -> [(&'static str, &LatencySummary); 5] {
-        [
-            ("robot state in (RTDE recv, decode)", &self.state),
-            ("nudge socket poll (UDP)", &self.nudge),
-            ("chunk port (iceoryx2)", &self.chunk),
-            ("command out (RTDE encode, send)", &self.send),
-            (
-                "records, state, request, telemetry out (iceoryx2)",
-                &self.publish,
-            ),
-        ]
-    }
-}
-
-impl LoopFigures {
-    /// Table rows ([`crate::jitter::TABLE_HEADER`]'s) of the cycle part by part: the core's
-    /// step, over all cycles and split by whether a chunk came, then each part of the IO;
-    /// every name after `prefix`.
-    pub fn part_rows(&self, prefix: &str) -> Vec<String> {
-        let mut rows = vec![
-            self.core_step.row(&format!("{prefix}core step")),
-            self.core_step_chunk
-                .row(&format!("{prefix}core step, cycles that took a chunk")),
-            self.core_step_no_chunk
-                .row(&format!("{prefix}core step, the other cycles")),
-        ];
-        for (name, part) in self.io.parts() {
-            rows.push(part.row(&format!("{prefix}IO: {name}")));
-        }
-        rows
-    }
 }
 
 /// Runs the loop as configured, in a thread of its own (which takes the real-time priority,
@@ -319,14 +259,8 @@ fn measure<L: RobotLink>(
         .join()
         .map_err(|_| anyhow::anyhow!("chunk source panicked"))??;
     let cyclictest = cyclictest.and_then(finish_cyclictest);
-    let s = series.summaries();
     Ok(LoopFigures {
-        wake: s.wake,
-        cycle: s.cycle,
-        core_step: s.core_step,
-        core_step_chunk: s.core_step_chunk,
-        core_step_no_chunk: s.core_step_no_chunk,
-        io: s.io,
+        cycles: series.summaries(),
         counters: lp.counters,
         pacing: lp.pacing(),
         clamps: lp.core().envelope().clamps,
@@ -336,85 +270,6 @@ fn measure<L: RobotLink>(
         timing,
         cyclictest,
     })
-}
-
-/// Every cycle's timings, preallocated for the run (a full series drops the rest): wake-up,
-/// whole cycle, core step and the five IO parts, then the core step of the cycles that took
-/// a chunk and of the others, ns.
-struct Series([Vec<u32>; 10]);
-
-impl Series {
-    fn with_capacity(cycles: usize) -> Self {
-        Self(std::array::from_fn(|_| Vec::with_capacity(cycles)))
-    }
-
-    /// Cycles recorded.
-    fn len(&self) -> usize {
-        self.0[0].len()
-    }
-
-    fn push(&mut self, t: &CycleTiming) {
-        if self.0[0].len() == self.0[0].capacity() {
-            return;
-        }
-        let io = &t.io;
-        let values = [
-            t.wake_latency_ns,
-            t.compute_ns,
-            t.core_step_ns,
-            io.state_ns,
-            io.nudge_ns,
-            io.chunk_ns,
-            io.send_ns,
-            io.publish_ns,
-        ];
-        let clip = |ns: u64| ns.min(u64::from(u32::MAX)) as u32;
-        for (v, ns) in self.0.iter_mut().zip(values) {
-            v.push(clip(ns));
-        }
-        self.0[if t.chunk { 8 } else { 9 }].push(clip(t.core_step_ns));
-    }
-
-    fn summaries(self) -> Summaries {
-        let [
-            wake,
-            cycle,
-            core_step,
-            state,
-            nudge,
-            chunk,
-            send,
-            publish,
-            core_step_chunk,
-            core_step_no_chunk,
-        ] = self
-            .0
-            .map(|mut v| LatencySummary::from_ns(&mut v, CONTROL_PERIOD_NS));
-        Summaries {
-            wake,
-            cycle,
-            core_step,
-            core_step_chunk,
-            core_step_no_chunk,
-            io: IoFigures {
-                state,
-                nudge,
-                chunk,
-                send,
-                publish,
-            },
-        }
-    }
-}
-
-/// [`Series`] summarised, named as in [`LoopFigures`].
-struct Summaries {
-    wake: LatencySummary,
-    cycle: LatencySummary,
-    core_step: LatencySummary,
-    core_step_chunk: LatencySummary,
-    core_step_no_chunk: LatencySummary,
-    io: IoFigures,
 }
 
 /// Says on stderr how the loop runs.

@@ -89,16 +89,12 @@ fn main() -> anyhow::Result<()> {
 /// figures beside the loop's, with the targets.
 fn print_figures(f: &LoopFigures, cyclictest_asked: bool) {
     println!("{TABLE_HEADER}");
-    println!("{}", f.wake.row("rt-loop wake-up latency"));
-    println!("{}", f.cycle.row("rt-loop whole cycle (core + IO)"));
-    println!("{}", f.core_step.row("rt-loop core step (no IO)"));
-    for row in f.part_rows("  ").iter().skip(1) {
+    println!("{}", f.cycles.wake.row("rt-loop wake-up latency"));
+    println!("{}", f.cycles.cycle.row("rt-loop whole cycle (core + IO)"));
+    println!("{}", f.cycles.core_step.row("rt-loop core step (no IO)"));
+    for row in f.cycles.part_rows("  ") {
         println!("{row}");
     }
-    println!(
-        "IO and bookkeeping around the core: p50 {:.1} µs",
-        (f.cycle.p50_us - f.core_step.p50_us).max(0.0)
-    );
     let c = &f.counters;
     println!(
         "\nrt-loop: {} cycles, {} deadline misses (work done after the next period began), {} robot-paced cycles without a new state, {} cycles with a warmed core, {} chunks answered, {} records, {} envelope clamps",
@@ -118,12 +114,12 @@ fn print_figures(f: &LoopFigures, cyclictest_asked: bool) {
             if ct.p99_us > 0.0 {
                 println!(
                     "\nwake-up p99 ratio rt-loop / cyclictest: {:.2} (target ≤ 1.1)",
-                    f.wake.p99_us / ct.p99_us
+                    f.cycles.wake.p99_us / ct.p99_us
                 );
             }
             println!(
                 "whole cycle p99: {:.1} µs (target < 30 µs); core step p99 {:.1} µs (target < 10 µs)",
-                f.cycle.p99_us, f.core_step.p99_us
+                f.cycles.cycle.p99_us, f.cycles.core_step.p99_us
             );
             println!(
                 "deadline misses: rt-loop {}, cyclictest samples over 8 ms {}",

@@ -117,9 +117,9 @@ fn loop_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
             "loop core step p99, warmed {} µs before the state is due vs not warmed",
             loop_cfg.warm_up_us
         ),
-        ours: us(robot.core_step.p99_us),
-        other: us(cold.core_step.p99_us),
-        ratio: robot.core_step.p99_us / cold.core_step.p99_us,
+        ours: us(robot.cycles.core_step.p99_us),
+        other: us(cold.cycles.core_step.p99_us),
+        ratio: robot.cycles.core_step.p99_us / cold.cycles.core_step.p99_us,
         target: "",
     });
 
@@ -132,9 +132,9 @@ fn loop_rows(a: &Args, rows: &mut Vec<Row>) -> anyhow::Result<()> {
     let peer = bench::timer_peer::run(&loop_cfg)?;
     rows.push(Row {
         what: "timer-paced wake-up p99, vs a loop paced like ur_rtde's waitPeriod".into(),
-        ours: us(timer.wake.p99_us),
+        ours: us(timer.cycles.wake.p99_us),
         other: us(peer.lateness.p99_us),
-        ratio: timer.wake.p99_us / peer.lateness.p99_us,
+        ratio: timer.cycles.wake.p99_us / peer.lateness.p99_us,
         target: "",
     });
     rows.push(Row {
@@ -165,9 +165,9 @@ fn baseline_rows(
             "loop command out p99, vs a bare send(2) of its {} bytes over loopback TCP once a period",
             bench::bare_send::SEND_BYTES
         ),
-        ours: us(robot.io.send.p99_us),
+        ours: us(robot.cycles.io.send.p99_us),
         other: us(bare.p99_us),
-        ratio: robot.io.send.p99_us / bare.p99_us,
+        ratio: robot.cycles.io.send.p99_us / bare.p99_us,
         target: "",
     });
     eprintln!("bench: 1/5 the loop, robot-paced, asleep until the state comes (no polling window)");
@@ -202,9 +202,9 @@ fn wake_row(what: &str, run: &LoopFigures, target: &'static str) -> anyhow::Resu
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(Row {
         what: what.into(),
-        ours: us(run.wake.p99_us),
+        ours: us(run.cycles.wake.p99_us),
         other: us(ct.p99_us),
-        ratio: run.wake.p99_us / ct.p99_us,
+        ratio: run.cycles.wake.p99_us / ct.p99_us,
         target,
     })
 }
@@ -220,10 +220,10 @@ fn robot_rows(robot: &LoopFigures, rows: &mut Vec<Row>) -> anyhow::Result<()> {
     for (what, p99_us, target_us) in [
         (
             "loop whole cycle (core and IO) p99",
-            robot.cycle.p99_us,
+            robot.cycles.cycle.p99_us,
             30.0,
         ),
-        ("loop core step p99", robot.core_step.p99_us, 10.0),
+        ("loop core step p99", robot.cycles.core_step.p99_us, 10.0),
     ] {
         rows.push(Row {
             what: format!("{what}, vs the target"),
@@ -235,9 +235,9 @@ fn robot_rows(robot: &LoopFigures, rows: &mut Vec<Row>) -> anyhow::Result<()> {
     }
     rows.push(Row {
         what: "loop command out alone (RTDE encode, send over loopback) p99, vs the whole cycle's target".into(),
-        ours: us(robot.io.send.p99_us),
+        ours: us(robot.cycles.io.send.p99_us),
         other: us(30.0),
-        ratio: robot.io.send.p99_us / 30.0,
+        ratio: robot.cycles.io.send.p99_us / 30.0,
         target: "",
     });
     Ok(())
@@ -249,7 +249,8 @@ fn print_cycle_parts(robot: &LoopFigures) {
         eprintln!("bench: simulator, robot pacing: {}", t.line());
     }
     eprintln!("bench: the robot-paced cycle part by part:\n{TABLE_HEADER}");
-    for row in robot.part_rows("") {
+    eprintln!("{}", robot.cycles.core_step.row("core step"));
+    for row in robot.cycles.part_rows("") {
         eprintln!("{row}");
     }
 }
