@@ -65,6 +65,10 @@ pub struct CycleTiming {
     pub io: IoSplit,
     /// Whether a chunk came from its port this cycle (the core converted and took it).
     pub chunk: bool,
+    /// Whether the nudge socket and the chunk port were read in the polling window, just
+    /// before the state came, instead of in the cycle (their parts of `io` are then only the
+    /// check that they were).
+    pub inputs_early: bool,
 }
 
 /// The IO of one cycle, part by part (the parts and the core's step add up to the cycle's
@@ -113,6 +117,13 @@ pub struct ControlLoop<'q, L: RobotLink> {
     last_io: IoSplit,
     /// Whether the last cycle got a chunk.
     last_got_chunk: bool,
+    /// The nudge socket and the chunk port were read in the polling window of the wait that
+    /// ended in this cycle's state (taken, and cleared, by the cycle).
+    inputs_early: bool,
+    /// A chunk read from the port and not yet given to the core (in `chunk`).
+    chunk_waiting: bool,
+    /// Whether the last cycle's inputs were read early.
+    last_inputs_early: bool,
     /// Wake-up latency of every cycle since start (whole-run percentiles, as cyclictest's).
     pub wake_histogram: RunHistogram,
     /// Counters.
@@ -176,6 +187,9 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             last_core_step_ns: 0,
             last_io: IoSplit::default(),
             last_got_chunk: false,
+            inputs_early: false,
+            chunk_waiting: false,
+            last_inputs_early: false,
             wake_histogram: RunHistogram::new(),
             counters: LoopCounters::default(),
             panic_after_cycles: None,
@@ -265,18 +279,17 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             Err(_) => self.counters.link_errors += 1,
         }
         let t_nudge = monotonic_now_ns();
-        if let Some(n) = self.nudge.as_mut() {
-            n.poll(&mut self.intake, now_ns);
+        let early = std::mem::take(&mut self.inputs_early);
+        if !early {
+            self.poll_nudges(now_ns);
         }
         let t_chunk = monotonic_now_ns();
-        let got_chunk = self
-            .ports
-            .as_mut()
-            .is_some_and(|p| p.receive_chunk(&mut self.chunk));
-        if got_chunk {
-            self.counters.chunks_received += 1;
+        if !early {
+            self.poll_chunk();
         }
+        let got_chunk = std::mem::take(&mut self.chunk_waiting);
         self.last_got_chunk = got_chunk;
+        self.last_inputs_early = early;
         let feedback = feedback_of(&self.state);
         let step_start = monotonic_now_ns();
         let out = self.core.step(&CycleInput {
@@ -338,6 +351,29 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             publish_ns: monotonic_now_ns() - t_publish,
         };
         out
+    }
+
+    /// Takes the nudge socket's waiting datagrams into the intake, stamped `now_ns`.
+    fn poll_nudges(&mut self, now_ns: u64) {
+        if let Some(n) = self.nudge.as_mut() {
+            n.poll(&mut self.intake, now_ns);
+        }
+    }
+
+    /// Takes a chunk from its port into `chunk` unless one is already waiting there for the
+    /// core (a second chunk stays in the port for the next cycle).
+    fn poll_chunk(&mut self) {
+        if self.chunk_waiting {
+            return;
+        }
+        let got = self
+            .ports
+            .as_mut()
+            .is_some_and(|p| p.receive_chunk(&mut self.chunk));
+        if got {
+            self.counters.chunks_received += 1;
+            self.chunk_waiting = true;
+        }
     }
 
     /// The telemetry sample for now.
@@ -430,6 +466,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
                 core_step_ns: self.last_core_step_ns,
                 io: self.last_io,
                 chunk: self.last_got_chunk,
+                inputs_early: self.last_inputs_early,
             });
             if done > due + CONTROL_PERIOD_NS {
                 self.counters.deadline_misses += 1;

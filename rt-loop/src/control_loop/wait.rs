@@ -81,9 +81,10 @@ impl<L: RobotLink> ControlLoop<'_, L> {
     }
 
     /// Waits for the robot's state, due at `due_ns`, until `give_up_ns`: asleep until the
-    /// polling window before `due_ns` opens, polling (a zero-timeout wait, then a yield to
-    /// any thread of the same priority) while it lasts, asleep again after it; whether the
-    /// state came.
+    /// polling window before `due_ns` opens, polling (a zero-timeout wait, the nudge socket
+    /// and the chunk port, then a yield to any thread of the same priority) while it lasts,
+    /// asleep again after it; whether the state came. A state that came in the window finds
+    /// the cycle's other inputs read at most one poll before it.
     fn wait_state_polling(&mut self, due_ns: u64, give_up_ns: u64) -> Result<bool, LinkError> {
         if self.spin_ns > 0 {
             let from = due_ns.saturating_sub(self.spin_ns);
@@ -91,12 +92,23 @@ impl<L: RobotLink> ControlLoop<'_, L> {
                 return Ok(true);
             }
             let until = (due_ns + self.spin_ns).min(give_up_ns);
-            while monotonic_now_ns() < until {
+            loop {
+                let now = monotonic_now_ns();
+                if now >= until {
+                    break;
+                }
                 if self.link.wait_state(0)? {
                     return Ok(true);
                 }
+                // The cycle's other inputs while the state is awaited: the cycle that follows
+                // skips them, and the command goes out that much sooner after the state.
+                self.poll_nudges(now);
+                self.poll_chunk();
+                self.inputs_early = true;
                 std::thread::yield_now();
             }
+            // The window closed without the state: the inputs are read in the cycle again.
+            self.inputs_early = false;
         }
         self.wait_state_until(give_up_ns)
     }
@@ -112,6 +124,8 @@ impl<L: RobotLink> ControlLoop<'_, L> {
 mod tests {
     use super::*;
     use crate::control_core::{Command, CoreConfig};
+    use crate::nudge_input::NudgeInput;
+    use crate::nudge_packet::{NudgePacket, PACKET_LEN};
     use shm_types::rt_to_inference::RobotState;
 
     /// A link whose next state arrives at a set instant: a wait returns when it has or when
@@ -151,6 +165,14 @@ mod tests {
     }
 
     fn looped(arrives_in_ns: u64, spin_us: u32) -> (ControlLoop<'static, DueLink>, u64) {
+        looped_with(arrives_in_ns, spin_us, None)
+    }
+
+    fn looped_with(
+        arrives_in_ns: u64,
+        spin_us: u32,
+        nudge: Option<NudgeInput>,
+    ) -> (ControlLoop<'static, DueLink>, u64) {
         let link = DueLink {
             arrives_ns: u64::MAX,
             polls: 0,
@@ -160,7 +182,7 @@ mod tests {
             CoreConfig::default(),
             link,
             None,
-            None,
+            nudge,
             None,
             1,
             1_000_000_000,
@@ -191,6 +213,14 @@ mod tests {
             "polled {} times in the window before the state came",
             link.polls
         );
+        assert!(
+            lp.inputs_early || stalled,
+            "the window read the other inputs"
+        );
+        // The cycle takes the flag: the next wait starts without it.
+        lp.cycle(wake);
+        assert!(!lp.inputs_early);
+        assert!(lp.last_inputs_early || stalled);
     }
 
     #[test]
@@ -200,6 +230,7 @@ mod tests {
         assert!(!timed_out);
         assert!(wake >= due);
         assert_eq!((lp.link().sleeps, lp.link().polls), (1, 0));
+        assert!(!lp.inputs_early, "no window, the cycle reads its inputs");
     }
 
     #[test]
@@ -212,5 +243,40 @@ mod tests {
         assert!(!timed_out);
         assert!(wake >= due + 5_000_000);
         assert_eq!(lp.link().sleeps, 2, "asleep before the window and after it");
+        // Read in the window 5 ms before the state: the cycle reads them again.
+        assert!(!lp.inputs_early);
+    }
+
+    #[test]
+    fn a_nudge_sent_before_the_window_is_in_the_intake_when_the_state_comes() {
+        let input = NudgeInput::bind("127.0.0.1:0".parse().expect("address")).expect("bind");
+        let to = input.local_addr().expect("bound address");
+        let (mut lp, due) = looped_with(3_000_000, 1_000, Some(input));
+        let mut bytes = [0u8; PACKET_LEN];
+        NudgePacket {
+            button: true,
+            gripper_valid: false,
+            sequence: 1,
+            stamp_ns: 1,
+            position: [0.1, 0.2, 0.3],
+            orientation: [1.0, 0.0, 0.0, 0.0],
+            gripper: 1.0,
+        }
+        .encode(&mut bytes);
+        let sender = std::net::UdpSocket::bind("127.0.0.1:0").expect("sender");
+        sender.send_to(&bytes, to).expect("send");
+        let (wake, timed_out) = lp.wait_for_cycle(due);
+        assert!(!timed_out);
+        if wake > due + 1_000_000 {
+            return; // held off past the window by the machine: nothing to check
+        }
+        let sample = *lp.intake().latest().expect("the window took the datagram");
+        assert!(sample.button);
+        assert!(sample.received_ns < wake, "read before the state came");
+        lp.cycle(wake);
+        assert_eq!(
+            lp.intake().latest().map(|n| n.received_ns),
+            Some(sample.received_ns)
+        );
     }
 }

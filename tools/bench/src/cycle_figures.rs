@@ -22,6 +22,9 @@ pub struct CycleFigures {
     pub core_step_no_chunk: LatencySummary,
     /// The cycle's IO part by part.
     pub io: IoFigures,
+    /// Share of the cycles whose nudge socket and chunk port were read in the polling window
+    /// before the state came (their IO parts then near zero), 0 … 1.
+    pub inputs_early: f64,
 }
 
 impl CycleFigures {
@@ -83,6 +86,8 @@ pub(crate) struct Series {
     core_step_no_chunk: Vec<u32>,
     /// State in, nudge, chunk port, send, publishing.
     io: [Vec<u32>; 5],
+    /// Cycles whose inputs were read in the polling window.
+    inputs_early: usize,
 }
 
 impl Series {
@@ -96,6 +101,7 @@ impl Series {
             core_step_chunk: v(),
             core_step_no_chunk: v(),
             io: std::array::from_fn(|_| v()),
+            inputs_early: 0,
         }
     }
 
@@ -119,6 +125,7 @@ impl Series {
             &mut self.core_step_no_chunk
         };
         by_chunk.push(clip(t.core_step_ns));
+        self.inputs_early += usize::from(t.inputs_early);
         let io = &t.io;
         let parts = [
             io.state_ns,
@@ -134,6 +141,7 @@ impl Series {
 
     /// The summaries, against the control period as the deadline.
     pub(crate) fn summaries(self) -> CycleFigures {
+        let inputs_early = self.inputs_early as f64 / self.wake.len().max(1) as f64;
         let summary = |mut v: Vec<u32>| LatencySummary::from_ns(&mut v, CONTROL_PERIOD_NS);
         let [state, nudge, chunk, send, publish] = self.io.map(summary);
         CycleFigures {
@@ -149,6 +157,7 @@ impl Series {
                 send,
                 publish,
             },
+            inputs_early,
         }
     }
 }

@@ -100,6 +100,10 @@ fn print_figures(f: &LoopFigures, cyclictest_asked: bool) {
         "\nrt-loop: {} cycles, {} deadline misses (work done after the next period began), {} robot-paced cycles without a new state, {} cycles with a warmed core, {} chunks answered, {} records, {} envelope clamps",
         c.cycles, c.deadline_misses, c.state_timeouts, c.warm_ups, f.answered, f.records, f.clamps
     );
+    println!(
+        "rt-loop: nudge socket and chunk port read in the polling window, before the state came, in {:.1} % of the cycles",
+        100.0 * f.cycles.inputs_early
+    );
     if let Some(t) = &f.timing {
         println!(
             "simulator, per controller cycle of the run ({:?} pacing): {}",

@@ -253,6 +253,10 @@ fn print_cycle_parts(robot: &LoopFigures) {
     for row in robot.cycles.part_rows("") {
         eprintln!("{row}");
     }
+    eprintln!(
+        "bench: nudge socket and chunk port read in the polling window in {:.1} % of the cycles",
+        100.0 * robot.cycles.inputs_early
+    );
 }
 
 /// iceoryx2 against a Unix socket pair.

@@ -3,6 +3,7 @@
 //! pictures ([`figures`]), a Markdown summary ([`summary`]), and the recordings.
 
 pub mod figures;
+pub mod path;
 pub mod summary;
 
 use rt_loop::command_stats::CommandStats;
@@ -85,6 +86,14 @@ impl StoryEpisode {
             all.absorb_step(c);
         }
         any.then_some(all)
+    }
+
+    /// The command against the way the corrected target went, timing aside ([`path`]).
+    pub fn path_following(&self) -> Option<path::PathFollowing> {
+        path::path_following(
+            &self.episode.steps,
+            shm_types::dims::ACTION_PERIOD_NS as f64 * 1e-9,
+        )
     }
 }
 

@@ -178,7 +178,9 @@ const DISTANCE_NOTE: &str = "The distance is how far the command lags the policy
 the bundled policy's chunks ask for up to 0.4–1.5 m/s between rows (its demonstrations move at \
 up to 0.47 m/s) where the envelope allows 0.25 m/s, so the command falls behind, most in a \
 rollout's opening move; and where a new chunk starts centimetres from where the one before had \
-the target. `target/release/episode-table <episode.mcap>` prints the distance step by step \
+the target. Timing aside, the command stays nearer the way the target went: what is left there \
+is corners the target turned while the command trailed it, and seams. \
+`target/release/episode-table <episode.mcap>` prints the distance step by step \
 (column `dev mm`), `--chunks` each seam's jump (column `seam mm`).";
 
 /// The control figures a user should see: rt-loop's whole-run wake-up p99 against
@@ -225,6 +227,7 @@ fn envelope_lines(input: &ReportInput) -> Vec<String> {
     let mut sums = [CommandStats::default(); 2];
     let mut within = [(0usize, 0usize); 2];
     let mut after = [0.0f64; 2];
+    let mut ways = [WaySum::default(), WaySum::default()];
     for e in &input.episodes {
         if let Some(c) = e.control() {
             let k = usize::from(e.corrected_steps() > 0);
@@ -234,25 +237,59 @@ fn envelope_lines(input: &ReportInput) -> Vec<String> {
             if let Some(rest) = e.control_after(OPENING_NS) {
                 after[k] = after[k].max(rest.max_deviation_m);
             }
+            if let Some(w) = e.path_following() {
+                ways[k].add(&w);
+            }
         }
     }
     ["without", "with"]
         .iter()
-        .zip(sums.iter().zip(within).zip(after))
-        .filter(|(_, ((c, _), _))| c.servo_cycles > 0)
-        .map(|(name, ((c, (inside, n)), rest))| {
+        .zip(sums.iter().zip(within).zip(after).zip(ways))
+        .filter(|(_, (((c, _), _), _))| c.servo_cycles > 0)
+        .map(|(name, (((c, (inside, n)), rest), way))| {
             format!(
-                "Rollouts {name} a correction: the envelope clamped {} of {} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm ({inside} of {n} rollouts within {:.0} mm), {:.1} mm after each rollout's opening move (its first {:.1} s).",
+                "Rollouts {name} a correction: the envelope clamped {} of {} cycles ({:.2} %); the command's largest distance from the corrected target {:.1} mm ({inside} of {n} rollouts within {:.0} mm), {:.1} mm after each rollout's opening move (its first {:.1} s){}.",
                 c.clamped_cycles,
                 c.servo_cycles,
                 100.0 * c.clamped_share(),
                 c.max_deviation_m * 1e3,
                 PATH_TOLERANCE_M * 1e3,
                 rest * 1e3,
-                OPENING_NS as f64 * 1e-9
+                OPENING_NS as f64 * 1e-9,
+                way.clause()
             )
         })
         .collect()
+}
+
+/// The rollouts' commands against the way their targets went ([`super::path`]).
+#[derive(Clone, Debug, Default)]
+struct WaySum(Vec<super::path::PathFollowing>);
+
+impl WaySum {
+    fn add(&mut self, w: &super::path::PathFollowing) {
+        self.0.push(*w);
+    }
+
+    /// The clause the envelope line ends with (empty without a figure).
+    fn clause(&self) -> String {
+        let mut off: Vec<f64> = self.0.iter().map(|w| w.off_path_m).collect();
+        if off.is_empty() {
+            return String::new();
+        }
+        off.sort_by(f64::total_cmp);
+        let within = off.iter().filter(|&&d| d <= PATH_TOLERANCE_M).count();
+        let trailing = self.0.iter().map(|w| w.trailing_s).fold(0.0, f64::max);
+        format!(
+            "; timing aside, off the way the target went (the nearest point of its last {:.0} s) by {:.1} mm at most, {:.1} mm in the median rollout ({within} of {} within {:.0} mm), trailing it by up to {:.2} s",
+            super::path::LOOKBACK_STEPS as f64 * shm_types::dims::ACTION_PERIOD_NS as f64 * 1e-9,
+            off[off.len() - 1] * 1e3,
+            off[off.len() / 2] * 1e3,
+            off.len(),
+            PATH_TOLERANCE_M * 1e3,
+            trailing
+        )
+    }
 }
 
 /// How far the command may stay from the policy's (corrected) target for a rollout to count
