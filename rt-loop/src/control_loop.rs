@@ -124,6 +124,8 @@ pub struct ControlLoop<'q, L: RobotLink> {
     chunk_waiting: bool,
     /// Whether the last cycle's inputs were read early.
     last_inputs_early: bool,
+    /// Whether the polling window reads the other inputs ([`Self::set_early_inputs`]).
+    early_inputs: bool,
     /// Wake-up latency of every cycle since start (whole-run percentiles, as cyclictest's).
     pub wake_histogram: RunHistogram,
     /// Counters.
@@ -190,6 +192,7 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             inputs_early: false,
             chunk_waiting: false,
             last_inputs_early: false,
+            early_inputs: true,
             wake_histogram: RunHistogram::new(),
             counters: LoopCounters::default(),
             panic_after_cycles: None,
@@ -215,6 +218,13 @@ impl<'q, L: RobotLink> ControlLoop<'q, L> {
             _ => Pacing::Timer,
         };
         self.pacing
+    }
+
+    /// Whether the polling window reads the nudge socket and the chunk port between its
+    /// polls for the state (the default) or leaves them to the cycle (for comparisons: the
+    /// window's polls are then shorter, the cycle longer).
+    pub fn set_early_inputs(&mut self, early: bool) {
+        self.early_inputs = early;
     }
 
     /// Warms the core `lead_us` before every cycle is due (0: never); see

@@ -102,9 +102,11 @@ impl<L: RobotLink> ControlLoop<'_, L> {
                 }
                 // The cycle's other inputs while the state is awaited: the cycle that follows
                 // skips them, and the command goes out that much sooner after the state.
-                self.poll_nudges(now);
-                self.poll_chunk();
-                self.inputs_early = true;
+                if self.early_inputs {
+                    self.poll_nudges(now);
+                    self.poll_chunk();
+                    self.inputs_early = true;
+                }
                 std::thread::yield_now();
             }
             // The window closed without the state: the inputs are read in the cycle again.

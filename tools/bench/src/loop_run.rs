@@ -57,6 +57,8 @@ pub struct LoopBenchConfig {
     pub warm_up_us: u32,
     /// Robot pacing: how long before the state is due the loop polls for it, µs (0: never).
     pub spin_us: u32,
+    /// Whether the polling window also reads the nudge socket and the chunk port.
+    pub early_inputs: bool,
 }
 
 impl Default for LoopBenchConfig {
@@ -74,6 +76,7 @@ impl Default for LoopBenchConfig {
             sim_clock_ppm: 50.0,
             warm_up_us: rt_loop::rt_setup::DEFAULT_WARM_UP_US,
             spin_us: rt_loop::rt_setup::DEFAULT_SPIN_US,
+            early_inputs: true,
         }
     }
 }
@@ -218,6 +221,7 @@ fn measure<L: RobotLink>(
     let pacing = lp.set_pacing(cfg.pacing);
     lp.set_warm_up(cfg.warm_up_us);
     lp.set_spin(cfg.spin_us);
+    lp.set_early_inputs(cfg.early_inputs);
     let _load =
         (cfg.load_threads > 0).then(|| CpuLoad::start(cfg.load_threads, Some(cfg.load_cpu)));
     announce(cfg, pacing);
@@ -275,14 +279,19 @@ fn measure<L: RobotLink>(
 /// Says on stderr how the loop runs.
 fn announce(cfg: &LoopBenchConfig, pacing: Pacing) {
     eprintln!(
-        "bench: loop {:.0} s at 125 Hz, {pacing:?} pacing, priority {}, CPU {}, load {} thread(s) on CPU {}, warm-up {} µs, polling window {} µs",
+        "bench: loop {:.0} s at 125 Hz, {pacing:?} pacing, priority {}, CPU {}, load {} thread(s) on CPU {}, warm-up {} µs, polling window {} µs{}",
         cfg.duration.as_secs_f64(),
         cfg.priority,
         cfg.cpu,
         cfg.load_threads,
         cfg.load_cpu,
         cfg.warm_up_us,
-        cfg.spin_us
+        cfg.spin_us,
+        if cfg.early_inputs {
+            ""
+        } else {
+            " (the other inputs left to the cycle)"
+        }
     );
 }
 

@@ -59,6 +59,10 @@ struct Cli {
     /// sleeping, µs (0: it sleeps throughout, woken by the kernel).
     #[arg(long, default_value_t = rt_loop::rt_setup::DEFAULT_SPIN_US)]
     spin_us: u32,
+    /// Leave the nudge socket and the chunk port to the cycle instead of reading them
+    /// between the window's polls (for comparison).
+    #[arg(long)]
+    inputs_in_cycle: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -80,6 +84,7 @@ fn main() -> anyhow::Result<()> {
         sim_clock_ppm: cli.sim_clock_ppm,
         warm_up_us: cli.warm_up_us,
         spin_us: cli.spin_us,
+        early_inputs: !cli.inputs_in_cycle,
     })?;
     print_figures(&f, !cli.no_cyclictest);
     Ok(())
