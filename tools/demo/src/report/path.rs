@@ -8,7 +8,9 @@
 //! second: for each recorded step, the distance from the commanded position to the nearest
 //! point of the polyline through the target's recorded positions (the rollout's start, then
 //! each step's `a_corr`) over the [`LOOKBACK_STEPS`] steps before it, and how far back along
-//! the polyline that point lies (how long ago the target was there).
+//! the polyline that point lies (how long ago the target was there; reported as the median
+//! over the rollout's steps, since a step that strays finds its nearest point anywhere in the
+//! lookback and its maximum would say more about the lookback than about the lag).
 
 use shm_types::episode::{StepRecord, Vec10};
 
@@ -21,7 +23,7 @@ pub const LOOKBACK_STEPS: usize = 20;
 pub struct PathFollowing {
     /// Largest distance from the command to the target's way, m.
     pub off_path_m: f64,
-    /// Longest time the command trailed the target along its way, s.
+    /// Median over the steps of how long ago the target was where the command is, s.
     pub trailing_s: f64,
 }
 
@@ -55,6 +57,7 @@ pub fn path_following(steps: &[StepRecord], period_s: f64) -> Option<PathFollowi
         .chain(steps.iter().filter_map(|s| s.a_corr.as_ref().map(position)))
         .collect();
     let mut out = PathFollowing::default();
+    let mut backs = Vec::with_capacity(steps.len());
     for (i, s) in steps.iter().enumerate().skip(1) {
         let command = position(&s.executed);
         // The target's way up to this step's target (way[i + 1]), back LOOKBACK_STEPS.
@@ -68,8 +71,10 @@ pub fn path_following(steps: &[StepRecord], period_s: f64) -> Option<PathFollowi
                 |best, c| if c.0 < best.0 { c } else { best },
             );
         out.off_path_m = out.off_path_m.max(dist);
-        out.trailing_s = out.trailing_s.max(back * period_s);
+        backs.push(back * period_s);
     }
+    backs.sort_by(f64::total_cmp);
+    out.trailing_s = backs[backs.len() / 2];
     Some(out)
 }
 
@@ -109,8 +114,9 @@ mod tests {
             .collect();
         let f = path_following(&steps, 0.1).expect("a way");
         assert!(f.off_path_m < 1e-7, "{f:?}");
-        // At step 9 the command (90 mm) is where the target was 7.75 steps before its 400 mm.
-        assert!((f.trailing_s - 0.775).abs() < 1e-5, "{f:?}");
+        // At step i the command (10·i mm) is where the target was 1 + 0.75·i steps before
+        // its 40·(i + 1) mm; over steps 1–9 the median is step 5's 4.75 steps.
+        assert!((f.trailing_s - 0.475).abs() < 1e-5, "{f:?}");
     }
 
     #[test]

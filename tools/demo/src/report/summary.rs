@@ -279,15 +279,16 @@ impl WaySum {
         }
         off.sort_by(f64::total_cmp);
         let within = off.iter().filter(|&&d| d <= PATH_TOLERANCE_M).count();
-        let trailing = self.0.iter().map(|w| w.trailing_s).fold(0.0, f64::max);
+        let mut trailing: Vec<f64> = self.0.iter().map(|w| w.trailing_s).collect();
+        trailing.sort_by(f64::total_cmp);
         format!(
-            "; timing aside, off the way the target went (the nearest point of its last {:.0} s) by {:.1} mm at most, {:.1} mm in the median rollout ({within} of {} within {:.0} mm), trailing it by up to {:.2} s",
+            "; timing aside, off the way the target went (the nearest point of its last {:.0} s) by {:.1} mm at most, {:.1} mm in the median rollout ({within} of {} within {:.0} mm), trailing it by {:.2} s in the median rollout's median step",
             super::path::LOOKBACK_STEPS as f64 * shm_types::dims::ACTION_PERIOD_NS as f64 * 1e-9,
             off[off.len() - 1] * 1e3,
             off[off.len() / 2] * 1e3,
             off.len(),
             PATH_TOLERANCE_M * 1e3,
-            trailing
+            trailing[trailing.len() / 2]
         )
     }
 }

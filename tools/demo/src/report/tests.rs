@@ -230,7 +230,7 @@ fn writes_every_picture_and_the_summary() {
     };
     let cycles = |k: usize| k * (40 + 59 * 12);
     assert!(md.contains(&format!(
-        "Rollouts without a correction: the envelope clamped 0 of {} cycles (0.00 %); the command's largest distance from the corrected target 50.0 mm (0 of {} rollouts within 5 mm), 1.0 mm after each rollout's opening move (its first 1.5 s); timing aside, off the way the target went (the nearest point of its last 2 s) by 0.0 mm at most, 0.0 mm in the median rollout ({} of {} within 5 mm), trailing it by up to 0.00 s.",
+        "Rollouts without a correction: the envelope clamped 0 of {} cycles (0.00 %); the command's largest distance from the corrected target 50.0 mm (0 of {} rollouts within 5 mm), 1.0 mm after each rollout's opening move (its first 1.5 s); timing aside, off the way the target went (the nearest point of its last 2 s) by 0.0 mm at most, 0.0 mm in the median rollout ({} of {} within 5 mm), trailing it by 0.00 s in the median rollout's median step.",
         cycles(n(false)),
         n(false),
         n(false),
