@@ -11,6 +11,16 @@
 //! so a new chunk that disagrees with the old one where they overlap causes no jump. A late
 //! chunk leaves the old one running into its overlap actions (up to `H_PRED`), then the
 //! target holds; a late chunk blends in from wherever the target is.
+//!
+//! The rows' times above are on the *chunk clock*. Unpaced (`pace_fraction = 0`) it is the
+//! wall clock. Paced ([`pace`]), it runs slower wherever the target would move faster than the
+//! given fraction of the envelope's speeds, so the target keeps the policy's path at a speed the
+//! robot can follow; the wall clock then leads the chunk clock by a lag that grows while the
+//! policy asks for more. Requests carry wall-clock stamps (the inference process sets the
+//! chunk's first row from the observation's stamp), converted with the lag at the time of the
+//! request; timeouts are in wall time.
+
+pub mod pace;
 
 use shm_types::Action;
 use shm_types::dims::{ACTION_PERIOD_NS, CONTROL_PERIOD_NS, H_EXEC, H_PRED};
@@ -18,6 +28,8 @@ use shm_types::header::Header;
 use shm_types::inference_to_rt::ActionChunk;
 use shm_types::interpolation::interpolate_action;
 use shm_types::rt_to_inference::ChunkRequest;
+
+pub use pace::{PaceLimit, PacedSpeed};
 
 /// Scheduling parameters.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -33,6 +45,9 @@ pub struct ScheduleConfig {
     pub hold_timeout_s: f64,
     /// How long to wait for the first chunk before stopping, s.
     pub first_chunk_timeout_s: f64,
+    /// Paces the chunk clock so the target moves at most this fraction of the envelope's
+    /// speed and angular speed (0 < f ≤ 1); 0 reads the rows on the wall clock.
+    pub pace_fraction: f64,
 }
 
 impl Default for ScheduleConfig {
@@ -43,6 +58,7 @@ impl Default for ScheduleConfig {
             blend_s: 0.2,
             hold_timeout_s: 0.5,
             first_chunk_timeout_s: 10.0,
+            pace_fraction: 0.0,
         }
     }
 }
@@ -62,6 +78,10 @@ impl ScheduleConfig {
                 return Err(format!("schedule.{name} must be finite and >= 0, got {v}"));
             }
         }
+        let f = self.pace_fraction;
+        if !(f.is_finite() && (0.0..=1.0).contains(&f)) {
+            return Err(format!("schedule.pace_fraction must be in [0, 1], got {f}"));
+        }
         Ok(())
     }
 }
@@ -71,7 +91,7 @@ impl ScheduleConfig {
 pub struct ActiveChunk {
     /// Request sequence it answers.
     pub seq: u64,
-    /// Time row `first` is due, ns.
+    /// Time row `first` is due on the chunk clock, ns.
     pub start_ns: u64,
     /// The row executed first.
     pub first: usize,
@@ -151,6 +171,18 @@ pub enum ChunkRefusal {
 
 const LATENCY_WINDOW: usize = 8;
 
+/// An outstanding request.
+#[derive(Clone, Copy, Debug)]
+struct Pending {
+    seq: u64,
+    /// The request's start stamp, wall clock, ns.
+    start_wall_ns: u64,
+    /// The same start on the chunk clock, ns.
+    start_ns: u64,
+    /// When the request was made, wall clock, ns.
+    sent_ns: u64,
+}
+
 /// The scheduler.
 #[derive(Clone, Debug)]
 pub struct ChunkSchedule {
@@ -159,22 +191,31 @@ pub struct ChunkSchedule {
     next: Option<ActiveChunk>,
     previous: Option<ActiveChunk>,
     blend_from: Action,
+    /// The blend's start and end on the chunk clock, ns.
     blend_start_ns: u64,
     blend_end_ns: u64,
     last_target: Action,
     hold_since_ns: Option<u64>,
-    pending: Option<(u64, u64, u64)>,
+    pending: Option<Pending>,
     next_request_seq: u64,
     request_header_seq: u64,
     latencies_ns: [u64; LATENCY_WINDOW],
     latency_count: usize,
     last_step: Option<(u64, usize)>,
+    pace: Option<PaceLimit>,
+    speed: PacedSpeed,
+    /// The chunk clock at the last target, ns.
+    clock_ns: u64,
+    /// The wall clock at the last target, ns.
+    last_now_ns: u64,
     /// Chunks accepted.
     pub accepted: u64,
     /// Chunks refused.
     pub refused: u64,
     /// Requests sent again because their chunk did not come in time.
     pub re_requests: u64,
+    /// Cycles in which the chunk clock ran slower than the wall clock (paced only).
+    pub paced: u64,
 }
 
 fn smoothstep(x: f64) -> f64 {
@@ -183,7 +224,8 @@ fn smoothstep(x: f64) -> f64 {
 }
 
 impl ChunkSchedule {
-    /// A scheduler holding `start` (the measured pose at start-up) until the first chunk.
+    /// A scheduler holding `start` (the measured pose at start-up) until the first chunk, its
+    /// chunk clock on the wall clock (see [`Self::paced`]).
     pub fn new(config: ScheduleConfig, start: Action, now_ns: u64) -> Self {
         Self {
             config,
@@ -201,10 +243,31 @@ impl ChunkSchedule {
             latencies_ns: [0; LATENCY_WINDOW],
             latency_count: 0,
             last_step: None,
+            pace: None,
+            speed: PacedSpeed::default(),
+            clock_ns: now_ns,
+            last_now_ns: now_ns,
             accepted: 0,
             refused: 0,
             re_requests: 0,
+            paced: 0,
         }
+    }
+
+    /// The same scheduler with its chunk clock paced to `limit` (`None`: the wall clock).
+    pub fn paced(mut self, limit: Option<PaceLimit>) -> Self {
+        self.pace = limit;
+        self
+    }
+
+    /// How far the wall clock leads the chunk clock, ns (0 unpaced).
+    pub fn lag_ns(&self) -> u64 {
+        self.last_now_ns.saturating_sub(self.clock_ns)
+    }
+
+    /// The target's speeds over the last paced cycle (zero unpaced).
+    pub fn paced_speed(&self) -> PacedSpeed {
+        self.speed
     }
 
     /// Latency budget used for requests: largest of the recent measurements (or the initial
@@ -233,10 +296,10 @@ impl ChunkSchedule {
         if !chunk.header.is_current() {
             return refuse(self, ChunkRefusal::Layout);
         }
-        let Some((seq, start_ns, sent_ns)) = self.pending else {
+        let Some(pending) = self.pending else {
             return refuse(self, ChunkRefusal::Unexpected);
         };
-        if chunk.request_seq != seq || chunk.start_stamp_ns != start_ns {
+        if chunk.request_seq != pending.seq || chunk.start_stamp_ns != pending.start_wall_ns {
             return refuse(self, ChunkRefusal::Unexpected);
         }
         if !chunk.is_finite() || chunk.first_index as usize > H_PRED - H_EXEC {
@@ -249,13 +312,14 @@ impl ChunkSchedule {
                 return refuse(self, ChunkRefusal::Invalid);
             }
         }
-        self.latencies_ns[self.latency_count % LATENCY_WINDOW] = now_ns.saturating_sub(sent_ns);
+        self.latencies_ns[self.latency_count % LATENCY_WINDOW] =
+            now_ns.saturating_sub(pending.sent_ns);
         self.latency_count += 1;
         self.pending = None;
         self.accepted += 1;
         self.next = Some(ActiveChunk {
-            seq,
-            start_ns,
+            seq: pending.seq,
+            start_ns: pending.start_ns,
             first: chunk.first_index as usize,
             actions,
         });
@@ -274,61 +338,111 @@ impl ChunkSchedule {
             return None;
         }
         let budget = self.latency_budget_ns();
+        let lag = self.lag_ns();
+        let clock = now_ns.saturating_sub(lag);
         let start_ns = match (self.pending, &self.current) {
             // Outstanding and still in time: wait.
-            (Some((_, start, _)), _) if now_ns < start + budget => return None,
+            (Some(p), _) if now_ns < p.start_wall_ns + budget => return None,
             (Some(_), _) => {
                 self.re_requests += 1;
-                now_ns + budget
+                clock + budget
             }
             (None, Some(c)) => {
                 let seam = c.start_ns + H_EXEC as u64 * ACTION_PERIOD_NS;
                 // Ask one cycle early so the chunk can start exactly at the seam.
-                if now_ns + budget + CONTROL_PERIOD_NS < seam {
+                if clock + budget + CONTROL_PERIOD_NS < seam {
                     return None;
                 }
-                seam.max(now_ns + budget)
+                seam.max(clock + budget)
             }
-            (None, None) => now_ns + budget,
+            (None, None) => clock + budget,
         };
         let seq = self.next_request_seq;
         self.next_request_seq += 1;
         self.request_header_seq += 1;
-        self.pending = Some((seq, start_ns, now_ns));
+        let start_wall_ns = start_ns + lag;
+        self.pending = Some(Pending {
+            seq,
+            start_wall_ns,
+            start_ns,
+            sent_ns: now_ns,
+        });
         Some(ChunkRequest {
             header: Header::new(self.request_header_seq, now_ns),
             request_seq: seq,
-            start_stamp_ns: start_ns,
+            start_stamp_ns: start_wall_ns,
             observation_stamp_ns,
             episode,
         })
     }
 
-    /// The target at `now_ns`.
+    /// The target on the chunk clock at `clock_ns` as the chunks stand (no switch to the
+    /// next one): the current chunk's, blended from the previous one across the seam; `None`
+    /// when no chunk drives it.
+    fn reference(&self, clock_ns: u64) -> Option<Action> {
+        let c = self.current.as_ref().filter(|c| clock_ns <= c.end_ns())?;
+        let action = c.at(clock_ns);
+        if clock_ns >= self.blend_end_ns {
+            return Some(action);
+        }
+        // The previous chunk past its last row holds that row.
+        let from = match &self.previous {
+            Some(p) => p.at(clock_ns),
+            None => self.blend_from,
+        };
+        let span = (self.blend_end_ns - self.blend_start_ns).max(1) as f64;
+        let w = smoothstep(clock_ns.saturating_sub(self.blend_start_ns) as f64 / span);
+        Some(interpolate_action(&from, &action, w))
+    }
+
+    /// How far the chunk clock moves over `dt_ns` of wall time: all of it unpaced or with no
+    /// chunk driving, less where the target would outrun the pace limit.
+    fn advance_ns(&mut self, dt_ns: u64) -> u64 {
+        let Some(limit) = self.pace else {
+            return dt_ns;
+        };
+        let Some(end) = self.current.as_ref().map(ActiveChunk::end_ns) else {
+            self.speed = PacedSpeed::default();
+            return dt_ns;
+        };
+        let probe = (self.clock_ns + dt_ns).min(end);
+        let (Some(from), Some(to)) = (self.reference(self.clock_ns), self.reference(probe)) else {
+            self.speed = PacedSpeed::default();
+            return dt_ns;
+        };
+        let brake = self.current.as_ref().map_or(f64::INFINITY, |c| {
+            limit.braking_speed(c, c.index_at(self.clock_ns), &from.pose.position)
+        });
+        let (rate, speed) = limit.rate(&from, &to, dt_ns as f64 * 1e-9, self.speed, brake);
+        self.speed = speed;
+        if rate < 1.0 {
+            self.paced += 1;
+        }
+        (dt_ns as f64 * rate) as u64
+    }
+
+    /// The target at `now_ns` (wall clock).
     pub fn target(&mut self, now_ns: u64) -> Target {
-        if let Some(n) = self.next.filter(|n| now_ns >= n.start_ns) {
+        let dt_ns = now_ns.saturating_sub(self.last_now_ns);
+        self.last_now_ns = self.last_now_ns.max(now_ns);
+        self.clock_ns += self.advance_ns(dt_ns);
+        let clock = self.clock_ns;
+        if let Some(mut n) = self.next.filter(|n| clock >= n.start_ns) {
+            if self.pace.is_some() {
+                n.anchor(&self.last_target.pose, clock);
+            }
             self.blend_from = self.last_target;
             self.previous = self.current;
             self.current = Some(n);
             self.next = None;
-            self.blend_start_ns = now_ns;
-            self.blend_end_ns = now_ns + (self.config.blend_s * 1e9) as u64;
+            self.blend_start_ns = clock;
+            self.blend_end_ns = clock + (self.config.blend_s * 1e9) as u64;
         }
-        let (mut action, drive) = match &self.current {
-            Some(c) if now_ns <= c.end_ns() => (c.at(now_ns), Drive::Chunk),
-            Some(_) => (self.last_target, Drive::Holding),
-            None => (self.last_target, Drive::WaitingForFirstChunk),
+        let (action, drive) = match (self.reference(clock), &self.current) {
+            (Some(a), _) => (a, Drive::Chunk),
+            (None, Some(_)) => (self.last_target, Drive::Holding),
+            (None, None) => (self.last_target, Drive::WaitingForFirstChunk),
         };
-        if drive == Drive::Chunk && now_ns < self.blend_end_ns {
-            // The previous chunk past its last row holds that row.
-            let from = match &self.previous {
-                Some(p) => p.at(now_ns),
-                None => self.blend_from,
-            };
-            let span = (self.blend_end_ns - self.blend_start_ns).max(1) as f64;
-            let w = smoothstep((now_ns - self.blend_start_ns) as f64 / span);
-            action = interpolate_action(&from, &action, w);
-        }
         let drive = match drive {
             Drive::Chunk => {
                 self.hold_since_ns = None;
@@ -350,7 +464,7 @@ impl ChunkSchedule {
         };
         self.last_target = action;
         let (chunk_seq, index) = match (&self.current, drive) {
-            (Some(c), Drive::Chunk) => (c.seq, c.index_at(now_ns)),
+            (Some(c), Drive::Chunk) => (c.seq, c.index_at(clock)),
             (Some(c), _) => (c.seq, H_PRED - 1),
             (None, _) => (0, 0),
         };

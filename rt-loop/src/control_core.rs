@@ -11,7 +11,7 @@ use shm_types::inference_to_rt::ActionChunk;
 use shm_types::rt_to_inference::ChunkRequest;
 use shm_types::{Action, Offset, Pose};
 
-use crate::chunk_schedule::{ChunkSchedule, Drive, ScheduleConfig, Target};
+use crate::chunk_schedule::{ChunkSchedule, Drive, PaceLimit, ScheduleConfig, Target};
 use crate::command_stats::CommandStats;
 use crate::envelope::{Envelope, EnvelopeConfig};
 use crate::nudge_filter::{NudgeFilter, NudgeFilterConfig};
@@ -241,7 +241,9 @@ impl ControlCore {
         let start = robot.measured();
         let mut core = Self {
             config,
-            schedule: ChunkSchedule::new(config.schedule, start, now_ns),
+            schedule: ChunkSchedule::new(config.schedule, start, now_ns).paced(
+                PaceLimit::from_envelope(config.schedule.pace_fraction, &config.envelope),
+            ),
             filter: NudgeFilter::new(config.nudge),
             trajectory: Trajectory::new(config.trajectory, &config.envelope, robot.tcp_pose),
             envelope: Envelope::new(config.envelope, robot.tcp_pose),

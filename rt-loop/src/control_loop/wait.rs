@@ -136,6 +136,8 @@ mod tests {
         arrives_ns: u64,
         polls: u32,
         sleeps: u32,
+        /// When the first poll came, ns.
+        first_poll_ns: Option<u64>,
     }
 
     impl RobotLink for DueLink {
@@ -157,6 +159,7 @@ mod tests {
             let now = monotonic_now_ns();
             if timeout_ns == 0 {
                 self.polls += 1;
+                self.first_poll_ns.get_or_insert(now);
                 return Ok(now >= self.arrives_ns);
             }
             self.sleeps += 1;
@@ -179,6 +182,7 @@ mod tests {
             arrives_ns: u64::MAX,
             polls: 0,
             sleeps: 0,
+            first_poll_ns: None,
         };
         let mut lp = ControlLoop::new(
             CoreConfig::default(),
@@ -208,8 +212,9 @@ mod tests {
         let link = lp.link();
         assert_eq!(link.sleeps, 1, "one sleep until the window opened");
         // Unless the machine held the thread off past the state's arrival (a stalling
-        // virtual machine), the window was polled until the state came.
-        let stalled = wake > due + 1_000_000;
+        // virtual machine, or a sleep that overran the window's start on a loaded host), the
+        // window was polled until the state came.
+        let stalled = wake > due + 1_000_000 || link.first_poll_ns.is_none_or(|t| t >= due);
         assert!(
             link.polls >= 2 || stalled,
             "polled {} times in the window before the state came",

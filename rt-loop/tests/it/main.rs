@@ -9,6 +9,7 @@ mod control_core;
 mod full_range;
 mod nudge_filter;
 mod nudge_packet;
+mod pacing;
 mod setup_order;
 mod trajectory;
 mod zero_alloc;

@@ -80,9 +80,21 @@ fn the_counter_counts() {
 
 #[test]
 fn core_cycles_do_not_allocate() {
+    core_cycles_do_not_allocate_with(0.0);
+}
+
+#[test]
+fn paced_core_cycles_do_not_allocate() {
+    // 5 % of the envelope's 0.25 m/s is below the path's 15 mm/s: the clock is paced.
+    core_cycles_do_not_allocate_with(0.05);
+}
+
+fn core_cycles_do_not_allocate_with(pace_fraction: f64) {
     let robot0 = PerfectRobot::at(&path(T0), T0);
     let mut robot = robot0;
-    let mut core = ControlCore::new(CoreConfig::default(), &robot.feedback, T0, 1);
+    let mut config = CoreConfig::default();
+    config.schedule.pace_fraction = pace_fraction;
+    let mut core = ControlCore::new(config, &robot.feedback, T0, 1);
     let mut inference = ScriptedInference::new(150_000_000);
     let mut now = T0;
     let q = nalgebra::UnitQuaternion::identity();
@@ -115,6 +127,9 @@ fn core_cycles_do_not_allocate() {
     run(2_000, &mut now);
     let ((), n) = count(|| run(10_000, &mut now));
     assert_eq!(n, 0, "core allocated {n} times in 10 000 cycles");
+    if pace_fraction > 0.0 {
+        assert!(core.schedule().paced > 1_000, "{}", core.schedule().paced);
+    }
 }
 
 /// A robot link that round-trips every state and command through fixed buffers, as a wire

@@ -41,6 +41,10 @@ struct Args {
     /// Seam guidance, as the inference process takes it.
     #[command(flatten)]
     seam: inference::seam::SeamArgs,
+    /// Pace the chunk clock to this fraction of the envelope's speeds (rt-loop's
+    /// `[schedule] pace_fraction`; 0: the rows on the wall clock, the default).
+    #[arg(long, default_value_t = 0.0)]
+    pace: f64,
 }
 
 /// One cell's line: successes, the envelope's clamps and the command's largest distance from
@@ -63,9 +67,14 @@ fn main() -> anyhow::Result<()> {
     let kind =
         TaskKind::from_name(&a.task).ok_or_else(|| anyhow::anyhow!("unknown task {:?}", a.task))?;
     let geometry = TaskGeometry::paper(kind);
+    let mut core = rt_loop::control_core::CoreConfig::default();
+    core.schedule.pace_fraction = a.pace;
+    core.validate()
+        .map_err(|e| anyhow::anyhow!("--pace: {e}"))?;
     let opts = GridOptions {
         cells: a.cells.clone(),
         record: a.record.clone(),
+        core,
     };
     let mut progress = print_cell;
     let result = match &a.policy {
@@ -85,14 +94,14 @@ fn main() -> anyhow::Result<()> {
                     continue;
                 }
                 let mut src = ExpertChunkSource::new(&geometry, &p, &Style::nominal());
-                let c = sim_eval::evaluation::evaluate_cell(
+                let c = sim_eval::evaluation::evaluate_cell_with(
                     geometry,
                     p,
                     i,
                     a.trials,
                     a.seed,
                     &mut src as &mut dyn ChunkSource,
-                    opts.record.as_deref(),
+                    &opts,
                 )?;
                 sim += c
                     .runs

@@ -6,6 +6,7 @@ use super::recording::record_rollout;
 use super::rollout::{RolloutConfig, RolloutResult, run_rollout};
 use crate::sim_world::{WorldConfig, sub_seed};
 use rt_loop::command_stats::CommandStats;
+use rt_loop::control_core::CoreConfig;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -126,8 +127,8 @@ impl GridResult {
     }
 }
 
-/// Runs `trials` rollouts at one placement; with `record` each one is written there as an
-/// episode file named after the cell and trial.
+/// Runs `trials` rollouts at one placement with rt-loop's default core; with `record` each
+/// one is written there as an episode file named after the cell and trial.
 pub fn evaluate_cell(
     geometry: TaskGeometry,
     placement: Placement,
@@ -137,11 +138,29 @@ pub fn evaluate_cell(
     source: &mut dyn ChunkSource,
     record: Option<&Path>,
 ) -> anyhow::Result<CellResult> {
+    let opts = GridOptions {
+        record: record.map(Path::to_path_buf),
+        ..GridOptions::default()
+    };
+    evaluate_cell_with(geometry, placement, cell, trials, seed, source, &opts)
+}
+
+/// [`evaluate_cell`] with the core and the recording folder `opts` gives.
+pub fn evaluate_cell_with(
+    geometry: TaskGeometry,
+    placement: Placement,
+    cell: usize,
+    trials: usize,
+    seed: u64,
+    source: &mut dyn ChunkSource,
+    opts: &GridOptions,
+) -> anyhow::Result<CellResult> {
     let mut runs = Vec::with_capacity(trials);
     for t in 0..trials {
         let world = trial_world(geometry, placement, trial_seed(seed, cell, t));
-        let cfg = RolloutConfig::new(world);
-        let run = match record {
+        let mut cfg = RolloutConfig::new(world);
+        cfg.core = opts.core;
+        let run = match &opts.record {
             Some(dir) => {
                 let path = dir.join(format!("cell{cell:02}-trial{t:02}.mcap"));
                 record_rollout(&cfg, source, None, &path, 0, 0, &[format!("cell={cell}")])?.0
@@ -165,6 +184,9 @@ pub struct GridOptions {
     pub cells: Vec<usize>,
     /// Record every trial as an episode file in this folder.
     pub record: Option<PathBuf>,
+    /// rt-loop's core parameters for every rollout (its defaults unless set: the same file
+    /// sections a robot's `rt-loop.toml` gives).
+    pub core: CoreConfig,
 }
 
 impl GridOptions {
@@ -193,7 +215,7 @@ pub fn evaluate_grid(
         if !opts.includes(i) {
             continue;
         }
-        let c = evaluate_cell(geometry, p, i, trials, seed, source, opts.record.as_deref())?;
+        let c = evaluate_cell_with(geometry, p, i, trials, seed, source, opts)?;
         progress(i, &c);
         cells.push(c);
     }
