@@ -265,16 +265,15 @@ mod tests {
         velocity: Vector3::new(0.2, 0.0, 0.0),
     };
 
+    /// The rate over one 8 ms cycle from the origin to `to`, no turn ahead.
+    fn rate_from_origin(to: &Action, last: PacedSpeed) -> (f64, PacedSpeed) {
+        LIMIT.rate(&at(0.0, 0.0), to, 0.008, last, f64::INFINITY)
+    }
+
     #[test]
     fn a_slow_target_keeps_the_wall_clock() {
         // 0.1 m/s and 0.5 rad/s over 8 ms.
-        let (r, v) = LIMIT.rate(
-            &at(0.0, 0.0),
-            &at(0.0008, 0.004),
-            0.008,
-            MOVING,
-            f64::INFINITY,
-        );
+        let (r, v) = rate_from_origin(&at(0.0008, 0.004), MOVING);
         assert_eq!(r, 1.0);
         assert!((v.linear - 0.1).abs() < 1e-12 && (v.angular - 0.5).abs() < 1e-9);
     }
@@ -282,40 +281,22 @@ mod tests {
     #[test]
     fn a_fast_target_is_slowed_to_the_limit() {
         // 0.8 m/s asked: a quarter of the rate.
-        let (r, v) = LIMIT.rate(
-            &at(0.0, 0.0),
-            &at(0.0064, 0.0),
-            0.008,
-            MOVING,
-            f64::INFINITY,
-        );
+        let (r, v) = rate_from_origin(&at(0.0064, 0.0), MOVING);
         assert!((r - 0.25).abs() < 1e-12, "{r}");
         assert!((v.linear - 0.2).abs() < 1e-12);
         // 4 rad/s asked: the rotation binds.
-        let (r, _) = LIMIT.rate(
-            &at(0.0, 0.0),
-            &at(0.0008, 0.032),
-            0.008,
-            MOVING,
-            f64::INFINITY,
-        );
+        let (r, _) = rate_from_origin(&at(0.0008, 0.032), MOVING);
         assert!((r - 0.25).abs() < 1e-9, "{r}");
     }
 
     #[test]
     fn a_target_at_rest_gains_speed_at_the_acceleration_limit() {
         // 0.1 m/s asked from rest: 1 m/s² allows 0.008 m/s after one 8 ms cycle.
-        let (r, v) = LIMIT.rate(
-            &at(0.0, 0.0),
-            &at(0.0008, 0.0),
-            0.008,
-            PacedSpeed::default(),
-            f64::INFINITY,
-        );
+        let (r, v) = rate_from_origin(&at(0.0008, 0.0), PacedSpeed::default());
         assert!((r - 0.08).abs() < 1e-12, "{r}");
         assert!((v.linear - 0.008).abs() < 1e-12);
         // And from there 0.016 m/s.
-        let (_, v) = LIMIT.rate(&at(0.0, 0.0), &at(0.0008, 0.0), 0.008, v, f64::INFINITY);
+        let (_, v) = rate_from_origin(&at(0.0008, 0.0), v);
         assert!((v.linear - 0.016).abs() < 1e-12);
     }
 
@@ -330,36 +311,41 @@ mod tests {
             ),
             0.0,
         );
-        let (r, _) = LIMIT.rate(&at(0.0, 0.0), &to, 0.008, MOVING, f64::INFINITY);
+        let (r, _) = rate_from_origin(&to, MOVING);
         assert_eq!(r, MIN_RATE);
         // Straight on, the same step keeps the wall clock.
-        let (r, _) = LIMIT.rate(
-            &at(0.0, 0.0),
-            &at(0.0008, 0.0),
-            0.008,
-            MOVING,
-            f64::INFINITY,
-        );
+        let (r, _) = rate_from_origin(&at(0.0008, 0.0), MOVING);
         assert!((r - 1.0).abs() < 1e-12);
+    }
+
+    /// A chunk whose row `k` lies at `position(k)`, row `first` due at `start_ns`.
+    fn chunk_through(
+        start_ns: u64,
+        first: usize,
+        position: impl Fn(usize) -> Vector3<f64>,
+    ) -> ActiveChunk {
+        let mut actions = [at(0.0, 0.0); shm_types::dims::H_PRED];
+        for (k, a) in actions.iter_mut().enumerate() {
+            a.pose.position = position(k);
+        }
+        ActiveChunk {
+            seq: 1,
+            start_ns,
+            first,
+            actions,
+        }
     }
 
     #[test]
     fn a_turn_ahead_caps_the_speed_to_what_braking_allows() {
         // Rows 1 cm apart along +x to row 5, then along +y: the turn at row 5.
-        let mut chunk = ActiveChunk {
-            seq: 1,
-            start_ns: 0,
-            first: 0,
-            actions: [at(0.0, 0.0); shm_types::dims::H_PRED],
-        };
-        for (k, a) in chunk.actions.iter_mut().enumerate() {
-            let (x, y) = if k <= 5 {
-                (0.01 * k as f64, 0.0)
+        let chunk = chunk_through(0, 0, |k| {
+            if k <= 5 {
+                Vector3::new(0.01 * k as f64, 0.0, 0.3)
             } else {
-                (0.05, 0.01 * (k - 5) as f64)
-            };
-            a.pose.position = Vector3::new(x, y, 0.3);
-        }
+                Vector3::new(0.05, 0.01 * (k - 5) as f64, 0.3)
+            }
+        });
         // Right at the turn: its own speed, 0.05 / √2 m/s.
         let at_turn = LIMIT.braking_speed(&chunk, 4, &Vector3::new(0.05, 0.0, 0.3));
         assert!((at_turn - 0.05 / 2f64.sqrt()).abs() < 1e-9, "{at_turn}");
@@ -371,15 +357,9 @@ mod tests {
 
     #[test]
     fn a_chunk_is_anchored_where_its_path_passes_the_target() {
-        let mut chunk = ActiveChunk {
-            seq: 1,
-            start_ns: 5_000_000_000,
-            first: 4,
-            actions: [at(0.0, 0.0); shm_types::dims::H_PRED],
-        };
-        for (k, a) in chunk.actions.iter_mut().enumerate() {
-            a.pose.position.x = 0.01 * k as f64;
-        }
+        let chunk = chunk_through(5_000_000_000, 4, |k| {
+            Vector3::new(0.01 * k as f64, 0.0, 0.3)
+        });
         // The target halfway between rows 1 and 2: the chunk runs on from there.
         let mut anchored = chunk;
         anchored.anchor(&at(0.015, 0.0).pose, 7_000_000_000);
@@ -401,7 +381,7 @@ mod tests {
 
     #[test]
     fn a_jump_is_crossed_at_the_minimum_rate() {
-        let (r, _) = LIMIT.rate(&at(0.0, 0.0), &at(5.0, 0.0), 0.008, MOVING, f64::INFINITY);
+        let (r, _) = rate_from_origin(&at(5.0, 0.0), MOVING);
         assert_eq!(r, MIN_RATE);
         let (r, _) = LIMIT.rate(&at(0.0, 0.0), &at(0.0, 0.0), 0.0, MOVING, f64::INFINITY);
         assert_eq!(r, 1.0);

@@ -42,14 +42,8 @@ fn main() -> anyhow::Result<()> {
     let g = a.policy.geometry()?;
     let mut src = a.policy.source()?;
     let mut quiet = |_: usize, _: &CellResult| {};
-    let base = evaluate_grid(
-        g,
-        a.trials,
-        a.seed,
-        &mut src,
-        &GridOptions::default(),
-        &mut quiet,
-    )?;
+    let opts = GridOptions::default();
+    let base = evaluate_grid(g, a.trials, a.seed, &mut src, &opts, &mut quiet)?;
     println!("base policy:\n{}", base.table());
     let cell = a.cell.unwrap_or_else(|| {
         (0..base.cells.len())
@@ -88,7 +82,7 @@ fn main() -> anyhow::Result<()> {
     let pkg = AdapterPackage::load(&adapter_dir)?;
     let adapter = Adapter::new(&pkg, src.runner().dims(), 1)?;
     src.swap_adapter(Some(adapter));
-    let fixed = evaluate_cell(g, place, cell, a.trials, a.seed, &mut src, None)?;
+    let fixed = evaluate_cell(g, place, cell, a.trials, a.seed, &mut src, &opts)?;
     println!(
         "cell {cell}: base {}/{} -> adapted {}/{}",
         base.cells[cell].successes, a.trials, fixed.successes, a.trials

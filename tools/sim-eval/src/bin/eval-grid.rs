@@ -94,7 +94,7 @@ fn main() -> anyhow::Result<()> {
                     continue;
                 }
                 let mut src = ExpertChunkSource::new(&geometry, &p, &Style::nominal());
-                let c = sim_eval::evaluation::evaluate_cell_with(
+                let c = sim_eval::evaluation::evaluate_cell(
                     geometry,
                     p,
                     i,

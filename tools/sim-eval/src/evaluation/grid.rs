@@ -8,7 +8,7 @@ use crate::sim_world::{WorldConfig, sub_seed};
 use rt_loop::command_stats::CommandStats;
 use rt_loop::control_core::CoreConfig;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 use tabletop::task::{Placement, TaskGeometry, grid_placements};
 
@@ -127,26 +127,10 @@ impl GridResult {
     }
 }
 
-/// Runs `trials` rollouts at one placement with rt-loop's default core; with `record` each
-/// one is written there as an episode file named after the cell and trial.
+/// Runs `trials` rollouts at one placement with the core `opts` gives (rt-loop's defaults in
+/// `GridOptions::default()`); with a recording folder each one is written there as an episode
+/// file named after the cell and trial. `opts.cells` is not consulted.
 pub fn evaluate_cell(
-    geometry: TaskGeometry,
-    placement: Placement,
-    cell: usize,
-    trials: usize,
-    seed: u64,
-    source: &mut dyn ChunkSource,
-    record: Option<&Path>,
-) -> anyhow::Result<CellResult> {
-    let opts = GridOptions {
-        record: record.map(Path::to_path_buf),
-        ..GridOptions::default()
-    };
-    evaluate_cell_with(geometry, placement, cell, trials, seed, source, &opts)
-}
-
-/// [`evaluate_cell`] with the core and the recording folder `opts` gives.
-pub fn evaluate_cell_with(
     geometry: TaskGeometry,
     placement: Placement,
     cell: usize,
@@ -215,7 +199,7 @@ pub fn evaluate_grid(
         if !opts.includes(i) {
             continue;
         }
-        let c = evaluate_cell_with(geometry, p, i, trials, seed, source, opts)?;
+        let c = evaluate_cell(geometry, p, i, trials, seed, source, opts)?;
         progress(i, &c);
         cells.push(c);
     }

@@ -20,8 +20,6 @@ pub mod recording;
 pub mod rollout;
 
 pub use chunk_source::{ChunkSource, ExpertChunkSource};
-pub use grid::{
-    CellResult, GridOptions, GridResult, evaluate_cell, evaluate_cell_with, evaluate_grid,
-};
+pub use grid::{CellResult, GridOptions, GridResult, evaluate_cell, evaluate_grid};
 pub use policy_source::{PolicyChunkSource, PolicyTaskArgs};
 pub use rollout::{RolloutConfig, RolloutResult, run_rollout};

@@ -16,7 +16,7 @@
 use policy::package::AdapterPackage;
 use policy::runner::Adapter;
 use sim_eval::evaluation::correction::{collect, correct_args, train};
-use sim_eval::evaluation::{PolicyChunkSource, evaluate_cell};
+use sim_eval::evaluation::{CellResult, GridOptions, PolicyChunkSource, evaluate_cell};
 use std::path::{Path, PathBuf};
 use tabletop::task::{TaskGeometry, TaskKind, grid_placements};
 use tabletop::teacher::TeacherConfig;
@@ -27,6 +27,22 @@ const HARD: usize = 28;
 const EASY: usize = 11;
 const TRIALS: usize = 10;
 const SEED: u64 = 1;
+
+/// The base or adapted policy at one of the two cells, on the fixed seed.
+fn cell(source: &mut PolicyChunkSource, i: usize) -> CellResult {
+    let placement = grid_placements()[i];
+    let g = TaskGeometry::paper(TaskKind::PickPlace);
+    evaluate_cell(
+        g,
+        placement,
+        i,
+        TRIALS,
+        SEED,
+        source,
+        &GridOptions::default(),
+    )
+    .unwrap()
+}
 
 fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -62,16 +78,13 @@ fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path();
     let g = TaskGeometry::paper(TaskKind::PickPlace);
-    let cells = grid_placements();
     let mut src = PolicyChunkSource::load(&policy, None, 1).unwrap();
     let mut other = PolicyChunkSource::load(&policy, None, 1).unwrap();
     let episodes = out.join("episodes");
     // The base policy's evaluation beside the recording of corrections and anchors.
     let ((base_hard, base_easy), got) = both(
         (&mut other, |s: &mut PolicyChunkSource| {
-            let hard = evaluate_cell(g, cells[HARD], HARD, TRIALS, SEED, s, None).unwrap();
-            let easy = evaluate_cell(g, cells[EASY], EASY, TRIALS, SEED, s, None).unwrap();
-            (hard, easy)
+            (cell(s, HARD), cell(s, EASY))
         }),
         (&mut src, |s: &mut PolicyChunkSource| {
             let teacher = TeacherConfig::default();
@@ -90,12 +103,8 @@ fn flowcorrect_fixes_the_hard_cell_and_keeps_the_easy_one_on_fixed_seeds() {
         s.swap_adapter(Some(adapter));
     }
     let (fixed_hard, fixed_easy) = both(
-        (&mut other, |s: &mut PolicyChunkSource| {
-            evaluate_cell(g, cells[HARD], HARD, TRIALS, SEED, s, None).unwrap()
-        }),
-        (&mut src, |s: &mut PolicyChunkSource| {
-            evaluate_cell(g, cells[EASY], EASY, TRIALS, SEED, s, None).unwrap()
-        }),
+        (&mut other, |s: &mut PolicyChunkSource| cell(s, HARD)),
+        (&mut src, |s: &mut PolicyChunkSource| cell(s, EASY)),
     );
     println!(
         "teacher rescued {rescued} of {}; {} anchors; {} corrections trained in {:.1} s",

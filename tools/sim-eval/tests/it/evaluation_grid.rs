@@ -2,7 +2,7 @@
 //! counts successes; the table prints one row per y position.
 
 use sim_eval::evaluation::grid::{GRID_COLS, GRID_ROWS, GridResult, trial_seed};
-use sim_eval::evaluation::{ExpertChunkSource, evaluate_cell};
+use sim_eval::evaluation::{ExpertChunkSource, GridOptions, evaluate_cell};
 use tabletop::expert::Style;
 use tabletop::task::{TaskGeometry, TaskKind, grid_placements};
 
@@ -24,13 +24,13 @@ fn cells_count_successes_and_the_table_shows_them() {
     let cells = grid_placements();
     let good = cells[12];
     let mut src = ExpertChunkSource::new(&g, &good, &Style::nominal());
-    let ok = evaluate_cell(g, good, 12, 2, 1, &mut src, None).unwrap();
+    let ok = evaluate_cell(g, good, 12, 2, 1, &mut src, &GridOptions::default()).unwrap();
     assert_eq!((ok.successes, ok.trials), (2, 2));
     // An expert that aims 2 cm along the pads off fails every trial.
     let mut off = Style::nominal();
     off.grasp_error = [0.0, 0.02];
     let mut src = ExpertChunkSource::new(&g, &good, &off);
-    let bad = evaluate_cell(g, good, 12, 2, 1, &mut src, None).unwrap();
+    let bad = evaluate_cell(g, good, 12, 2, 1, &mut src, &GridOptions::default()).unwrap();
     assert_eq!((bad.successes, bad.trials), (0, 2));
     let mut all = Vec::new();
     for (i, p) in cells.iter().enumerate() {
