@@ -26,6 +26,12 @@ pub struct RunSummary {
     pub envelope_clamps: u64,
     /// How the commands followed the corrected target (cycles, clamps, largest distance).
     pub command: CommandStats,
+    /// `[schedule] pace_fraction` (0: the chunk's rows on the wall clock).
+    pub pace_fraction: f64,
+    /// Cycles in which the chunk clock ran slower than the wall clock.
+    pub paced_cycles: u64,
+    /// How far the chunk clock was behind the wall clock at the end, ns.
+    pub chunk_lag_ns: u64,
     /// Wake-up latency p99 over the run (5 µs resolution), ns.
     pub wake_p99_ns: u64,
     /// The core's `step` (no IO) p99 over the run (5 µs resolution), ns.
@@ -65,6 +71,15 @@ pub fn print_summary(s: &RunSummary) {
         100.0 * c.clamped_share(),
         c.max_deviation_m * 1e3
     );
+    if s.pace_fraction > 0.0 {
+        eprintln!(
+            "rt-loop: chunk clock paced to {:.2} of the envelope's speeds in {} of {} cycles, {:.2} s behind the wall clock at the end",
+            s.pace_fraction,
+            s.paced_cycles,
+            s.cycles,
+            s.chunk_lag_ns as f64 * 1e-9
+        );
+    }
     match s.pacing {
         Pacing::Timer => eprintln!(
             "rt-loop: wake-up latency p99 over the run {:.0} µs (from the timer's deadline)",
