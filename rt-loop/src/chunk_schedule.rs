@@ -46,7 +46,10 @@ pub struct ScheduleConfig {
     /// How long to wait for the first chunk before stopping, s.
     pub first_chunk_timeout_s: f64,
     /// Paces the chunk clock so the target moves at most this fraction of the envelope's
-    /// speed and angular speed (0 < f ≤ 1); 0 reads the rows on the wall clock.
+    /// speed and angular speed (0 < f ≤ 1); 0 reads the rows on the wall clock. Paced, a
+    /// chunk's rows no longer run at their wall-clock times, which inference's seam guidance
+    /// (rows aligned by the requests' stamps) and the trainer's correction join (each step
+    /// checked against its row's time) both assume: use it with neither.
     pub pace_fraction: f64,
 }
 
