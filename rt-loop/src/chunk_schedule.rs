@@ -268,11 +268,6 @@ impl ChunkSchedule {
         self.last_now_ns.saturating_sub(self.clock_ns)
     }
 
-    /// The target's speeds over the last paced cycle (zero unpaced).
-    pub fn paced_speed(&self) -> PacedSpeed {
-        self.speed
-    }
-
     /// Latency budget used for requests: largest of the recent measurements (or the initial
     /// guess) plus the margin, ns.
     pub fn latency_budget_ns(&self) -> u64 {
@@ -404,18 +399,18 @@ impl ChunkSchedule {
         let Some(limit) = self.pace else {
             return dt_ns;
         };
-        let Some(end) = self.current.as_ref().map(ActiveChunk::end_ns) else {
+        let current = self.current.as_ref();
+        let probe = current.map(|c| (self.clock_ns + dt_ns).min(c.end_ns()));
+        let (Some(c), Some(from), Some(to)) = (
+            current,
+            self.reference(self.clock_ns),
+            probe.and_then(|t| self.reference(t)),
+        ) else {
+            // No chunk drives the target: the clock keeps the wall's, from rest.
             self.speed = PacedSpeed::default();
             return dt_ns;
         };
-        let probe = (self.clock_ns + dt_ns).min(end);
-        let (Some(from), Some(to)) = (self.reference(self.clock_ns), self.reference(probe)) else {
-            self.speed = PacedSpeed::default();
-            return dt_ns;
-        };
-        let brake = self.current.as_ref().map_or(f64::INFINITY, |c| {
-            limit.braking_speed(c, c.index_at(self.clock_ns), &from.pose.position)
-        });
+        let brake = limit.braking_speed(c, c.index_at(self.clock_ns), &from.pose.position);
         let (rate, speed) = limit.rate(&from, &to, dt_ns as f64 * 1e-9, self.speed, brake);
         self.speed = speed;
         if rate < 1.0 {

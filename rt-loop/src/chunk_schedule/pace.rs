@@ -47,15 +47,13 @@ pub struct PaceLimit {
     pub angular_acceleration: f64,
 }
 
-/// The target's speeds over the last paced interval, m/s and rad/s.
+/// The target's velocities over the last paced interval.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PacedSpeed {
-    /// Linear.
-    pub linear: f64,
-    /// Angular.
-    pub angular: f64,
-    /// The linear velocity, m/s.
+    /// Linear velocity, m/s.
     pub velocity: Vector3<f64>,
+    /// Angular speed, rad/s.
+    pub angular: f64,
 }
 
 impl PaceLimit {
@@ -72,10 +70,11 @@ impl PaceLimit {
 
     /// The rate (in `[MIN_RATE, 1]`) at which the chunk clock may run for the next `dt_s`,
     /// given the target now (`from`), where it would be after `dt_s` at the wall clock's rate
-    /// (`to`) and its speeds over the last interval: the largest rate at which neither speed
-    /// exceeds its limit nor grows faster than its acceleration allows, and the velocity
-    /// turns no faster than the acceleration allows ([`turn_cap`]), assuming the target moves
-    /// uniformly over the interval. Returns the rate and the speeds it gives.
+    /// (`to`) and its velocities over the last interval: the largest rate at which neither
+    /// speed exceeds its limit, the angular speed grows no faster than its acceleration
+    /// allows, and the linear velocity changes (gains speed or turns) no faster than its
+    /// acceleration allows (`turn_cap`), assuming the target moves uniformly over the
+    /// interval. Returns the rate and the velocities it gives.
     ///
     /// `brake` caps the linear speed further: the speed from which the target can still slow
     /// for the turns ahead ([`Self::braking_speed`]).
@@ -87,13 +86,13 @@ impl PaceLimit {
         last: PacedSpeed,
         brake: f64,
     ) -> (f64, PacedSpeed) {
-        let distance = (to.pose.position - from.pose.position).norm();
+        if dt_s <= 0.0 {
+            return (1.0, last);
+        }
+        let step = to.pose.position - from.pose.position;
+        let distance = step.norm();
         let angle = rotation_to_vector(&(to.pose.rotation * from.pose.rotation.inverse())).norm();
-        let linear_cap = self
-            .speed
-            .min(last.linear + self.acceleration * dt_s)
-            .min(brake.max(0.0))
-            * dt_s;
+        let linear_cap = self.speed.min(brake.max(0.0)) * dt_s;
         let angular_cap = self
             .angular_speed
             .min(last.angular + self.angular_acceleration * dt_s)
@@ -105,27 +104,19 @@ impl PaceLimit {
         if angle * rate > angular_cap {
             rate = angular_cap / angle;
         }
-        let step = to.pose.position - from.pose.position;
-        if dt_s > 0.0 {
-            rate = rate.min(turn_cap(
-                &(step / dt_s),
-                &last.velocity,
-                self.acceleration * dt_s,
-            ));
-        }
+        rate = rate.min(turn_cap(
+            &(step / dt_s),
+            &last.velocity,
+            self.acceleration * dt_s,
+        ));
         let rate = if rate.is_finite() {
             rate.clamp(MIN_RATE, 1.0)
         } else {
             1.0
         };
-        let speed = if dt_s > 0.0 {
-            PacedSpeed {
-                linear: rate * distance / dt_s,
-                angular: rate * angle / dt_s,
-                velocity: step * (rate / dt_s),
-            }
-        } else {
-            last
+        let speed = PacedSpeed {
+            velocity: step * (rate / dt_s),
+            angular: rate * angle / dt_s,
         };
         (rate, speed)
     }
@@ -257,12 +248,10 @@ mod tests {
         angular_acceleration: 5.0,
     };
 
-    /// Already at the speed limits: only the speeds bind.
-    /// At the speed limits, moving along +x.
+    /// At the speed limits, moving along +x: only the speeds bind.
     const MOVING: PacedSpeed = PacedSpeed {
-        linear: 0.2,
-        angular: 1.0,
         velocity: Vector3::new(0.2, 0.0, 0.0),
+        angular: 1.0,
     };
 
     /// The rate over one 8 ms cycle from the origin to `to`, no turn ahead.
@@ -275,7 +264,7 @@ mod tests {
         // 0.1 m/s and 0.5 rad/s over 8 ms.
         let (r, v) = rate_from_origin(&at(0.0008, 0.004), MOVING);
         assert_eq!(r, 1.0);
-        assert!((v.linear - 0.1).abs() < 1e-12 && (v.angular - 0.5).abs() < 1e-9);
+        assert!((v.velocity.norm() - 0.1).abs() < 1e-12 && (v.angular - 0.5).abs() < 1e-9);
     }
 
     #[test]
@@ -283,7 +272,7 @@ mod tests {
         // 0.8 m/s asked: a quarter of the rate.
         let (r, v) = rate_from_origin(&at(0.0064, 0.0), MOVING);
         assert!((r - 0.25).abs() < 1e-12, "{r}");
-        assert!((v.linear - 0.2).abs() < 1e-12);
+        assert!((v.velocity.norm() - 0.2).abs() < 1e-12);
         // 4 rad/s asked: the rotation binds.
         let (r, _) = rate_from_origin(&at(0.0008, 0.032), MOVING);
         assert!((r - 0.25).abs() < 1e-9, "{r}");
@@ -294,10 +283,10 @@ mod tests {
         // 0.1 m/s asked from rest: 1 m/s² allows 0.008 m/s after one 8 ms cycle.
         let (r, v) = rate_from_origin(&at(0.0008, 0.0), PacedSpeed::default());
         assert!((r - 0.08).abs() < 1e-12, "{r}");
-        assert!((v.linear - 0.008).abs() < 1e-12);
+        assert!((v.velocity.norm() - 0.008).abs() < 1e-12);
         // And from there 0.016 m/s.
         let (_, v) = rate_from_origin(&at(0.0008, 0.0), v);
-        assert!((v.linear - 0.016).abs() < 1e-12);
+        assert!((v.velocity.norm() - 0.016).abs() < 1e-12);
     }
 
     #[test]
