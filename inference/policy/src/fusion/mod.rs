@@ -2,7 +2,9 @@
 //! tanh-approximated GELU (nine elementwise nodes, plus the bias `Add` of the `MatMul` before
 //! it) becomes one `com.microsoft.FastGelu`, and multi-head attention (the three bias `Add`s,
 //! the head reshapes and transposes, the scaled score `MatMul`, `Softmax`, the weighted sum and
-//! the merge of the heads: fourteen nodes) becomes one `com.microsoft.MultiHeadAttention`.
+//! the merge of the heads: fourteen nodes) becomes one `com.microsoft.Attention` where it is a
+//! self-attention (with its three projections) or a `com.microsoft.MultiHeadAttention` over
+//! keys and values put into the head layout where they are made ([`attention`]).
 //!
 //! At the policy's sizes (14 tokens of 64) a node costs about as much as the arithmetic inside
 //! it, so fewer nodes is what makes a chunk faster; ONNX Runtime's level-2 optimiser matches
@@ -13,6 +15,7 @@
 //! operations: results move by a few units in the last place (the runner's tests bound the
 //! chunk's change), not bit for bit.
 
+mod attention;
 mod index;
 mod patterns;
 
@@ -29,8 +32,10 @@ pub const CONTRIB_DOMAIN: &str = "com.microsoft";
 pub struct FusionCount {
     /// GELUs now `FastGelu`.
     pub gelu: usize,
-    /// Attentions now `MultiHeadAttention`.
+    /// Attentions now `MultiHeadAttention` over keys and values in the head layout.
     pub attention: usize,
+    /// Self-attentions now `Attention` (projections included).
+    pub self_attention: usize,
 }
 
 /// A graph after [`fuse`].
@@ -79,13 +84,22 @@ pub fn fuse(bytes: &[u8], what: &str) -> anyhow::Result<Fused> {
     })
 }
 
-/// One fused pattern: the nodes it replaces and the node (and initializer) replacing them, put
-/// where the pattern's last node was.
+/// Which pattern a [`Match`] is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    Gelu,
+    Attention,
+    SelfAttention,
+}
+
+/// One fused pattern: the nodes it replaces and the nodes (and initializers) replacing them,
+/// put in order where the pattern's last node was.
 struct Match {
+    kind: Kind,
     remove: Vec<usize>,
     at: usize,
-    node: NodeProto,
-    initializer: Option<TensorProto>,
+    nodes: Vec<NodeProto>,
+    initializers: Vec<TensorProto>,
 }
 
 fn fuse_graph(g: &mut GraphProto) -> FusionCount {
@@ -105,10 +119,10 @@ fn fuse_graph(g: &mut GraphProto) -> FusionCount {
                 continue;
             }
             claimed.extend(m.remove.iter().copied());
-            if m.node.op_type == "FastGelu" {
-                count.gelu += 1;
-            } else {
-                count.attention += 1;
+            match m.kind {
+                Kind::Gelu => count.gelu += 1,
+                Kind::Attention => count.attention += 1,
+                Kind::SelfAttention => count.self_attention += 1,
             }
             found.push(m);
         }
@@ -118,15 +132,15 @@ fn fuse_graph(g: &mut GraphProto) -> FusionCount {
         return count;
     }
     let removed: HashSet<usize> = matches.iter().flat_map(|m| m.remove.clone()).collect();
-    let mut replacement: HashMap<usize, NodeProto> = HashMap::new();
+    let mut replacement: HashMap<usize, Vec<NodeProto>> = HashMap::new();
     for m in matches {
-        replacement.insert(m.at, m.node);
-        g.initializer.extend(m.initializer);
+        replacement.insert(m.at, m.nodes);
+        g.initializer.extend(m.initializers);
     }
     let old = std::mem::take(&mut g.node);
     for (i, n) in old.into_iter().enumerate() {
         if let Some(r) = replacement.remove(&i) {
-            g.node.push(r);
+            g.node.extend(r);
         } else if !removed.contains(&i) {
             g.node.push(n);
         }

@@ -1,11 +1,9 @@
-//! The two patterns [`super::fuse`] replaces: the exporter's tanh GELU and its multi-head
-//! attention, each matched value by value around its `Tanh` or `Softmax` node.
+//! The exporter's tanh GELU, matched value by value around its `Tanh` node, and the pieces of
+//! its multi-head attention that [`super::attention`] matches around each `Softmax`.
 
 use super::index::Index;
-use super::{CONTRIB_DOMAIN, Match};
-use onnx_protobuf::attribute_proto::AttributeType;
-use onnx_protobuf::tensor_proto::DataType;
-use onnx_protobuf::{AttributeProto, NodeProto, TensorProto};
+use super::{CONTRIB_DOMAIN, Kind, Match};
+use onnx_protobuf::NodeProto;
 
 impl<'g> Index<'g> {
     /// `y = 0.5·x·(1 + tanh(0.7978846·(x + 0.044715·x·x·x)))` around the `Tanh` node `ti`, as
@@ -74,16 +72,17 @@ impl<'g> Index<'g> {
         node.input = inputs;
         node.output = vec![fin.output[0].clone()];
         Some(Match {
+            kind: Kind::Gelu,
             remove,
             at: fi,
-            node,
-            initializer: None,
+            nodes: vec![node],
+            initializers: Vec::new(),
         })
     }
 
     /// `value = Add(mm, bias)` with `mm = MatMul(·, W)`, `W` a constant `[in, out]` and `bias` a
     /// constant of `out` values: `(bias, mm, the Add's index)`.
-    fn bias_of(&self, value: &str) -> Option<(&'g str, &'g str, usize)> {
+    pub(super) fn bias_of(&self, value: &str) -> Option<(&'g str, &'g str, usize)> {
         let (ai, add) = self.made_by(value, "Add")?;
         let [a, b] = add.input.as_slice() else {
             return None;
@@ -105,7 +104,11 @@ impl<'g> Index<'g> {
 
     /// `Reshape(v, [0, -1, H, dh])` then `Transpose(perm)`, ending at `value`: `(H, dh, v, the
     /// two nodes' indices)`.
-    fn heads(&self, value: &str, perm: &[i64]) -> Option<(i64, i64, &'g str, [usize; 2])> {
+    pub(super) fn heads(
+        &self,
+        value: &str,
+        perm: &[i64],
+    ) -> Option<(i64, i64, &'g str, [usize; 2])> {
         let (ti, t) = self.made_by(value, "Transpose")?;
         let p = t.attribute.iter().find(|a| a.name == "perm")?;
         if p.ints != perm || t.attribute.len() != 1 {
@@ -127,7 +130,7 @@ impl<'g> Index<'g> {
     /// The softmax's input `Mul(MatMul(q_h, k_hᵀ), scale)`: `(the Mul's index, the Mul, scale,
     /// the MatMul's index, the MatMul)`.
     #[allow(clippy::type_complexity)]
-    fn scaled_scores(
+    pub(super) fn scaled_scores(
         &self,
         sm: &NodeProto,
     ) -> Option<(usize, &'g NodeProto, f32, usize, &'g NodeProto)> {
@@ -143,120 +146,4 @@ impl<'g> Index<'g> {
         let (qki, qk) = self.made_by(scores, "MatMul")?;
         Some((mi, mul, scale, qki, qk))
     }
-
-    /// Multi-head attention around the `Softmax` node `si`, as the trainer's exporter writes
-    /// it: `Reshape(Transpose(softmax(scale·q_h·k_hᵀ)·v_h))` with `q`, `k`, `v` each a
-    /// `MatMul` plus a bias.
-    pub(super) fn attention(&self, si: usize) -> Option<Match> {
-        let sm = &self.g.node[si];
-        let axis_ok = sm
-            .attribute
-            .iter()
-            .all(|a| a.name == "axis" && a.i == -1 && a.type_ == AttributeType::INT.into());
-        if !sm.domain.is_empty() || sm.attribute.len() != 1 || !axis_ok {
-            return None;
-        }
-        let (mi, mul, scale, qki, qk) = self.scaled_scores(sm)?;
-        let (hq, dq, q, qn) = self.heads(qk.input.first()?, &[0, 2, 1, 3])?;
-        let (hk, dk, k, kn) = self.heads(qk.input.get(1)?, &[0, 2, 3, 1])?;
-        let (pvi, pv) = self.sole_reader(&sm.output[0], "MatMul")?;
-        if pv.input.first()? != &sm.output[0] {
-            return None;
-        }
-        let (hv, dv, v, vn) = self.heads(pv.input.get(1)?, &[0, 2, 1, 3])?;
-        let (yti, yt) = self.sole_reader(&pv.output[0], "Transpose")?;
-        let perm_ok = yt.attribute.len() == 1
-            && yt
-                .attribute
-                .iter()
-                .all(|a| a.name == "perm" && a.ints == [0, 2, 1, 3]);
-        let (yri, yr) = self.sole_reader(&yt.output[0], "Reshape")?;
-        let merged = self.ints(yr.input.get(1)?)?;
-        let d = hq * dq;
-        let shapes_ok = perm_ok
-            && [hk, hv] == [hq, hq]
-            && [dk, dv] == [dq, dq]
-            && merged == [0, -1, d]
-            && yr.attribute.is_empty();
-        if !shapes_ok {
-            return None;
-        }
-        let mut remove = vec![si, mi, qki, pvi, yti, yri];
-        remove.extend(qn.iter().chain(&kn).chain(&vn));
-        let mut mms = Vec::with_capacity(3);
-        let mut bias = Vec::with_capacity(3 * d as usize);
-        for x in [q, k, v] {
-            let (b, mm, ai) = self.bias_of(x)?;
-            let b = self.floats(b)?;
-            if b.len() != d as usize {
-                return None;
-            }
-            bias.extend(b);
-            mms.push(mm.to_owned());
-            remove.push(ai);
-        }
-        let inner = [
-            &mul.output[0],
-            &qk.output[0],
-            &sm.output[0],
-            &pv.output[0],
-            &yt.output[0],
-        ];
-        if !inner.iter().all(|v| self.read_only_by(v, &remove))
-            || ![q, k, v].iter().all(|x| self.read_only_by(x, &remove))
-            || !qn
-                .iter()
-                .chain(&kn)
-                .chain(&vn)
-                .all(|&i| self.read_only_by(&self.g.node[i].output[0], &remove))
-        {
-            return None;
-        }
-        let (node, init) = attention_node(yr, mms, bias, hq, scale);
-        Some(Match {
-            remove,
-            at: yri,
-            node,
-            initializer: Some(init),
-        })
-    }
-}
-
-/// The `MultiHeadAttention` node that ends where the merge of the heads `merge` did, over the
-/// three projections `mms` and their biases (concatenated, as its `bias` input).
-fn attention_node(
-    merge: &NodeProto,
-    mms: Vec<String>,
-    bias: Vec<f32>,
-    heads: i64,
-    scale: f32,
-) -> (NodeProto, TensorProto) {
-    let out = merge.output[0].clone();
-    let mut init = TensorProto::new();
-    init.name = format!("{out}/qkv_bias");
-    init.dims = vec![bias.len() as i64];
-    init.data_type = DataType::FLOAT as i32;
-    init.float_data = bias;
-    let mut node = NodeProto::new();
-    node.op_type = "MultiHeadAttention".into();
-    node.domain = CONTRIB_DOMAIN.into();
-    node.name = format!("{}/MultiHeadAttention", merge.name);
-    node.input = mms;
-    node.input.push(init.name.clone());
-    node.output = vec![out];
-    node.attribute.push(int_attr("num_heads", heads));
-    let mut s = AttributeProto::new();
-    s.name = "scale".into();
-    s.type_ = AttributeType::FLOAT.into();
-    s.f = scale;
-    node.attribute.push(s);
-    (node, init)
-}
-
-fn int_attr(name: &str, v: i64) -> AttributeProto {
-    let mut a = AttributeProto::new();
-    a.name = name.to_owned();
-    a.type_ = AttributeType::INT.into();
-    a.i = v;
-    a
 }

@@ -22,6 +22,18 @@ fn run(bytes: &[u8], x: &[f32]) -> Vec<f32> {
     out["y"].try_extract_tensor::<f32>().unwrap().1.to_vec()
 }
 
+/// The operator types of a model's nodes, in order.
+fn op_types(bytes: &[u8]) -> Vec<String> {
+    use onnx_protobuf::Message;
+    let m = onnx_protobuf::ModelProto::parse_from_bytes(bytes).unwrap();
+    m.graph
+        .unwrap()
+        .node
+        .iter()
+        .map(|n| n.op_type.clone())
+        .collect()
+}
+
 /// `y = gelu(x·W + b)` as the exporter writes it, with the GELU's inner constant (0.044715)
 /// set to `k`.
 fn gelu_model(k: f32) -> Vec<u8> {
@@ -52,10 +64,28 @@ fn the_bundled_policy_fuses_every_gelu_and_attention_and_keeps_its_values() {
         trunk.count,
         FusionCount {
             gelu: 2,
-            attention: 4
+            attention: 2,
+            self_attention: 2,
         }
     );
     assert!(trunk.nodes.1 + 60 < trunk.nodes.0, "{:?}", trunk.nodes);
+    let ops = op_types(&trunk.bytes);
+    assert_eq!(ops.iter().filter(|o| *o == "Attention").count(), 2);
+    assert_eq!(ops.iter().filter(|o| *o == "MultiHeadAttention").count(), 2);
+    assert!(!ops.iter().any(|o| o == "Softmax"), "{ops:?}");
+    // The cross-attention's keys and values are made in the head layout, so the split puts
+    // their bias, reshape and transpose into the condition's part: its outputs are
+    // `[batch, heads, tokens, head_dim]`.
+    let d = &pkg.manifest.dims;
+    let split = policy::trunk_split::split_trunk(&trunk.bytes, d.cond_tokens, d.cond_dim, true)
+        .unwrap()
+        .unwrap();
+    assert!(!split.shapes.is_empty());
+    for s in &split.shapes {
+        assert_eq!(s.len(), 4, "{:?}", split.shapes);
+        assert_eq!(s[1] * s[3], d.hidden_dim, "{:?}", split.shapes);
+    }
+    assert!(!op_types(&split.step).iter().any(|o| o == "Transpose"));
     let head = fuse(&pkg.head, "head.onnx").unwrap();
     assert_eq!(head.count.gelu, 1);
     // A fused graph fuses no further.
