@@ -36,6 +36,71 @@ pub enum Attr<'a> {
     Ints(&'a str, Vec<i64>),
 }
 
+impl Attr<'_> {
+    /// The attribute as the graph stores it.
+    pub fn proto(&self) -> AttributeProto {
+        let mut p = AttributeProto::new();
+        match self {
+            Attr::Int(name, v) => {
+                p.name = (*name).to_owned();
+                p.type_ = AttributeType::INT.into();
+                p.i = *v;
+            }
+            Attr::Float(name, v) => {
+                p.name = (*name).to_owned();
+                p.type_ = AttributeType::FLOAT.into();
+                p.f = *v;
+            }
+            Attr::Ints(name, v) => {
+                p.name = (*name).to_owned();
+                p.type_ = AttributeType::INTS.into();
+                p.ints = v.clone();
+            }
+        }
+        p
+    }
+}
+
+/// A node of `op` (in `domain`, empty for the default one) named `name`, reading `inputs`,
+/// making `outputs`, with `attrs`.
+pub fn node(
+    op: &str,
+    domain: &str,
+    name: String,
+    inputs: Vec<String>,
+    outputs: Vec<String>,
+    attrs: &[Attr<'_>],
+) -> NodeProto {
+    let mut n = NodeProto::new();
+    n.op_type = op.to_owned();
+    n.domain = domain.to_owned();
+    n.name = name;
+    n.input = inputs;
+    n.output = outputs;
+    n.attribute = attrs.iter().map(Attr::proto).collect();
+    n
+}
+
+/// A float initializer of shape `dims`.
+pub fn float_tensor(name: String, dims: Vec<i64>, data: Vec<f32>) -> TensorProto {
+    let mut t = TensorProto::new();
+    t.name = name;
+    t.dims = dims;
+    t.data_type = DataType::FLOAT as i32;
+    t.float_data = data;
+    t
+}
+
+/// A one-dimensional int64 initializer (shapes, axes).
+pub fn int64_tensor(name: String, data: Vec<i64>) -> TensorProto {
+    let mut t = TensorProto::new();
+    t.name = name;
+    t.dims = vec![data.len() as i64];
+    t.data_type = DataType::INT64 as i32;
+    t.int64_data = data;
+    t
+}
+
 /// Builds one ONNX graph; names of intermediate values are generated.
 #[derive(Default)]
 pub struct GraphBuilder {
@@ -98,11 +163,7 @@ impl GraphBuilder {
             data.len(),
             "initializer {name}: shape {dims:?} needs {n} values"
         );
-        let mut t = TensorProto::new();
-        t.name = self.unique(name);
-        t.dims = dims.to_vec();
-        t.data_type = DataType::FLOAT as i32;
-        t.float_data = data.to_vec();
+        let t = float_tensor(self.unique(name), dims.to_vec(), data.to_vec());
         let out = t.name.clone();
         self.initializers.push(t);
         out
@@ -110,11 +171,7 @@ impl GraphBuilder {
 
     /// Adds an int64 initializer (shapes, axes).
     pub fn ints(&mut self, name: &str, data: &[i64]) -> String {
-        let mut t = TensorProto::new();
-        t.name = self.unique(name);
-        t.dims = vec![data.len() as i64];
-        t.data_type = DataType::INT64 as i32;
-        t.int64_data = data.to_vec();
+        let t = int64_tensor(self.unique(name), data.to_vec());
         let out = t.name.clone();
         self.initializers.push(t);
         out
@@ -131,32 +188,14 @@ impl GraphBuilder {
     }
 
     fn push_node(&mut self, op: &str, inputs: &[&str], outputs: &[&str], attrs: &[Attr<'_>]) {
-        let mut n = NodeProto::new();
-        n.op_type = op.to_owned();
-        n.name = format!("{op}_{}", self.nodes.len());
-        n.input = inputs.iter().map(|s| (*s).to_owned()).collect();
-        n.output = outputs.iter().map(|s| (*s).to_owned()).collect();
-        for a in attrs {
-            let mut p = AttributeProto::new();
-            match a {
-                Attr::Int(name, v) => {
-                    p.name = (*name).to_owned();
-                    p.type_ = AttributeType::INT.into();
-                    p.i = *v;
-                }
-                Attr::Float(name, v) => {
-                    p.name = (*name).to_owned();
-                    p.type_ = AttributeType::FLOAT.into();
-                    p.f = *v;
-                }
-                Attr::Ints(name, v) => {
-                    p.name = (*name).to_owned();
-                    p.type_ = AttributeType::INTS.into();
-                    p.ints = v.clone();
-                }
-            }
-            n.attribute.push(p);
-        }
+        let n = node(
+            op,
+            "",
+            format!("{op}_{}", self.nodes.len()),
+            inputs.iter().map(|s| (*s).to_owned()).collect(),
+            outputs.iter().map(|s| (*s).to_owned()).collect(),
+            attrs,
+        );
         self.nodes.push(n);
     }
 

@@ -14,9 +14,9 @@
 
 use super::index::Index;
 use super::{CONTRIB_DOMAIN, Kind, Match};
+use crate::onnx_graph::{Attr, float_tensor, int64_tensor, node};
 use onnx_protobuf::attribute_proto::AttributeType;
-use onnx_protobuf::tensor_proto::DataType;
-use onnx_protobuf::{AttributeProto, NodeProto, TensorProto};
+use onnx_protobuf::{NodeProto, TensorProto};
 
 /// One of the attention's three projections, `Add(MatMul(input, W), bias)`.
 struct Projection<'g> {
@@ -208,8 +208,11 @@ impl<'g> Index<'g> {
         );
         let bias: Vec<f32> = p.iter().flat_map(|x| x.bias.iter().copied()).collect();
         let b = float_tensor(format!("{out}/qkv_bias"), vec![3 * d as i64], bias);
-        let mut node = contrib_node("Attention", h);
-        node.input = vec![input.clone(), w.name.clone(), b.name.clone()];
+        let node = contrib_node(
+            "Attention",
+            h,
+            vec![input.clone(), w.name.clone(), b.name.clone()],
+        );
         *remove = with;
         Some((node, vec![w, b]))
     }
@@ -222,14 +225,13 @@ impl<'g> Index<'g> {
 fn head_layout_attention(h: &Heads, p: [&Projection; 3]) -> (Vec<NodeProto>, Vec<TensorProto>) {
     let out = &h.merge.output[0];
     let d = (h.heads * h.head_dim) as usize;
-    let mut shape = TensorProto::new();
-    shape.name = format!("{out}/head_layout");
-    shape.dims = vec![4];
-    shape.data_type = DataType::INT64 as i32;
-    shape.int64_data = vec![0, -1, h.heads, h.head_dim];
+    let shape = int64_tensor(
+        format!("{out}/head_layout"),
+        vec![0, -1, h.heads, h.head_dim],
+    );
     let mut nodes = Vec::with_capacity(7);
-    let mut inits = vec![shape];
     let mut kv = Vec::with_capacity(2);
+    let mut inits = Vec::with_capacity(4);
     for (which, x) in [("k", p[1]), ("v", p[2])] {
         let bias = float_tensor(
             format!("{out}/{which}_bias"),
@@ -237,66 +239,60 @@ fn head_layout_attention(h: &Heads, p: [&Projection; 3]) -> (Vec<NodeProto>, Vec
             x.bias.clone(),
         );
         let name = |step: &str| format!("{out}/{which}_{step}");
-        let mut add = NodeProto::new();
-        add.op_type = "Add".into();
-        add.name = name("bias_add");
-        add.input = vec![x.matmul.output[0].clone(), bias.name.clone()];
-        add.output = vec![name("biased")];
-        let mut reshape = NodeProto::new();
-        reshape.op_type = "Reshape".into();
-        reshape.name = name("reshape");
-        reshape.input = vec![add.output[0].clone(), inits[0].name.clone()];
-        reshape.output = vec![name("split_heads")];
-        let mut transpose = NodeProto::new();
-        transpose.op_type = "Transpose".into();
-        transpose.name = name("transpose");
-        transpose.input = reshape.output.clone();
-        transpose.output = vec![name("heads")];
-        let mut perm = AttributeProto::new();
-        perm.name = "perm".into();
-        perm.type_ = AttributeType::INTS.into();
-        perm.ints = vec![0, 2, 1, 3];
-        transpose.attribute.push(perm);
-        kv.push(transpose.output[0].clone());
-        nodes.extend([add, reshape, transpose]);
+        let (biased, split, heads) = (name("biased"), name("split_heads"), name("heads"));
+        nodes.extend([
+            node(
+                "Add",
+                "",
+                name("bias_add"),
+                vec![x.matmul.output[0].clone(), bias.name.clone()],
+                vec![biased.clone()],
+                &[],
+            ),
+            node(
+                "Reshape",
+                "",
+                name("reshape"),
+                vec![biased, shape.name.clone()],
+                vec![split.clone()],
+                &[],
+            ),
+            node(
+                "Transpose",
+                "",
+                name("transpose"),
+                vec![split],
+                vec![heads.clone()],
+                &[Attr::Ints("perm", vec![0, 2, 1, 3])],
+            ),
+        ]);
+        kv.push(heads);
         inits.push(bias);
     }
     let mut bias = p[0].bias.clone();
     bias.resize(3 * d, 0.0);
     let b = float_tensor(format!("{out}/q_bias"), vec![3 * d as i64], bias);
-    let mut node = contrib_node("MultiHeadAttention", h);
-    node.input = vec![p[0].matmul.output[0].clone(), kv[0].clone(), kv[1].clone()];
-    node.input.push(b.name.clone());
-    nodes.push(node);
-    inits.push(b);
+    let [k, v] = <[String; 2]>::try_from(kv).expect("keys and values");
+    nodes.push(contrib_node(
+        "MultiHeadAttention",
+        h,
+        vec![p[0].matmul.output[0].clone(), k, v, b.name.clone()],
+    ));
+    inits.extend([shape, b]);
     (nodes, inits)
 }
 
-/// A contrib `op` making the merged heads' output, with its head count and scale.
-fn contrib_node(op: &str, h: &Heads) -> NodeProto {
-    let mut node = NodeProto::new();
-    node.op_type = op.into();
-    node.domain = CONTRIB_DOMAIN.into();
-    node.name = format!("{}/{op}", h.merge.name);
-    node.output = vec![h.merge.output[0].clone()];
-    let mut heads = AttributeProto::new();
-    heads.name = "num_heads".into();
-    heads.type_ = AttributeType::INT.into();
-    heads.i = h.heads;
-    node.attribute.push(heads);
-    let mut s = AttributeProto::new();
-    s.name = "scale".into();
-    s.type_ = AttributeType::FLOAT.into();
-    s.f = h.scale;
-    node.attribute.push(s);
-    node
-}
-
-fn float_tensor(name: String, dims: Vec<i64>, values: Vec<f32>) -> TensorProto {
-    let mut t = TensorProto::new();
-    t.name = name;
-    t.dims = dims;
-    t.data_type = DataType::FLOAT as i32;
-    t.float_data = values;
-    t
+/// A contrib `op` over `inputs` making the merged heads' output, with its head count and scale.
+fn contrib_node(op: &str, h: &Heads, inputs: Vec<String>) -> NodeProto {
+    node(
+        op,
+        CONTRIB_DOMAIN,
+        format!("{}/{op}", h.merge.name),
+        inputs,
+        vec![h.merge.output[0].clone()],
+        &[
+            Attr::Int("num_heads", h.heads),
+            Attr::Float("scale", h.scale),
+        ],
+    )
 }
